@@ -1,0 +1,57 @@
+"""Exceptions raised by ac2mpc.
+
+Every error a user can cause with bad input is a :class:`ParameterError`, whose message
+names the field, the value and the allowed range; the command line prints it on one line
+and exits with status 2.
+"""
+
+from __future__ import annotations
+
+import math
+
+
+class ParameterError(ValueError):
+    """A parameter, file or command is outside what the model accepts."""
+
+
+class DivergenceError(RuntimeError):
+    """The plant's integration produced a non-finite state.
+
+    Raised instead of returning garbage; ``time_s`` is the simulated time at which the
+    state was first found non-finite.
+    """
+
+    def __init__(self, message: str, time_s: float) -> None:
+        super().__init__(message)
+        self.time_s = time_s
+
+
+def check_range(
+    name: str,
+    value: object,
+    low: float | None = None,
+    high: float | None = None,
+    *,
+    low_open: bool = False,
+    high_open: bool = False,
+    unit: str = "",
+) -> float:
+    """Return ``value`` as a float if it is finite and inside the interval, else raise.
+
+    The interval is closed unless ``low_open``/``high_open``; ``None`` means unbounded.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(f"{name} = {value!r} is not a number")
+    x = float(value)
+    lo = "-inf" if low is None else f"{low:g}"
+    hi = "inf" if high is None else f"{high:g}"
+    interval = f"{'(' if low_open or low is None else '['}{lo}, {hi}{')' if high_open or high is None else ']'}"
+    suffix = f" {unit}" if unit else ""
+    bad = not math.isfinite(x)
+    if low is not None and (x < low or (low_open and x == low)):
+        bad = True
+    if high is not None and (x > high or (high_open and x == high)):
+        bad = True
+    if bad:
+        raise ParameterError(f"{name} = {x:g}{suffix} is outside the allowed range {interval}{suffix}")
+    return x

@@ -1,0 +1,283 @@
+"""The plant: the vehicle on its terrain, stepped one control step at a time.
+
+A controller sees only :class:`Measurement` (what sensors on a real vehicle give); the
+plant's internals (per-wheel sinkage, slip and load, engine speed, gear) are in
+:class:`Internals`, for logging only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ac2mpc.errors import DivergenceError, ParameterError, check_range
+from ac2mpc.soil.contact import CONTACT_SIZE, contact_buffers, pack_soil
+from ac2mpc.soil.grid import STATUS_GRID_FULL, SoilGrid
+from ac2mpc.soil.params import RigidGround, SoilParams, Terrain
+from ac2mpc.vehicle.dynamics import (
+    D_AX,
+    D_ENGINE_TORQUE,
+    D_TC_OUT,
+    D_TURBINE_TORQUE,
+    DDIAG_SIZE,
+    S_ENGINE,
+    S_GEAR,
+    S_OMEGA,
+    S_PITCH,
+    S_R,
+    S_ROLL,
+    S_STEER,
+    S_TIME,
+    S_U,
+    S_V,
+    S_W,
+    S_WZ,
+    S_X,
+    S_Y,
+    S_YAW,
+    S_Z,
+    S_ZW,
+    STATE_SIZE,
+    STATUS_DIVERGED,
+    W_FA,
+    W_FL,
+    W_FZ,
+    W_SINK,
+    W_SINK_SCM,
+    W_SLIP,
+    W_TORQUE,
+    WDIAG_SIZE,
+    advance,
+    pack_vehicle,
+)
+from ac2mpc.vehicle.params import RPM, VehicleParams
+
+WHEELS = ("FL", "FR", "RL", "RR")
+
+#: Plant integration step [s] and integration steps per control step (Chrono's setup).
+PLANT_DT = 0.003
+SUBSTEPS = 33
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What a controller may use, at the end of a control step."""
+
+    t: float
+    """Simulated time [s]."""
+    x: float
+    """Position of the vehicle reference point (sprung centre of mass) [m]."""
+    y: float
+    yaw: float
+    """Heading [rad]."""
+    speed: float
+    """Forward speed [m/s]."""
+    yaw_rate: float
+    """[rad/s]."""
+    steer: float
+    """Steering angle of the equivalent bicycle [rad]."""
+    accel: float
+    """Longitudinal acceleration, mean over the last control step [m/s^2]."""
+
+
+@dataclass(frozen=True)
+class Internals:
+    """Plant internals, for logs and validation; controllers must not use them."""
+
+    sinkage: tuple[float, float, float, float]
+    """Depth of each wheel's lowest point below the initial surface [m] (FL, FR, RL, RR);
+    on rigid ground the tyre deflection."""
+    node_sinkage: tuple[float, float, float, float]
+    """SCM node sinkage under each wheel centre [m] (0 on rigid ground)."""
+    slip: tuple[float, float, float, float]
+    """Longitudinal slip (omega r - v)/max(|omega r|, |v|) [-]."""
+    normal_force: tuple[float, float, float, float]
+    """Vertical ground force on each wheel [N]."""
+    traction: tuple[float, float, float, float]
+    """Ground force along each wheel's heading [N]."""
+    wheel_torque: tuple[float, float, float, float]
+    """Drive plus brake torque on each wheel [N m]."""
+    wheel_speed: tuple[float, float, float, float]
+    """[rad/s]."""
+    engine_rpm: float
+    engine_torque: float
+    """Net crank torque (throttle x map + losses) [N m]."""
+    tc_out_rpm: float
+    """Torque-converter output (gearbox input) speed [rpm]."""
+    turbine_torque: float
+    """[N m]."""
+    gear: int
+    chassis_z: float
+    """Height of the sprung centre of mass [m]."""
+    pitch_noseup_deg: float
+    roll_deg: float
+    """Left side up positive [deg]."""
+    lateral_speed: float
+    """[m/s]."""
+    nodes_touched: int
+    """SCM nodes that have carried load (0 on rigid ground)."""
+
+
+def _check_command(command: float, steer_rate: float) -> tuple[float, float]:
+    check_range("command", command, -1.0, 1.0)
+    check_range("steer_rate", steer_rate, unit="rad/s")
+    return float(command), float(steer_rate)
+
+
+class Plant:
+    """The high-fidelity plant: HMMWV-class vehicle on SCM soil or on rigid ground.
+
+    ``step(command, steer_rate)`` advances one control step (33 steps of 3 ms): ``command``
+    in [-1, 1] is throttle pedal when positive, brake pedal when negative; ``steer_rate``
+    [rad/s] drives the steering angle (saturated at the actuator's rate and angle limits).
+    ``seed`` drives the optional measurement noise; with the default (no noise) the plant is
+    deterministic whatever the seed.
+    """
+
+    def __init__(
+        self,
+        terrain: Terrain,
+        vehicle: VehicleParams | None = None,
+        seed: int = 0,
+        *,
+        grid_spacing: float = 0.05,
+        dt: float = PLANT_DT,
+        substeps: int = SUBSTEPS,
+        speed_noise: float = 0.0,
+        yaw_rate_noise: float = 0.0,
+        drop_height: float = 0.02,
+    ) -> None:
+        if not isinstance(terrain, (SoilParams, RigidGround)):
+            raise ParameterError(f"terrain = {terrain!r} is not a SoilParams or RigidGround")
+        self.terrain = terrain
+        self.vehicle = vehicle or VehicleParams()
+        self.seed = int(seed)
+        self.dt = check_range("dt", dt, 1e-4, 0.01, unit="s")
+        if not isinstance(substeps, int) or substeps < 1:
+            raise ParameterError(f"substeps = {substeps!r} must be an integer >= 1")
+        self.substeps = substeps
+        self.speed_noise = check_range("speed_noise", speed_noise, 0.0, None, unit="m/s")
+        self.yaw_rate_noise = check_range("yaw_rate_noise", yaw_rate_noise, 0.0, None,
+                                          unit="rad/s")
+        self.drop_height = check_range("drop_height", drop_height, 0.0, 0.5, unit="m")
+        self.rigid = isinstance(terrain, RigidGround)
+        friction = terrain.friction if isinstance(terrain, RigidGround) else 0.0
+        self.grid = SoilGrid(grid_spacing)
+        self._p, self._maps = pack_vehicle(self.vehicle, self.rigid, friction, grid_spacing)
+        self._soil = np.zeros(8) if self.rigid else pack_soil(terrain)
+        self._hits, self._rows = contact_buffers(self.vehicle.wheel.radius,
+                                                 self.vehicle.wheel.width, grid_spacing)
+        self._contact = np.zeros((4, CONTACT_SIZE))
+        self._mat = np.zeros((7, 7))
+        self._rhs = np.zeros(7)
+        self.state = np.zeros(STATE_SIZE)
+        self._wdiag = np.zeros((4, WDIAG_SIZE))
+        self._ddiag = np.zeros(DDIAG_SIZE)
+        self.reset()
+
+    @property
+    def control_period(self) -> float:
+        """Duration of one control step [s]."""
+        return self.dt * self.substeps
+
+    def reset(self) -> Measurement:
+        """At rest, wheels ``drop_height`` above a fresh surface, first gear, engine stopped."""
+        self.grid.reset()
+        self._rng = np.random.default_rng(self.seed)
+        s = self.state
+        s[:] = 0.0
+        radius = self.vehicle.tyre.radius if self.rigid else self.vehicle.wheel.radius
+        s[S_ZW:S_ZW + 4] = radius + self.drop_height
+        s[S_Z] = radius + self.drop_height + self.vehicle.chassis.cg_above_axles
+        s[S_GEAR] = 1
+        self._wdiag[:] = 0.0
+        self._ddiag[:] = 0.0
+        self._last_accel = 0.0
+        return self.measurement()
+
+    def step(self, command: float, steer_rate: float = 0.0) -> Measurement:
+        """One control step with the pedal ``command`` and steering rate held."""
+        command, steer_rate = _check_command(command, steer_rate)
+        return self.step_pedals(max(command, 0.0), max(-command, 0.0), steer_rate)
+
+    def step_pedals(self, throttle: float, brake: float, steer_rate: float = 0.0) -> Measurement:
+        """One control step with separate pedals, each in [0, 1]."""
+        check_range("throttle", throttle, 0.0, 1.0)
+        check_range("brake", brake, 0.0, 1.0)
+        check_range("steer_rate", steer_rate, unit="rad/s")
+        u0 = self.state[S_U]
+        self._advance(self.substeps, float(throttle), float(brake), float(steer_rate))
+        self._last_accel = (self.state[S_U] - u0) / self.control_period
+        return self.measurement()
+
+    def _advance(self, n: int, throttle: float, brake: float, steer_rate: float) -> None:
+        if not self.rigid:
+            # One control step touches at most a few tiles per wheel; grow between calls.
+            self.grid.ensure_free(64)
+        done = 0
+        while done < n:
+            keys, slots, data, meta = self.grid.state_arrays()
+            status, k = advance(
+                self.state, self._p, *self._maps, keys, slots, data, meta, self._soil,
+                self._hits, self._rows, self._contact, self._mat, self._rhs, self._wdiag,
+                self._ddiag, n - done, self.dt, throttle, brake, steer_rate)
+            done += k
+            if status == STATUS_GRID_FULL:
+                self.grid.grow()
+            elif status == STATUS_DIVERGED:
+                t = float(self.state[S_TIME])
+                raise DivergenceError(
+                    f"plant state became non-finite at t = {t:.3f} s "
+                    f"(terrain {self.terrain.name}); the integration diverged", t)
+
+    def measurement(self) -> Measurement:
+        s = self.state
+        speed = float(s[S_U])
+        yaw_rate = float(s[S_R])
+        if self.speed_noise > 0.0:
+            speed += float(self._rng.normal(0.0, self.speed_noise))
+        if self.yaw_rate_noise > 0.0:
+            yaw_rate += float(self._rng.normal(0.0, self.yaw_rate_noise))
+        return Measurement(
+            t=float(s[S_TIME]), x=float(s[S_X]), y=float(s[S_Y]), yaw=float(s[S_YAW]),
+            speed=speed, yaw_rate=yaw_rate, steer=float(s[S_STEER]),
+            accel=float(self._last_accel))
+
+    def internals(self) -> Internals:
+        s, wd, dd = self.state, self._wdiag, self._ddiag
+
+        def four(col: int) -> tuple[float, float, float, float]:
+            return tuple(float(x) for x in wd[:, col])  # type: ignore[return-value]
+
+        return Internals(
+            sinkage=four(W_SINK), node_sinkage=four(W_SINK_SCM), slip=four(W_SLIP),
+            normal_force=four(W_FZ), traction=four(W_FL), wheel_torque=four(W_TORQUE),
+            wheel_speed=tuple(float(x) for x in s[S_OMEGA:S_OMEGA + 4]),  # type: ignore[arg-type]
+            engine_rpm=float(s[S_ENGINE] / RPM), engine_torque=float(dd[D_ENGINE_TORQUE]),
+            tc_out_rpm=float(dd[D_TC_OUT] / RPM), turbine_torque=float(dd[D_TURBINE_TORQUE]),
+            gear=int(s[S_GEAR]), chassis_z=float(s[S_Z]),
+            pitch_noseup_deg=float(-math.degrees(s[S_PITCH])),
+            roll_deg=float(math.degrees(s[S_ROLL])), lateral_speed=float(s[S_V]),
+            nodes_touched=self.grid.nodes_touched)
+
+    @property
+    def lateral_force(self) -> np.ndarray:
+        return self._wdiag[:, W_FA].copy()
+
+    @property
+    def time(self) -> float:
+        return float(self.state[S_TIME])
+
+    @property
+    def instantaneous_accel(self) -> float:
+        return float(self._ddiag[D_AX])
+
+    @property
+    def vertical_speed(self) -> np.ndarray:
+        return self.state[[S_W, S_WZ, S_WZ + 1, S_WZ + 2, S_WZ + 3]].copy()
+
+    @property
+    def lateral_velocity(self) -> float:
+        return float(self.state[S_V])
