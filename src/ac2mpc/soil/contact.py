@@ -55,9 +55,17 @@ RAY_UP = 0.1  # [m] Chrono's test height above the node level
 RAY_DOWN = 0.4  # [m] the ray starts this far below the node level
 SLIP_SPEED_EPS = 0.01  # [m/s] regularisation of the shear direction
 
-# Packed soil parameters (see pack_soil).
+# Packed soil parameters (see pack_soil), followed by two lookup tables.
 S_KPHI, S_KC, S_N, S_COH, S_TANPHI, S_KJ, S_KE, S_DAMP = range(8)
-SOIL_PARAM_SIZE = 8
+S_POW_STEP, S_POW_N, S_JAN_STEP, S_JAN_N, S_POW0, S_JAN0 = range(8, 14)
+SOIL_PARAM_SIZE = 14
+# s^n and 1 - exp(-x) are tabulated and interpolated linearly: a transcendental call per node
+# costs more than the rest of the node's update. With these steps the relative error is below
+# 1e-5 for sinkage above 1 mm and for every x (checked in tests/soil/test_contact.py).
+POW_TABLE_STEP = 1e-4  # [m]
+POW_TABLE_MAX = 1.0  # [m]; deeper sinkage falls back to exp(n log s)
+JANOSI_TABLE_STEP = 0.005
+JANOSI_TABLE_MAX = 36.0  # beyond, 1 - exp(-x) = 1 to double precision
 
 # Results of one wheel contact, in the wheel frame (l: heading, a: spin axis, z: up).
 C_FL, C_FA, C_FZ = 0, 1, 2  # force on the wheel [N]
@@ -73,11 +81,22 @@ C_SINK_CENTRE = 16  # node sinkage under the wheel centre [m] (Chrono's sink_scm
 C_AREA = 17  # loaded area [m^2]
 CONTACT_SIZE = 18
 
-HIT_FIELDS = 6  # slot, local index, d, l, wheel surface level, old level
 
 
 def pack_soil(soil: SoilParams) -> np.ndarray:
-    p = np.zeros(SOIL_PARAM_SIZE)
+    """Soil parameters and the kernel's lookup tables in one flat array."""
+    n_pow = int(round(POW_TABLE_MAX / POW_TABLE_STEP)) + 1
+    n_jan = int(round(JANOSI_TABLE_MAX / JANOSI_TABLE_STEP)) + 1
+    p = np.zeros(SOIL_PARAM_SIZE + n_pow + n_jan)
+    p[S_POW_STEP] = POW_TABLE_STEP
+    p[S_POW_N] = n_pow
+    p[S_JAN_STEP] = JANOSI_TABLE_STEP
+    p[S_JAN_N] = n_jan
+    p[S_POW0] = SOIL_PARAM_SIZE
+    p[S_JAN0] = SOIL_PARAM_SIZE + n_pow
+    p[SOIL_PARAM_SIZE:SOIL_PARAM_SIZE + n_pow] = (
+        np.arange(n_pow) * POW_TABLE_STEP) ** soil.bekker_n
+    p[SOIL_PARAM_SIZE + n_pow:] = -np.expm1(-np.arange(n_jan) * JANOSI_TABLE_STEP)
     p[S_KPHI] = soil.bekker_kphi
     p[S_KC] = soil.bekker_kc
     p[S_N] = soil.bekker_n
@@ -89,14 +108,56 @@ def pack_soil(soil: SoilParams) -> np.ndarray:
     return p
 
 
+# Rows of the per-wheel scratch array holding the loaded nodes (structure of arrays).
+W_SLOT, W_LOCAL, W_D, W_LAT, W_H, W_S, W_SIG, W_SY, W_SP, W_KSH = range(10)
+WORK_ROWS = 10
+
+
 def contact_buffers(radius: float, width: float, spacing: float) -> tuple[np.ndarray, np.ndarray]:
-    """Scratch space for one wheel: hits (the bounding box's node count) and patch rows."""
+    """Scratch space for one wheel: patch rows (extreme hits per grid row, then the hull) and
+    the loaded nodes (as many as the wheel's bounding box holds)."""
     side = int(math.ceil((2.0 * radius + width) / spacing)) + 3
-    return np.zeros((side * side, HIT_FIELDS)), np.zeros((4 * side, 4))
+    return np.zeros((4 * side, 4)), np.zeros((WORK_ROWS, side * side))
+
+
+@njit(cache=True, inline="always")
+def _extend_row(rows, k, i):
+    if i < rows[k, 0]:
+        rows[k, 0] = i
+    if i > rows[k, 1]:
+        rows[k, 1] = i
+
+
+@njit(cache=True, inline="always")
+def _table(soil, start, n, step, x):
+    """Linear interpolation in the table soil[start:start+n] sampled at k*step (x < (n-1) step)."""
+    f = x / step
+    k = int(f)
+    f -= k
+    a = soil[start + k]
+    return a + f * (soil[start + k + 1] - a)
 
 
 @njit(cache=True)
-def _hull_inv_b(rows_lo, rows_hi, j0, nrows, hull, spacing) -> float:
+def sinkage_power(soil, s):
+    """s^n for the packed soil (tabulated below POW_TABLE_MAX)."""
+    if s <= 0.0:
+        return 0.0
+    if s < POW_TABLE_MAX - POW_TABLE_STEP:
+        return _table(soil, int(soil[S_POW0]), int(soil[S_POW_N]), soil[S_POW_STEP], s)
+    return math.exp(soil[S_N] * math.log(s))
+
+
+@njit(cache=True)
+def janosi_factor(soil, x):
+    """1 - exp(-x) (tabulated; 1 beyond JANOSI_TABLE_MAX)."""
+    if x >= JANOSI_TABLE_MAX - JANOSI_TABLE_STEP:
+        return 1.0
+    return _table(soil, int(soil[S_JAN0]), int(soil[S_JAN_N]), soil[S_JAN_STEP], x)
+
+
+@njit(cache=True)
+def _hull_inv_b(rows, j0, nrows, spacing) -> float:
     """1/b = perimeter / (2 area) of the convex hull of the hit nodes.
 
     The hit set is given per grid row j (j0 + k) by its lowest and highest i; the hull of
@@ -105,14 +166,14 @@ def _hull_inv_b(rows_lo, rows_hi, j0, nrows, hull, spacing) -> float:
     """
     npts = 0
     for k in range(nrows):
-        if rows_lo[k] > rows_hi[k]:
+        if rows[k, 0] > rows[k, 1]:
             continue
-        hull[npts, 0] = j0 + k
-        hull[npts, 1] = rows_lo[k]
+        rows[npts, 2] = j0 + k
+        rows[npts, 3] = rows[k, 0]
         npts += 1
-        if rows_hi[k] != rows_lo[k]:
-            hull[npts, 0] = j0 + k
-            hull[npts, 1] = rows_hi[k]
+        if rows[k, 1] != rows[k, 0]:
+            rows[npts, 2] = j0 + k
+            rows[npts, 3] = rows[k, 1]
             npts += 1
     if npts < 3:
         return 0.0
@@ -121,39 +182,39 @@ def _hull_inv_b(rows_lo, rows_hi, j0, nrows, hull, spacing) -> float:
     m = 0
     for p in range(npts):
         while m >= 2:
-            ax = hull[base + m - 2, 0]
-            ay = hull[base + m - 2, 1]
-            bx = hull[base + m - 1, 0]
-            by = hull[base + m - 1, 1]
-            cross = (bx - ax) * (hull[p, 1] - ay) - (by - ay) * (hull[p, 0] - ax)
+            ax = rows[base + m - 2, 2]
+            ay = rows[base + m - 2, 3]
+            bx = rows[base + m - 1, 2]
+            by = rows[base + m - 1, 3]
+            cross = (bx - ax) * (rows[p, 3] - ay) - (by - ay) * (rows[p, 2] - ax)
             if cross > 0.0:
                 break
             m -= 1
-        hull[base + m, 0] = hull[p, 0]
-        hull[base + m, 1] = hull[p, 1]
+        rows[base + m, 2] = rows[p, 2]
+        rows[base + m, 3] = rows[p, 3]
         m += 1
     lower = m + 1
     for p in range(npts - 2, -1, -1):
         while m >= lower:
-            ax = hull[base + m - 2, 0]
-            ay = hull[base + m - 2, 1]
-            bx = hull[base + m - 1, 0]
-            by = hull[base + m - 1, 1]
-            cross = (bx - ax) * (hull[p, 1] - ay) - (by - ay) * (hull[p, 0] - ax)
+            ax = rows[base + m - 2, 2]
+            ay = rows[base + m - 2, 3]
+            bx = rows[base + m - 1, 2]
+            by = rows[base + m - 1, 3]
+            cross = (bx - ax) * (rows[p, 3] - ay) - (by - ay) * (rows[p, 2] - ax)
             if cross > 0.0:
                 break
             m -= 1
-        hull[base + m, 0] = hull[p, 0]
-        hull[base + m, 1] = hull[p, 1]
+        rows[base + m, 2] = rows[p, 2]
+        rows[base + m, 3] = rows[p, 3]
         m += 1
     m -= 1  # the last point repeats the first
     area2 = 0.0
     perim = 0.0
     for q in range(m):
-        x0 = hull[base + q, 0]
-        y0 = hull[base + q, 1]
-        x1 = hull[base + (q + 1) % m, 0]
-        y1 = hull[base + (q + 1) % m, 1]
+        x0 = rows[base + q, 2]
+        y0 = rows[base + q, 3]
+        x1 = rows[base + (q + 1) % m, 2]
+        y1 = rows[base + (q + 1) % m, 3]
         area2 += x0 * y1 - x1 * y0
         perim += math.sqrt((x1 - x0) ** 2 + (y1 - y0) ** 2)
     area = 0.5 * abs(area2) * spacing * spacing
@@ -162,25 +223,34 @@ def _hull_inv_b(rows_lo, rows_hi, j0, nrows, hull, spacing) -> float:
     return perim * spacing / (2.0 * area)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath=True)
 def scm_wheel_contact(
     keys, slots, data, meta, soil, spacing,
     xc, yc, zc, cos_h, sin_h, radius, width,
-    v_l, v_a, v_z, omega, yaw_rate, dt,
-    hits, rows, out,
+    v_l, v_a, v_z, omega, yaw_rate, dt, inv_b,
+    rows, work, out, wi,
 ):
     """Contact of one rigid wheel with the soil over one integration step.
 
     (xc, yc, zc): wheel centre [m]; (cos_h, sin_h): heading of the wheel plane; (v_l, v_a, v_z):
     centre velocity in the wheel frame [m/s]; omega: spin [rad/s], positive rolling forward;
-    yaw_rate [rad/s]. Updates the touched nodes and writes the results into ``out`` (indices
-    ``C_*``). Returns STATUS_GRID_FULL, having changed nothing, if a tile could not be allocated.
+    yaw_rate [rad/s]; inv_b: 1/b of this wheel's patch at the previous step [1/m].
+    Updates the touched nodes and writes the results into row ``wi`` of ``out`` (columns
+    ``C_*``; C_INV_B
+    is this step's patch, for the next step). Returns STATUS_GRID_FULL, before changing any
+    node, if a tile could not be allocated; the caller grows the grid and repeats the call.
     """
-    out[:] = 0.0
+    out[wi, :] = 0.0
     if zc - radius > RAY_UP:
         return STATUS_OK  # levels never rise above the initial surface z = 0
-    top = zc - RAY_UP
-    half_len = radius if top <= 0.0 else math.sqrt(max(radius * radius - top * top, 0.0))
+    need_patch = soil[S_KC] > 0.0
+    # Only nodes whose ray hits the wheel matter: the wheel surface must be within RAY_UP of
+    # the node level (<= 0). Without cohesive modulus the patch is irrelevant and only nodes
+    # below the initial surface can carry load.
+    top = zc - RAY_UP if need_patch else zc
+    if top >= radius:
+        return STATUS_OK
+    half_len = radius if top <= 0.0 else math.sqrt(radius * radius - top * top)
     half_w = 0.5 * width
     ext_x = half_len * abs(cos_h) + half_w * abs(sin_h)
     ext_y = half_len * abs(sin_h) + half_w * abs(cos_h)
@@ -194,58 +264,49 @@ def scm_wheel_contact(
         return STATUS_OK
     if 4 * nrows > rows.shape[0]:
         nrows = rows.shape[0] // 4
-    rows_lo = rows[:, 0]
-    rows_hi = rows[:, 1]
-    for k in range(nrows):
-        rows_lo[k] = 1 << 40
-        rows_hi[k] = -(1 << 40)
-    r2 = radius * radius
-
-    # Pass 1: cast the rays, allocate tiles for hit nodes, collect the patch.
-    nhit = 0
-    last_key = np.int64(-1) << np.int64(62)
-    last_slot = -1
-    for i in range(i0, i1 + 1):
-        dx = i * spacing - xc
-        ti = i >> TILE_BITS
-        for j in range(j0, j0 + nrows):
-            dy = j * spacing - yc
-            d = dx * cos_h + dy * sin_h
-            lat = -dx * sin_h + dy * cos_h
-            if abs(lat) > half_w or abs(d) >= radius:
-                continue
-            zs = zc - math.sqrt(r2 - d * d)
-            key = tile_key(ti, j >> TILE_BITS)
-            if key != last_key:
-                last_slot = find_tile(keys, slots, key)
-                last_key = key
-            local = ((i & TILE_MASK) << TILE_BITS) | (j & TILE_MASK)
-            level = data[last_slot, local, N_LEVEL] if last_slot >= 0 else 0.0
-            if zs > level + RAY_UP or zs < level - RAY_DOWN:
-                continue
-            if last_slot < 0:
-                last_slot = find_or_add_tile(keys, slots, data, meta, key)
-                if last_slot < 0:
-                    return STATUS_GRID_FULL
-            if nhit >= hits.shape[0]:
-                break
-            hits[nhit, 0] = last_slot
-            hits[nhit, 1] = local
-            hits[nhit, 2] = d
-            hits[nhit, 3] = lat
-            hits[nhit, 4] = zs
-            hits[nhit, 5] = level
-            nhit += 1
-            k = j - j0
-            if i < rows_lo[k]:
-                rows_lo[k] = i
-            if i > rows_hi[k]:
-                rows_hi[k] = i
-    out[C_HITS] = nhit
-    if nhit == 0:
-        return STATUS_OK
-    inv_b = _hull_inv_b(rows_lo, rows_hi, j0, nrows, rows[:, 2:4], spacing)
-    out[C_INV_B] = inv_b
+    if need_patch:
+        for k in range(nrows):
+            rows[k, 0] = 1 << 40
+            rows[k, 1] = -(1 << 40)
+    # The bounding box spans at most 3 x 3 tiles: look each up once.
+    ti0 = i0 >> TILE_BITS
+    tj0 = j0 >> TILE_BITS
+    nti = (i1 >> TILE_BITS) - ti0 + 1
+    ntj = (j1 >> TILE_BITS) - tj0 + 1
+    if nti > 3 or ntj > 3:
+        return STATUS_OK  # a wheel larger than two tiles: not a configuration we build
+    # A wheel reaching below the initial surface may load nodes anywhere in its box: allocate
+    # those tiles first, so that a full pool is reported before any node changes.
+    allocate = zc < radius
+    t00 = t01 = t02 = t10 = t11 = t12 = t20 = t21 = t22 = -1
+    for a in range(nti):
+        for b in range(ntj):
+            key = tile_key(ti0 + a, tj0 + b)
+            sl = find_or_add_tile(keys, slots, data, meta, key) if allocate else find_tile(
+                keys, slots, key)
+            if sl == -2:
+                return STATUS_GRID_FULL
+            if a == 0:
+                if b == 0:
+                    t00 = sl
+                elif b == 1:
+                    t01 = sl
+                else:
+                    t02 = sl
+            elif a == 1:
+                if b == 0:
+                    t10 = sl
+                elif b == 1:
+                    t11 = sl
+                else:
+                    t12 = sl
+            else:
+                if b == 0:
+                    t20 = sl
+                elif b == 1:
+                    t21 = sl
+                else:
+                    t22 = sl
 
     kphi = soil[S_KPHI]
     kb = soil[S_KC] * inv_b + kphi
@@ -254,10 +315,76 @@ def scm_wheel_contact(
     tanphi = soil[S_TANPHI]
     inv_kj = 1.0 / soil[S_KJ]
     ke = soil[S_KE]
+    inv_ke = 1.0 / ke
     damp = soil[S_DAMP]
     area = spacing * spacing
     eps2 = SLIP_SPEED_EPS * SLIP_SPEED_EPS
+    r2 = radius * radius
 
+    # Phase A (scan): find the loaded nodes and gather their state into `work`.
+    cap = work.shape[1]
+    n = 0
+    nhit = 0
+    new_touched = 0
+    for i in range(i0, i1 + 1):
+        dx = i * spacing - xc
+        ta = (i >> TILE_BITS) - ti0
+        for j in range(j0, j0 + nrows):
+            dy = j * spacing - yc
+            d = dx * cos_h + dy * sin_h
+            lat = -dx * sin_h + dy * cos_h
+            if abs(lat) > half_w or abs(d) >= radius:
+                continue
+            zs = zc - math.sqrt(r2 - d * d)  # wheel surface above the node (ray hit)
+            tb = (j >> TILE_BITS) - tj0
+            if ta == 0:
+                slot = t00 if tb == 0 else (t01 if tb == 1 else t02)
+            elif ta == 1:
+                slot = t10 if tb == 0 else (t11 if tb == 1 else t12)
+            else:
+                slot = t20 if tb == 0 else (t21 if tb == 1 else t22)
+            if slot < 0:
+                # No tile: the wheel is above the initial surface here (a hit only if it is
+                # within RAY_UP of it), and the node carries nothing.
+                if zs <= RAY_UP:
+                    nhit += 1
+                    if need_patch:
+                        _extend_row(rows, j - j0, i)
+                continue
+            local = ((i & TILE_MASK) << TILE_BITS) | (j & TILE_MASK)
+            level_old = data[slot, local, N_LEVEL]
+            if zs > level_old + RAY_UP or zs < level_old - RAY_DOWN:
+                continue
+            nhit += 1
+            if need_patch:
+                _extend_row(rows, j - j0, i)
+            sinkage = -zs
+            s_p = data[slot, local, N_SPLASTIC]
+            sigma = ke * (sinkage - s_p)
+            if sigma < 0.0 or n >= cap:
+                continue  # above the plastic surface: no contact
+            if data[slot, local, N_TOUCHED] == 0.0:
+                data[slot, local, N_TOUCHED] = 1.0
+                new_touched += 1
+            work[W_SLOT, n] = slot
+            work[W_LOCAL, n] = local
+            work[W_D, n] = d
+            work[W_LAT, n] = lat
+            work[W_H, n] = zc - level_old  # the force acts at the node at its old level
+            work[W_S, n] = sinkage
+            work[W_SIG, n] = sigma
+            work[W_SY, n] = data[slot, local, N_SYIELD]
+            work[W_SP, n] = s_p
+            work[W_KSH, n] = data[slot, local, N_KSHEAR]
+            n += 1
+
+    # Phase B (branch-free, vectorisable): SCM update and forces of the loaded nodes.
+    pow0 = int(soil[S_POW0])
+    inv_pow_step = 1.0 / soil[S_POW_STEP]
+    pow_last = soil[S_POW_N] - 2.0
+    jan0 = int(soil[S_JAN0])
+    inv_jan_step = 1.0 / soil[S_JAN_STEP]
+    jan_last = soil[S_JAN_N] - 2.0
     fl = 0.0
     fa = 0.0
     fz = 0.0
@@ -269,53 +396,38 @@ def scm_wheel_contact(
     s2 = 0.0
     spin_damp = 0.0
     kz = 0.0
-    cz = 0.0
-    work = 0.0
-    loaded = 0
-    best_d = 1e30
-    sink_centre = 0.0
-    new_touched = 0
-
-    # Pass 2: SCM update of each hit node.
-    for q in range(nhit):
-        slot = int(hits[q, 0])
-        local = int(hits[q, 1])
-        d = hits[q, 2]
-        lat = hits[q, 3]
-        zs = hits[q, 4]
-        level_old = hits[q, 5]
-        node = data[slot, local]
-        sinkage = -zs
-        sigma = ke * (sinkage - node[N_SPLASTIC])
-        if sigma < 0.0:
-            continue
-        loaded += 1
-        if node[N_TOUCHED] == 0.0:
-            node[N_TOUCHED] = 1.0
-            new_touched += 1
-        # The force acts at the node at its old level; its lever arm below the centre:
-        h = zc - level_old
+    wk = 0.0
+    for q in range(n):
+        d = work[W_D, q]
+        lat = work[W_LAT, q]
+        h = work[W_H, q]
+        sinkage = work[W_S, q]
         vl = v_l - omega * h - yaw_rate * lat
         va = v_a + yaw_rate * d
         vn = v_z - omega * d
         vt = math.sqrt(vl * vl + va * va)
-        node[N_KSHEAR] += vt * dt
-        if sigma > node[N_SYIELD]:
-            sigma = kb * sinkage**n_exp
-            node[N_SYIELD] = sigma
-            node[N_SPLASTIC] = sinkage - sigma / ke
-            stiff = n_exp * kb * sinkage ** (n_exp - 1.0) if sinkage > 0.0 else kb
-            if stiff > ke:
-                stiff = ke
-        else:
-            stiff = ke
+        ksh = work[W_KSH, q] + vt * dt
+        # Bekker pressure from the table of s^n.
+        f = min(sinkage * inv_pow_step, pow_last)
+        k = int(f)
+        f -= k
+        a = soil[pow0 + k]
+        bekker = kb * (a + f * (soil[pow0 + k + 1] - a))
+        plastic = work[W_SIG, q] > work[W_SY, q]
+        sigma = bekker if plastic else work[W_SIG, q]
+        tangent = min(n_exp * bekker / max(sinkage, 1e-9), ke)
+        kz += tangent if plastic else ke
+        work[W_SY, q] = bekker if plastic else work[W_SY, q]
+        work[W_SP, q] = sinkage - bekker * inv_ke if plastic else work[W_SP, q]
         sigma -= damp * vn
-        tau_max = coh + sigma * tanphi
-        tau = 0.0
-        if tau_max > 0.0:
-            x = node[N_KSHEAR] * inv_kj
-            tau = tau_max if x > 36.0 else tau_max * (1.0 - math.exp(-x))
-        c = area * tau / math.sqrt(vt * vt + eps2)
+        tau_max = max(coh + sigma * tanphi, 0.0)
+        g = min(ksh * inv_kj * inv_jan_step, jan_last)
+        k = int(g)
+        g -= k
+        a = soil[jan0 + k]
+        jan = a + g * (soil[jan0 + k + 1] - a)
+        c = area * tau_max * jan / math.sqrt(vt * vt + eps2)
+        work[W_KSH, q] = ksh
         f_l = -c * vl
         f_a = -c * va
         f_z = area * sigma
@@ -328,29 +440,45 @@ def scm_wheel_contact(
         s0 += c
         s1 += c * h
         s2 += c * h * h
-        spin_damp += area * damp * d * d
-        kz += area * stiff
-        cz += area * damp
-        work += f_z * (level_old - zs)
-        node[N_LEVEL] = zs
-        if abs(d) + abs(lat) < best_d:
-            best_d = abs(d) + abs(lat)
-            sink_centre = sinkage
+        spin_damp += d * d
+        wk += f_z * (zc - h + sinkage)  # times the node's descent: old level - new level
+
+    # Phase C: scatter the new node state; the node level follows the wheel.
+    for q in range(n):
+        slot = int(work[W_SLOT, q])
+        local = int(work[W_LOCAL, q])
+        data[slot, local, N_LEVEL] = -work[W_S, q]
+        data[slot, local, N_SPLASTIC] = work[W_SP, q]
+        data[slot, local, N_SYIELD] = work[W_SY, q]
+        data[slot, local, N_KSHEAR] = work[W_KSH, q]
+    loaded = n
+    work_done = wk
+    # Chrono's sink_scm: sinkage of the node nearest below the wheel centre.
+    ic = int(round(xc * inv_d))
+    jc = int(round(yc * inv_d))
+    sc = find_tile(keys, slots, tile_key(ic >> TILE_BITS, jc >> TILE_BITS))
+    sink_centre = 0.0
+    if sc >= 0:
+        sink_centre = -data[sc, ((ic & TILE_MASK) << TILE_BITS) | (jc & TILE_MASK), N_LEVEL]
+    cz = area * damp * loaded
     meta[META_TOUCHED] += new_touched
-    out[C_FL] = fl
-    out[C_FA] = fa
-    out[C_FZ] = fz
-    out[C_ML] = ml
-    out[C_MA] = ma
-    out[C_MZ] = mz
-    out[C_S0] = s0
-    out[C_S1] = s1
-    out[C_S2] = s2
-    out[C_SPIN_DAMP] = spin_damp
-    out[C_KZ] = kz
-    out[C_CZ] = cz
-    out[C_LOADED] = loaded
-    out[C_WORK] = work
-    out[C_SINK_CENTRE] = sink_centre
-    out[C_AREA] = loaded * area
+    out[wi, C_FL] = fl
+    out[wi, C_FA] = fa
+    out[wi, C_FZ] = fz
+    out[wi, C_ML] = ml
+    out[wi, C_MA] = ma
+    out[wi, C_MZ] = mz
+    out[wi, C_S0] = s0
+    out[wi, C_S1] = s1
+    out[wi, C_S2] = s2
+    out[wi, C_SPIN_DAMP] = area * damp * spin_damp
+    out[wi, C_KZ] = area * kz
+    out[wi, C_CZ] = cz
+    out[wi, C_HITS] = nhit
+    out[wi, C_LOADED] = loaded
+    out[wi, C_WORK] = work_done
+    out[wi, C_SINK_CENTRE] = sink_centre
+    out[wi, C_AREA] = loaded * area
+    if need_patch and nhit > 0:
+        out[wi, C_INV_B] = _hull_inv_b(rows, j0, nrows, spacing)
     return STATUS_OK

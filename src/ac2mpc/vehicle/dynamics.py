@@ -65,7 +65,7 @@ from ac2mpc.soil.contact import (
     CONTACT_SIZE,
     scm_wheel_contact,
 )
-from ac2mpc.soil.grid import STATUS_GRID_FULL
+from ac2mpc.soil.grid import META_HASH_USED, META_TILES, STATUS_GRID_FULL
 from ac2mpc.vehicle.params import RPM, VehicleParams
 
 G = 9.81
@@ -90,28 +90,34 @@ STATE_SIZE = 29
  P_TBRAKE, P_BRAKE_EPS,
  P_TR, P_TKZ, P_TCZ, P_TRR, P_TDFX, P_TSXM, P_TSXS, P_TFXS, P_TDFY, P_TFYM, P_TSYM,
  P_TSYS, P_TFYS, P_MU_GROUND,
- P_SMAX, P_SRATE, P_RIGID, P_SPACING) = range(45)
-P_CX = 45  # corner x, 4 values
-P_CY = 49  # corner y
-P_KS = 53  # wheel rate
-P_CB = 57  # bump damping
-P_CR = 61  # rebound damping
-P_F0 = 65  # spring preload at static equilibrium
-P_GEAR = 69  # gear ratios (up to 6)
-P_SIZE = 75
+ P_SMAX, P_SRATE, P_RIGID, P_SPACING, P_LOWER_T) = range(46)
+P_CX = 46  # corner x, 4 values
+P_CY = 50  # corner y
+P_KS = 54  # wheel rate
+P_CB = 58  # bump damping
+P_CR = 62  # rebound damping
+P_F0 = 66  # spring preload at static equilibrium
+P_GEAR = 70  # gear ratios (up to 6)
+P_SIZE = 76
 
 # --- per-wheel and scalar diagnostics (values at the end of the last step) ---------------
 W_SINK, W_SINK_SCM, W_SLIP, W_FZ, W_FL, W_FA, W_TORQUE, W_HITS, W_LOADED, W_INV_B, \
-    W_WORK, W_STEER = range(12)
-WDIAG_SIZE = 12
+    W_WORK, W_STEER, W_COS, W_SIN = range(14)
+WDIAG_SIZE = 14
 D_ENGINE_TORQUE, D_TC_OUT, D_TURBINE_TORQUE, D_PUMP_TORQUE, D_AX, D_AY = range(6)
 DDIAG_SIZE = 6
 
 STATUS_DIVERGED = 2
 
 
-def pack_vehicle(v: VehicleParams, rigid: bool, ground_friction: float, spacing: float):
-    """Flat arrays for the kernel: parameters and the four powertrain maps."""
+def pack_vehicle(v: VehicleParams, rigid: bool, ground_friction: float, spacing: float,
+                 lowering_time: float = 0.0):
+    """Flat arrays for the kernel: parameters and the four powertrain maps.
+
+    ``lowering_time`` > 0 lowers the vehicle onto the ground by a support force on each wheel
+    that falls linearly from the corner's full weight to zero over that time (quasi-static
+    loading); 0 lets it drop.
+    """
     p = np.zeros(P_SIZE)
     c, w, s, pt, t, st = v.chassis, v.wheel, v.suspension, v.powertrain, v.tyre, v.steering
     corners = v.corner_positions()
@@ -160,6 +166,7 @@ def pack_vehicle(v: VehicleParams, rigid: bool, ground_friction: float, spacing:
     p[P_SRATE] = st.max_rate
     p[P_RIGID] = 1.0 if rigid else 0.0
     p[P_SPACING] = spacing
+    p[P_LOWER_T] = lowering_time
     p[P_CX:P_CX + 4] = corners[:, 0]
     p[P_CY:P_CY + 4] = corners[:, 1]
     p[P_KS:P_KS + 4] = [s.front_stiffness] * 2 + [s.rear_stiffness] * 2
@@ -229,10 +236,10 @@ def _tmeasy_curve(s, df0, fm, sm, fs, ss):
     return fm + (fs - fm) * x * x * (3.0 - 2.0 * x)
 
 
-@njit(cache=True)
-def tyre_contact(p, zc, v_l, v_a, v_z, omega, out):
+@njit(cache=True, fastmath=True)
+def tyre_contact(p, zc, v_l, v_a, v_z, omega, out, wi):
     """Slip-based tyre on rigid flat ground; results in the ``C_*`` layout of the SCM kernel."""
-    out[:] = 0.0
+    out[wi, :] = 0.0
     r0 = p[P_TR]
     defl = r0 - zc
     if defl <= 0.0:
@@ -263,17 +270,17 @@ def tyre_contact(p, zc, v_l, v_a, v_z, omega, out):
     f_l = c * (v_wheel - v_l)
     f_a = -c * v_a
     m_rr = -p[P_TRR] * fz * r0 * math.tanh(omega)
-    out[C_FL] = f_l
-    out[C_FA] = f_a
-    out[C_FZ] = fz
-    out[C_ML] = zc * f_a
-    out[C_MA] = -zc * f_l + m_rr
-    out[C_S0] = c
-    out[C_S1] = c * r_eff
-    out[C_S2] = c * r_eff * r_eff
-    out[C_KZ] = p[P_TKZ]
-    out[C_CZ] = p[P_TCZ]
-    out[C_LOADED] = 1.0
+    out[wi, C_FL] = f_l
+    out[wi, C_FA] = f_a
+    out[wi, C_FZ] = fz
+    out[wi, C_ML] = zc * f_a
+    out[wi, C_MA] = -zc * f_l + m_rr
+    out[wi, C_S0] = c
+    out[wi, C_S1] = c * r_eff
+    out[wi, C_S2] = c * r_eff * r_eff
+    out[wi, C_KZ] = p[P_TKZ]
+    out[wi, C_CZ] = p[P_TCZ]
+    out[wi, C_LOADED] = 1.0
 
 
 @njit(cache=True)
@@ -308,9 +315,9 @@ def _solve(a, b, n):
         b[k] = acc / a[k, k]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath=True)
 def advance(state, p, emap, lmap, tc_cap, tc_tr,
-            keys, slots, data, meta, soil, hits, rows,
+            keys, slots, data, meta, soil, rows, work,
             contact, mat, rhs, wdiag, ddiag,
             n_steps, dt, throttle, brake, steer_rate):
     """Integrate ``n_steps`` plant steps of ``dt`` with the pedals and steering rate held.
@@ -329,6 +336,12 @@ def advance(state, p, emap, lmap, tc_cap, tc_tr,
     h0 = p[P_H0]
     spacing = p[P_SPACING]
     for step in range(n_steps):
+        if not rigid:
+            # Each wheel may allocate up to 3 x 3 tiles in a step; never start a step that
+            # could run out half-way (its nodes would be updated twice on the retry).
+            free = min(data.shape[0] - meta[META_TILES], keys.shape[0] // 2 - meta[META_HASH_USED])
+            if free < 36:
+                return STATUS_GRID_FULL, step
         t = state[S_TIME]
         yaw = state[S_YAW]
         cy = math.cos(yaw)
@@ -349,13 +362,15 @@ def advance(state, p, emap, lmap, tc_cap, tc_tr,
             xi = p[P_CX + i]
             yi = p[P_CY + i]
             di = 0.0
-            if i == 0:
-                di = d_left
-            elif i == 1:
-                di = d_right
-            cd = math.cos(di)
-            sd = math.sin(di)
+            cd = 1.0
+            sd = 0.0
+            if i < 2:
+                di = d_left if i == 0 else d_right
+                cd = math.cos(di)
+                sd = math.sin(di)
             wdiag[i, W_STEER] = di
+            wdiag[i, W_COS] = cd
+            wdiag[i, W_SIN] = sd
             vbx = u - r * yi
             vby = v + r * xi
             vl = vbx * cd + vby * sd
@@ -363,31 +378,29 @@ def advance(state, p, emap, lmap, tc_cap, tc_tr,
             vz = state[S_WZ + i]
             zc = state[S_ZW + i]
             om = state[S_OMEGA + i]
-            out = contact[i]
             if rigid:
-                tyre_contact(p, zc, vl, va, vz, om, out)
+                tyre_contact(p, zc, vl, va, vz, om, contact, i)
                 wdiag[i, W_SINK] = p[P_TR] - zc
                 r_roll = p[P_TR]
             else:
                 xw = state[S_X] + xi * cy - yi * sy
                 yw = state[S_Y] + xi * sy + yi * cy
-                hd = yaw + di
                 status = scm_wheel_contact(
                     keys, slots, data, meta, soil, spacing,
-                    xw, yw, zc, math.cos(hd), math.sin(hd), rw, p[P_WIDTH],
-                    vl, va, vz, om, r, dt, hits, rows, out)
+                    xw, yw, zc, cy * cd - sy * sd, sy * cd + cy * sd, rw, p[P_WIDTH],
+                    vl, va, vz, om, r, dt, wdiag[i, W_INV_B], rows, work, contact, i)
                 if status == STATUS_GRID_FULL:
                     return STATUS_GRID_FULL, step
                 wdiag[i, W_SINK] = rw - zc
-                wdiag[i, W_SINK_SCM] = out[C_SINK_CENTRE]
-                wdiag[i, W_HITS] = out[C_HITS]
-                wdiag[i, W_INV_B] = out[C_INV_B]
-                wdiag[i, W_WORK] += out[C_WORK]
+                wdiag[i, W_SINK_SCM] = contact[i, C_SINK_CENTRE]
+                wdiag[i, W_HITS] = contact[i, C_HITS]
+                wdiag[i, W_INV_B] = contact[i, C_INV_B]
+                wdiag[i, W_WORK] += contact[i, C_WORK]
                 r_roll = rw
-            wdiag[i, W_LOADED] = out[C_LOADED]
-            wdiag[i, W_FZ] = out[C_FZ]
-            wdiag[i, W_FL] = out[C_FL]
-            wdiag[i, W_FA] = out[C_FA]
+            wdiag[i, W_LOADED] = contact[i, C_LOADED]
+            wdiag[i, W_FZ] = contact[i, C_FZ]
+            wdiag[i, W_FL] = contact[i, C_FL]
+            wdiag[i, W_FA] = contact[i, C_FA]
             vw = om * r_roll
             den = max(abs(vw), abs(vl), 1e-3)
             wdiag[i, W_SLIP] = (vw - vl) / den
@@ -442,17 +455,15 @@ def advance(state, p, emap, lmap, tc_cap, tc_tr,
         fy_sum = 0.0
         mz_sum = 0.0
         for i in range(4):
-            out = contact[i]
-            di = wdiag[i, W_STEER]
-            cd = math.cos(di)
-            sd = math.sin(di)
+            cd = wdiag[i, W_COS]
+            sd = wdiag[i, W_SIN]
             xi = p[P_CX + i]
             yi = p[P_CY + i]
-            fbx = out[C_FL] * cd - out[C_FA] * sd
-            fby = out[C_FL] * sd + out[C_FA] * cd
+            fbx = contact[i, C_FL] * cd - contact[i, C_FA] * sd
+            fby = contact[i, C_FL] * sd + contact[i, C_FA] * cd
             fx_sum += fbx
             fy_sum += fby
-            mz_sum += xi * fby - yi * fbx + out[C_MZ]
+            mz_sum += xi * fby - yi * fbx + contact[i, C_MZ]
             # Jacobian rows of (v_l, v_a) with respect to (u, v, r).
             g_l0 = cd
             g_l1 = sd
@@ -460,8 +471,8 @@ def advance(state, p, emap, lmap, tc_cap, tc_tr,
             g_a0 = -sd
             g_a1 = cd
             g_a2 = yi * sd + xi * cd
-            s0 = out[C_S0] * dt
-            s1 = out[C_S1] * dt
+            s0 = contact[i, C_S0] * dt
+            s1 = contact[i, C_S1] * dt
             gl = (g_l0, g_l1, g_l2)
             ga = (g_a0, g_a1, g_a2)
             for a in range(3):
@@ -471,8 +482,8 @@ def advance(state, p, emap, lmap, tc_cap, tc_tr,
                 mat[3 + i, a] -= s1 * gl[a]
             brake_c = brake * p[P_TBRAKE] / math.sqrt(
                 state[S_OMEGA + i] ** 2 + p[P_BRAKE_EPS] ** 2)
-            mat[3 + i, 3 + i] += (out[C_S2] + out[C_SPIN_DAMP] + brake_c) * dt
-            rhs[3 + i] = dt * (out[C_MA] + drive - brake_c * state[S_OMEGA + i])
+            mat[3 + i, 3 + i] += (contact[i, C_S2] + contact[i, C_SPIN_DAMP] + brake_c) * dt
+            rhs[3 + i] = dt * (contact[i, C_MA] + drive - brake_c * state[S_OMEGA + i])
             wdiag[i, W_TORQUE] = drive - brake_c * state[S_OMEGA + i]
         rhs[0] = dt * (fx_sum + mtot * v * r)
         rhs[1] = dt * (fy_sum - mtot * u * r)
@@ -497,10 +508,12 @@ def advance(state, p, emap, lmap, tc_cap, tc_tr,
         pr = state[S_P]
         qr = state[S_Q]
         f_heave = -ms * G
+        support = 0.0
+        if t < p[P_LOWER_T]:
+            support = 1.0 - t / p[P_LOWER_T]
         m_roll = 0.0
         m_pitch = 0.0
         for i in range(4):
-            out = contact[i]
             xi = p[P_CX + i]
             yi = p[P_CY + i]
             z_att = zs - xi * pitch + yi * roll
@@ -520,19 +533,18 @@ def advance(state, p, emap, lmap, tc_cap, tc_tr,
             f_heave += fs
             # Horizontal forces reach the body at the wheel centre, less what accelerates the
             # unsprung mass; drive/brake torques and overturning moments react on the body.
-            di = wdiag[i, W_STEER]
-            cd = math.cos(di)
-            sd = math.sin(di)
-            ftx = out[C_FL] * cd - out[C_FA] * sd - mu_ * ax
-            fty = out[C_FL] * sd + out[C_FA] * cd - mu_ * ay
+            cd = wdiag[i, W_COS]
+            sd = wdiag[i, W_SIN]
+            ftx = contact[i, C_FL] * cd - contact[i, C_FA] * sd - mu_ * ax
+            fty = contact[i, C_FL] * sd + contact[i, C_FA] * cd - mu_ * ay
             rz = zw - zs
             torque = wdiag[i, W_TORQUE]
-            m_roll += yi * fs - rz * fty + out[C_ML] * cd + torque * sd
-            m_pitch += rz * ftx - xi * fs + out[C_ML] * sd - torque * cd
+            m_roll += yi * fs - rz * fty + contact[i, C_ML] * cd + torque * sd
+            m_pitch += rz * ftx - xi * fs + contact[i, C_ML] * sd - torque * cd
             # Unsprung vertical motion, linearly implicit in contact + suspension.
-            f_net = out[C_FZ] - fs - mu_ * G
-            k_tot = out[C_KZ] + k_eff
-            c_tot = out[C_CZ] + c
+            f_net = contact[i, C_FZ] - fs - mu_ * G + support * (p[P_F0 + i] + mu_ * G)
+            k_tot = contact[i, C_KZ] + k_eff
+            c_tot = contact[i, C_CZ] + c
             dwz = dt * (f_net - dt * k_tot * wz) / (mu_ + dt * c_tot + dt * dt * k_tot)
             state[S_WZ + i] = wz + dwz
             state[S_ZW + i] = zw + dt * state[S_WZ + i]

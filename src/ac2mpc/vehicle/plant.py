@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -61,8 +62,7 @@ PLANT_DT = 0.003
 SUBSTEPS = 33
 
 
-@dataclass(frozen=True)
-class Measurement:
+class Measurement(NamedTuple):
     """What a controller may use, at the end of a control step."""
 
     t: float
@@ -120,10 +120,10 @@ class Internals:
     """SCM nodes that have carried load (0 on rigid ground)."""
 
 
-def _check_command(command: float, steer_rate: float) -> tuple[float, float]:
+def _check_pedals(command: float, steer_rate: float) -> None:
+    """Raise a ParameterError naming the bad input (NaN fails every comparison)."""
     check_range("command", command, -1.0, 1.0)
     check_range("steer_rate", steer_rate, unit="rad/s")
-    return float(command), float(steer_rate)
 
 
 class Plant:
@@ -134,6 +134,11 @@ class Plant:
     [rad/s] drives the steering angle (saturated at the actuator's rate and angle limits).
     ``seed`` drives the optional measurement noise; with the default (no noise) the plant is
     deterministic whatever the seed.
+
+    The run starts as Chrono's do: at rest, wheels ``drop_height`` above the surface, dropped.
+    A dropped vehicle loads the soil dynamically and, soil plasticity remembering the peak
+    load, rests deeper than the static Bekker sinkage; ``lowering_time`` > 0 instead lowers it
+    quasi-statically (a support force on each wheel fading out over that time).
     """
 
     def __init__(
@@ -148,6 +153,7 @@ class Plant:
         speed_noise: float = 0.0,
         yaw_rate_noise: float = 0.0,
         drop_height: float = 0.02,
+        lowering_time: float = 0.0,
     ) -> None:
         if not isinstance(terrain, (SoilParams, RigidGround)):
             raise ParameterError(f"terrain = {terrain!r} is not a SoilParams or RigidGround")
@@ -162,12 +168,14 @@ class Plant:
         self.yaw_rate_noise = check_range("yaw_rate_noise", yaw_rate_noise, 0.0, None,
                                           unit="rad/s")
         self.drop_height = check_range("drop_height", drop_height, 0.0, 0.5, unit="m")
+        self.lowering_time = check_range("lowering_time", lowering_time, 0.0, 60.0, unit="s")
         self.rigid = isinstance(terrain, RigidGround)
         friction = terrain.friction if isinstance(terrain, RigidGround) else 0.0
         self.grid = SoilGrid(grid_spacing)
-        self._p, self._maps = pack_vehicle(self.vehicle, self.rigid, friction, grid_spacing)
+        self._p, self._maps = pack_vehicle(self.vehicle, self.rigid, friction, grid_spacing,
+                                           self.lowering_time)
         self._soil = np.zeros(8) if self.rigid else pack_soil(terrain)
-        self._hits, self._rows = contact_buffers(self.vehicle.wheel.radius,
+        self._rows, self._work = contact_buffers(self.vehicle.wheel.radius,
                                                  self.vehicle.wheel.width, grid_spacing)
         self._contact = np.zeros((4, CONTACT_SIZE))
         self._mat = np.zeros((7, 7))
@@ -199,29 +207,33 @@ class Plant:
 
     def step(self, command: float, steer_rate: float = 0.0) -> Measurement:
         """One control step with the pedal ``command`` and steering rate held."""
-        command, steer_rate = _check_command(command, steer_rate)
-        return self.step_pedals(max(command, 0.0), max(-command, 0.0), steer_rate)
+        command = float(command)
+        steer_rate = float(steer_rate)
+        if not (-1.0 <= command <= 1.0 and math.isfinite(steer_rate)):
+            _check_pedals(command, steer_rate)
+        return self._control_step(max(command, 0.0), max(-command, 0.0), steer_rate)
 
     def step_pedals(self, throttle: float, brake: float, steer_rate: float = 0.0) -> Measurement:
         """One control step with separate pedals, each in [0, 1]."""
         check_range("throttle", throttle, 0.0, 1.0)
         check_range("brake", brake, 0.0, 1.0)
         check_range("steer_rate", steer_rate, unit="rad/s")
+        return self._control_step(float(throttle), float(brake), float(steer_rate))
+
+    def _control_step(self, throttle: float, brake: float, steer_rate: float) -> Measurement:
         u0 = self.state[S_U]
-        self._advance(self.substeps, float(throttle), float(brake), float(steer_rate))
-        self._last_accel = (self.state[S_U] - u0) / self.control_period
+        self._advance(self.substeps, throttle, brake, steer_rate)
+        self._last_accel = float(self.state[S_U] - u0) / self.control_period
         return self.measurement()
 
     def _advance(self, n: int, throttle: float, brake: float, steer_rate: float) -> None:
-        if not self.rigid:
-            # One control step touches at most a few tiles per wheel; grow between calls.
-            self.grid.ensure_free(64)
+        # The kernel stops before a step that could exhaust the soil storage; grow, resume.
         done = 0
         while done < n:
             keys, slots, data, meta = self.grid.state_arrays()
             status, k = advance(
                 self.state, self._p, *self._maps, keys, slots, data, meta, self._soil,
-                self._hits, self._rows, self._contact, self._mat, self._rhs, self._wdiag,
+                self._rows, self._work, self._contact, self._mat, self._rhs, self._wdiag,
                 self._ddiag, n - done, self.dt, throttle, brake, steer_rate)
             done += k
             if status == STATUS_GRID_FULL:
@@ -233,17 +245,15 @@ class Plant:
                     f"(terrain {self.terrain.name}); the integration diverged", t)
 
     def measurement(self) -> Measurement:
-        s = self.state
-        speed = float(s[S_U])
-        yaw_rate = float(s[S_R])
+        s = self.state.tolist()
+        speed = s[S_U]
+        yaw_rate = s[S_R]
         if self.speed_noise > 0.0:
             speed += float(self._rng.normal(0.0, self.speed_noise))
         if self.yaw_rate_noise > 0.0:
             yaw_rate += float(self._rng.normal(0.0, self.yaw_rate_noise))
-        return Measurement(
-            t=float(s[S_TIME]), x=float(s[S_X]), y=float(s[S_Y]), yaw=float(s[S_YAW]),
-            speed=speed, yaw_rate=yaw_rate, steer=float(s[S_STEER]),
-            accel=float(self._last_accel))
+        return Measurement(s[S_TIME], s[S_X], s[S_Y], s[S_YAW], speed, yaw_rate, s[S_STEER],
+                           self._last_accel)
 
     def internals(self) -> Internals:
         s, wd, dd = self.state, self._wdiag, self._ddiag
