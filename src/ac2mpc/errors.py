@@ -45,7 +45,9 @@ def check_range(
     x = float(value)
     lo = "-inf" if low is None else f"{low:g}"
     hi = "inf" if high is None else f"{high:g}"
-    interval = f"{'(' if low_open or low is None else '['}{lo}, {hi}{')' if high_open or high is None else ']'}"
+    left = "(" if low_open or low is None else "["
+    right = ")" if high_open or high is None else "]"
+    interval = f"{left}{lo}, {hi}{right}"
     suffix = f" {unit}" if unit else ""
     bad = not math.isfinite(x)
     if low is not None and (x < low or (low_open and x == low)):
@@ -53,5 +55,6 @@ def check_range(
     if high is not None and (x > high or (high_open and x == high)):
         bad = True
     if bad:
-        raise ParameterError(f"{name} = {x:g}{suffix} is outside the allowed range {interval}{suffix}")
+        raise ParameterError(
+            f"{name} = {x:g}{suffix} is outside the allowed range {interval}{suffix}")
     return x

@@ -32,8 +32,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from ac2mpc.jit import inline_kernel, kernel
 from ac2mpc.soil.grid import (
     META_TOUCHED,
     N_KSHEAR,
@@ -57,13 +57,16 @@ SLIP_SPEED_EPS = 0.01  # [m/s] regularisation of the shear direction
 
 # Packed soil parameters (see pack_soil), followed by two lookup tables.
 S_KPHI, S_KC, S_N, S_COH, S_TANPHI, S_KJ, S_KE, S_DAMP = range(8)
-S_POW_STEP, S_POW_N, S_JAN_STEP, S_JAN_N, S_POW0, S_JAN0 = range(8, 14)
-SOIL_PARAM_SIZE = 14
+S_POW_STEP, S_POW_N, S_JAN_STEP, S_JAN_N, S_POW0, S_JAN0, S_FINE_STEP, S_FINE0 = range(8, 16)
+SOIL_PARAM_SIZE = 16
 # s^n and 1 - exp(-x) are tabulated and interpolated linearly: a transcendental call per node
-# costs more than the rest of the node's update. With these steps the relative error is below
-# 1e-5 for sinkage above 1 mm and for every x (checked in tests/soil/test_contact.py).
+# costs more than the rest of the node's update. s^n has a fine table below 1 cm and a coarse
+# one up to 1 m; the error is below 1e-5 relative for sinkage above 0.1 mm, that of
+# 1 - exp(-x) below 4e-6 absolute (checked in tests/soil/test_contact.py).
+FINE_TABLE_STEP = 1e-6  # [m]
+FINE_TABLE_MAX = 0.01  # [m]
 POW_TABLE_STEP = 1e-4  # [m]
-POW_TABLE_MAX = 1.0  # [m]; deeper sinkage falls back to exp(n log s)
+POW_TABLE_MAX = 1.0  # [m]; the kernel holds s^n constant beyond (deeper than any wheel)
 JANOSI_TABLE_STEP = 0.005
 JANOSI_TABLE_MAX = 36.0  # beyond, 1 - exp(-x) = 1 to double precision
 
@@ -87,7 +90,8 @@ def pack_soil(soil: SoilParams) -> np.ndarray:
     """Soil parameters and the kernel's lookup tables in one flat array."""
     n_pow = int(round(POW_TABLE_MAX / POW_TABLE_STEP)) + 1
     n_jan = int(round(JANOSI_TABLE_MAX / JANOSI_TABLE_STEP)) + 1
-    p = np.zeros(SOIL_PARAM_SIZE + n_pow + n_jan)
+    n_fine = int(round(FINE_TABLE_MAX / FINE_TABLE_STEP)) + 1
+    p = np.zeros(SOIL_PARAM_SIZE + n_pow + n_jan + n_fine)
     p[S_POW_STEP] = POW_TABLE_STEP
     p[S_POW_N] = n_pow
     p[S_JAN_STEP] = JANOSI_TABLE_STEP
@@ -96,7 +100,11 @@ def pack_soil(soil: SoilParams) -> np.ndarray:
     p[S_JAN0] = SOIL_PARAM_SIZE + n_pow
     p[SOIL_PARAM_SIZE:SOIL_PARAM_SIZE + n_pow] = (
         np.arange(n_pow) * POW_TABLE_STEP) ** soil.bekker_n
-    p[SOIL_PARAM_SIZE + n_pow:] = -np.expm1(-np.arange(n_jan) * JANOSI_TABLE_STEP)
+    p[SOIL_PARAM_SIZE + n_pow:SOIL_PARAM_SIZE + n_pow + n_jan] = -np.expm1(
+        -np.arange(n_jan) * JANOSI_TABLE_STEP)
+    p[S_FINE_STEP] = FINE_TABLE_STEP
+    p[S_FINE0] = SOIL_PARAM_SIZE + n_pow + n_jan
+    p[SOIL_PARAM_SIZE + n_pow + n_jan:] = (np.arange(n_fine) * FINE_TABLE_STEP) ** soil.bekker_n
     p[S_KPHI] = soil.bekker_kphi
     p[S_KC] = soil.bekker_kc
     p[S_N] = soil.bekker_n
@@ -120,7 +128,7 @@ def contact_buffers(radius: float, width: float, spacing: float) -> tuple[np.nda
     return np.zeros((4 * side, 4)), np.zeros((WORK_ROWS, side * side))
 
 
-@njit(cache=True, inline="always")
+@inline_kernel
 def _extend_row(rows, k, i):
     if i < rows[k, 0]:
         rows[k, 0] = i
@@ -128,7 +136,7 @@ def _extend_row(rows, k, i):
         rows[k, 1] = i
 
 
-@njit(cache=True, inline="always")
+@inline_kernel
 def _table(soil, start, n, step, x):
     """Linear interpolation in the table soil[start:start+n] sampled at k*step (x < (n-1) step)."""
     f = x / step
@@ -138,17 +146,19 @@ def _table(soil, start, n, step, x):
     return a + f * (soil[start + k + 1] - a)
 
 
-@njit(cache=True)
+@kernel
 def sinkage_power(soil, s):
     """s^n for the packed soil (tabulated below POW_TABLE_MAX)."""
     if s <= 0.0:
         return 0.0
+    if s < FINE_TABLE_MAX:
+        return _table(soil, int(soil[S_FINE0]), 0, soil[S_FINE_STEP], s)
     if s < POW_TABLE_MAX - POW_TABLE_STEP:
         return _table(soil, int(soil[S_POW0]), int(soil[S_POW_N]), soil[S_POW_STEP], s)
     return math.exp(soil[S_N] * math.log(s))
 
 
-@njit(cache=True)
+@kernel
 def janosi_factor(soil, x):
     """1 - exp(-x) (tabulated; 1 beyond JANOSI_TABLE_MAX)."""
     if x >= JANOSI_TABLE_MAX - JANOSI_TABLE_STEP:
@@ -156,7 +166,7 @@ def janosi_factor(soil, x):
     return _table(soil, int(soil[S_JAN0]), int(soil[S_JAN_N]), soil[S_JAN_STEP], x)
 
 
-@njit(cache=True)
+@kernel
 def _hull_inv_b(rows, j0, nrows, spacing) -> float:
     """1/b = perimeter / (2 area) of the convex hull of the hit nodes.
 
@@ -223,7 +233,7 @@ def _hull_inv_b(rows, j0, nrows, spacing) -> float:
     return perim * spacing / (2.0 * area)
 
 
-@njit(cache=True, nogil=True, fastmath=True)
+@kernel
 def scm_wheel_contact(
     keys, slots, data, meta, soil, spacing,
     xc, yc, zc, cos_h, sin_h, radius, width,
@@ -382,6 +392,8 @@ def scm_wheel_contact(
     pow0 = int(soil[S_POW0])
     inv_pow_step = 1.0 / soil[S_POW_STEP]
     pow_last = soil[S_POW_N] - 2.0
+    fine0 = int(soil[S_FINE0])
+    inv_fine_step = 1.0 / soil[S_FINE_STEP]
     jan0 = int(soil[S_JAN0])
     inv_jan_step = 1.0 / soil[S_JAN_STEP]
     jan_last = soil[S_JAN_N] - 2.0
@@ -408,11 +420,13 @@ def scm_wheel_contact(
         vt = math.sqrt(vl * vl + va * va)
         ksh = work[W_KSH, q] + vt * dt
         # Bekker pressure from the table of s^n.
-        f = min(sinkage * inv_pow_step, pow_last)
+        fine = sinkage < FINE_TABLE_MAX
+        f = sinkage * inv_fine_step if fine else min(sinkage * inv_pow_step, pow_last)
         k = int(f)
         f -= k
-        a = soil[pow0 + k]
-        bekker = kb * (a + f * (soil[pow0 + k + 1] - a))
+        k += fine0 if fine else pow0
+        a = soil[k]
+        bekker = kb * (a + f * (soil[k + 1] - a))
         plastic = work[W_SIG, q] > work[W_SY, q]
         sigma = bekker if plastic else work[W_SIG, q]
         tangent = min(n_exp * bekker / max(sinkage, 1e-9), ke)

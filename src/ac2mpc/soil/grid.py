@@ -13,9 +13,9 @@ The kernels never allocate: when the pool or the hash table runs out they return
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from ac2mpc.errors import check_range
+from ac2mpc.jit import inline_kernel, kernel
 
 TILE_BITS = 4
 TILE = 1 << TILE_BITS  # nodes per tile side
@@ -42,18 +42,18 @@ STATUS_GRID_FULL = 1
 _HASH_MULT = np.uint64(0x9E3779B97F4A7C15)
 
 
-@njit(cache=True, inline="always")
+@inline_kernel
 def tile_key(ti: int, tj: int) -> int:
     return (np.int64(ti) << np.int64(32)) ^ (np.int64(tj) & np.int64(0xFFFFFFFF))
 
 
-@njit(cache=True, inline="always")
+@inline_kernel
 def _hash_start(key: int, mask: int) -> int:
     h = np.uint64(key) * _HASH_MULT
     return np.int64(h >> np.uint64(40)) & mask
 
 
-@njit(cache=True)
+@kernel
 def find_tile(keys, slots, key) -> int:
     """Pool slot of the tile with ``key``, or -1 if it was never allocated."""
     mask = keys.shape[0] - 1
@@ -67,7 +67,7 @@ def find_tile(keys, slots, key) -> int:
         pos = (pos + 1) & mask
 
 
-@njit(cache=True)
+@kernel
 def find_or_add_tile(keys, slots, data, meta, key) -> int:
     """Pool slot of the tile with ``key``, allocating it if needed; -2 if storage is full."""
     mask = keys.shape[0] - 1
@@ -91,7 +91,7 @@ def find_or_add_tile(keys, slots, data, meta, key) -> int:
     return n
 
 
-@njit(cache=True)
+@kernel
 def _rehash(old_keys, old_slots, keys, slots):
     mask = keys.shape[0] - 1
     for p in range(old_keys.shape[0]):

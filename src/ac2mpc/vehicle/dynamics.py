@@ -42,8 +42,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from ac2mpc.jit import inline_kernel, kernel
 from ac2mpc.soil.contact import (
     C_CZ,
     C_FA,
@@ -62,7 +62,6 @@ from ac2mpc.soil.contact import (
     C_SINK_CENTRE,
     C_SPIN_DAMP,
     C_WORK,
-    CONTACT_SIZE,
     scm_wheel_contact,
 )
 from ac2mpc.soil.grid import META_HASH_USED, META_TILES, STATUS_GRID_FULL
@@ -179,7 +178,7 @@ def pack_vehicle(v: VehicleParams, rigid: bool, ground_friction: float, spacing:
     return p, maps
 
 
-@njit(cache=True, inline="always")
+@inline_kernel
 def interp(table, x):
     """Piecewise-linear interpolation in a (n, 2) table, clamped at both ends."""
     n = table.shape[0]
@@ -199,7 +198,7 @@ def interp(table, x):
     return table[lo, 1] + f * (table[hi, 1] - table[lo, 1])
 
 
-@njit(cache=True)
+@kernel
 def torque_converter(tc_cap, tc_tr, w_in, w_out):
     """(pump torque loading the crank, turbine torque driving the gearbox) [N m].
 
@@ -220,7 +219,7 @@ def torque_converter(tc_cap, tc_tr, w_in, w_out):
     return t_pump, t_pump
 
 
-@njit(cache=True, inline="always")
+@inline_kernel
 def _tmeasy_curve(s, df0, fm, sm, fs, ss):
     """TMeasy's force against combined slip: rational rise to the peak (sm, fm), smooth
     fall to the sliding value fs at ss, flat beyond."""
@@ -236,7 +235,7 @@ def _tmeasy_curve(s, df0, fm, sm, fs, ss):
     return fm + (fs - fm) * x * x * (3.0 - 2.0 * x)
 
 
-@njit(cache=True, fastmath=True)
+@kernel
 def tyre_contact(p, zc, v_l, v_a, v_z, omega, out, wi):
     """Slip-based tyre on rigid flat ground; results in the ``C_*`` layout of the SCM kernel."""
     out[wi, :] = 0.0
@@ -283,7 +282,7 @@ def tyre_contact(p, zc, v_l, v_a, v_z, omega, out, wi):
     out[wi, C_LOADED] = 1.0
 
 
-@njit(cache=True)
+@kernel
 def _solve(a, b, n):
     """Solve a x = b in place (b becomes x) by Gaussian elimination with partial pivoting."""
     for k in range(n):
@@ -315,7 +314,7 @@ def _solve(a, b, n):
         b[k] = acc / a[k, k]
 
 
-@njit(cache=True, nogil=True, fastmath=True)
+@kernel
 def advance(state, p, emap, lmap, tc_cap, tc_tr,
             keys, slots, data, meta, soil, rows, work,
             contact, mat, rhs, wdiag, ddiag,

@@ -1,0 +1,149 @@
+"""The command line: parses, calls the library, prints. Bad input exits with status 2."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from ac2mpc.errors import DivergenceError, ParameterError, check_range
+
+
+def _terrain(spec: str):
+    from ac2mpc.soil.params import resolve_terrain
+
+    return resolve_terrain(spec)
+
+
+def _finite(name: str, low: float | None = None, high: float | None = None, **kw):
+    """An argparse type: a finite float inside the range, else a one-line error."""
+
+    def parse(text: str) -> float:
+        try:
+            return check_range(name, float(text), low, high, **kw)
+        except ValueError as exc:
+            msg = (str(exc) if isinstance(exc, ParameterError)
+                   else f"{name} = {text!r} is not a number")
+            raise argparse.ArgumentTypeError(msg) from None
+
+    return parse
+
+
+class _Parser(argparse.ArgumentParser):
+    """Bad usage: one line on stderr and exit status 2, no usage dump."""
+
+    def error(self, message: str):  # type: ignore[override]
+        if message.startswith("argument ") and ": " in message:
+            message = message.split(": ", 1)[1]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from ac2mpc.control.open_loop import OpenLoop
+    from ac2mpc.evaluation.figures import plot_simulation
+    from ac2mpc.evaluation.files import write_json
+    from ac2mpc.evaluation.rollout import rollout, warm_up
+    from ac2mpc.evaluation.trace import plant_summary
+    from ac2mpc.vehicle.plant import Plant
+
+    terrain = _terrain(args.terrain)
+    duration = check_range("--duration", args.duration, 0.0, 86400.0, low_open=True, unit="s")
+    controller = OpenLoop(args.throttle, args.brake, args.steer, start_s=args.start)
+    plant = Plant(terrain, seed=args.seed)
+    warm_up()
+    result = rollout(plant, controller, duration)
+    out = Path(args.out)
+    result.trace.write_csv(out / "trace.csv")
+    title = f"open loop, throttle {args.throttle:g}, brake {args.brake:g}, {terrain.name}"
+    plot_simulation(result.trace, out / "simulation.png", title)
+    summary = {"terrain": terrain.name, "controller": controller.name, "seed": args.seed,
+               **plant_summary(result.trace, result.internals, result.sim_seconds,
+                               result.wall_seconds)}
+    write_json(out / "summary.json", summary)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"{terrain.name}: {summary['sim_seconds']:.1f} s simulated in "
+              f"{summary['wall_seconds']:.2f} s; final speed {summary['final_speed_mps']:.2f} m/s,"
+              f" gear {summary['final_gear']}, distance {summary['distance_m']:.1f} m")
+        print(f"wrote {out / 'trace.csv'}, {out / 'simulation.png'}, {out / 'summary.json'}")
+    return 0
+
+
+def cmd_wheel_test(args: argparse.Namespace) -> int:
+    from ac2mpc.soil.params import SoilParams
+    from ac2mpc.soil.rig import wheel_test
+
+    terrain = _terrain(args.terrain)
+    if not isinstance(terrain, SoilParams):
+        raise ParameterError(
+            f"--terrain = {args.terrain!r}: the wheel rig needs a deformable soil "
+            "(a preset terrain-1/2/3 or a .toml soil file)")
+    r = wheel_test(terrain, args.load, args.slip, speed=args.speed, distance=args.distance)
+    if args.json:
+        print(json.dumps(r.to_dict()))
+    else:
+        rc = "n/a" if r.compaction_resistance_n is None else f"{r.compaction_resistance_n:.0f} N"
+        print(f"{r.terrain}, load {r.load_n:.0f} N, slip {r.slip:.3f}: sinkage "
+              f"{r.sinkage_m * 100:.2f} cm (Bekker rolling {r.bekker_rolling_sinkage_m * 100:.2f}"
+              f" cm), drawbar pull {r.drawbar_pull_n:.0f} N, driving torque "
+              f"{r.driving_torque_nm:.0f} N m, compaction resistance {rc} "
+              f"(Bekker {r.bekker_compaction_resistance_n:.0f} N)")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = _Parser(
+        prog="ac2mpc",
+        description="Learning-compensated MPC of an off-road vehicle on deformable soil.")
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    sim = sub.add_parser("simulate", help="run a controller on the plant, write trace and figure")
+    sim.add_argument("--controller", choices=["open-loop"], default="open-loop")
+    sim.add_argument("--throttle", type=_finite("--throttle", 0.0, 1.0), default=0.0)
+    sim.add_argument("--brake", type=_finite("--brake", 0.0, 1.0), default=0.0)
+    sim.add_argument("--steer", type=_finite("--steer", -0.57, 0.57, unit="rad"), default=0.0,
+                     help="steering angle to drive to [rad]")
+    sim.add_argument("--start", type=_finite("--start", 0.0, None, unit="s"), default=0.0,
+                     help="time at which the pedal is applied [s] (Chrono's runs: 0.5)")
+    sim.add_argument("--terrain", required=True,
+                     help="terrain-1|terrain-2|terrain-3|rigid|FILE.toml")
+    sim.add_argument("--duration", type=_finite("--duration", 0.0, 86400.0, low_open=True,
+                                                unit="s"), required=True)
+    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--out", required=True, help="output folder")
+    sim.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    sim.set_defaults(func=cmd_simulate)
+
+    wt = sub.add_parser("wheel-test", help="single rigid wheel at fixed slip on a soil")
+    wt.add_argument("--terrain", required=True, help="terrain-1|terrain-2|terrain-3|FILE.toml")
+    wt.add_argument("--load", type=_finite("--load", 0.0, 1e6, low_open=True, unit="N"),
+                    required=True, help="vertical load [N]")
+    wt.add_argument("--slip", type=_finite("--slip", -0.9, 1.0), required=True,
+                    help="slip: 1 - v/(omega r) when driving, omega r/v - 1 when braking")
+    wt.add_argument("--speed", type=_finite("--speed", 0.0, 30.0, low_open=True, unit="m/s"),
+                    default=1.0, help="peripheral speed of the wheel when driving [m/s]")
+    wt.add_argument("--distance", type=_finite("--distance", 1.0, 1000.0, unit="m"),
+                    default=6.0, help="length of the run [m]")
+    wt.add_argument("--json", action="store_true")
+    wt.set_defaults(func=cmd_wheel_test)
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        return int(args.func(args))
+    except ParameterError as exc:
+        print(f"ac2mpc: error: {exc}", file=sys.stderr)
+        return 2
+    except DivergenceError as exc:
+        print(f"ac2mpc: error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Rollouts, traces, metrics and figures."""

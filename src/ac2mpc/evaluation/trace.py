@@ -1,0 +1,92 @@
+"""A run's trace: one row per control step, and the summary figures of the run."""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ac2mpc.control.base import Command
+from ac2mpc.evaluation.files import write_atomic
+from ac2mpc.vehicle.plant import WHEELS, Internals, Measurement
+
+BASE_COLUMNS = ["t_s", "x_m", "y_m", "yaw_rad", "speed_mps", "accel_mps2", "command",
+                "steer_rad", "steer_rate_radps"]
+WHEEL_COLUMNS = [f"{q}_{w}{u}" for q, u in (("sinkage", "_m"), ("node_sinkage", "_m"),
+                                            ("slip", ""), ("normal_force", "_n"))
+                 for w in WHEELS]
+POWERTRAIN_COLUMNS = ["engine_rpm", "engine_torque_nm", "tc_out_rpm", "gear", "pitch_deg",
+                      "roll_deg", "chassis_z_m"]
+
+
+@dataclass
+class Trace:
+    """Rows of floats with named columns; extra columns (e.g. references) may be added."""
+
+    extra_columns: list[str] = field(default_factory=list)
+    rows: list[list[float]] = field(default_factory=list)
+
+    @property
+    def columns(self) -> list[str]:
+        return BASE_COLUMNS + self.extra_columns + WHEEL_COLUMNS + POWERTRAIN_COLUMNS
+
+    def record(self, m: Measurement, command: Command, internals: Internals,
+               extra: list[float] | None = None) -> None:
+        it = internals
+        row = [m.t, m.x, m.y, m.yaw, m.speed, m.accel, command.pedal, m.steer,
+               command.steer_rate]
+        row += list(extra or [])
+        row += [*it.sinkage, *it.node_sinkage, *it.slip, *it.normal_force]
+        row += [it.engine_rpm, it.engine_torque, it.tc_out_rpm, float(it.gear),
+                it.pitch_noseup_deg, it.roll_deg, it.chassis_z]
+        self.rows.append(row)
+
+    def array(self) -> np.ndarray:
+        return np.asarray(self.rows, dtype=float).reshape(-1, len(self.columns))
+
+    def column(self, name: str) -> np.ndarray:
+        return self.array()[:, self.columns.index(name)]
+
+    def write_csv(self, path: str | Path) -> Path:
+        def write(fh) -> None:
+            w = csv.writer(fh)
+            w.writerow(self.columns)
+            for r in self.rows:
+                w.writerow([int(x) if c == "gear" else f"{x:.6g}"
+                            for c, x in zip(self.columns, r, strict=True)])
+
+        return write_atomic(path, write)
+
+
+def read_trace_csv(path: str | Path) -> dict[str, np.ndarray]:
+    with Path(path).open() as fh:
+        rows = list(csv.reader(fh))
+    header, body = rows[0], np.array(rows[1:], dtype=float)
+    return {c: body[:, i] for i, c in enumerate(header)}
+
+
+def path_length(x: np.ndarray, y: np.ndarray) -> float:
+    return float(np.sum(np.hypot(np.diff(x), np.diff(y)))) if len(x) > 1 else 0.0
+
+
+def plant_summary(trace: Trace, internals: Internals, sim_seconds: float,
+                  wall_seconds: float) -> dict[str, object]:
+    """The figures the plant issue asks of every simulation."""
+    a = trace.array()
+    speed = a[:, trace.columns.index("speed_mps")]
+    x = a[:, trace.columns.index("x_m")]
+    y = a[:, trace.columns.index("y_m")]
+    return {
+        "final_speed_mps": float(speed[-1]) if len(speed) else 0.0,
+        "mean_speed_mps": float(speed.mean()) if len(speed) else 0.0,
+        "distance_m": path_length(x, y),
+        "wheel_sinkage_m": [float(s) for s in internals.sinkage],
+        "wheel_normal_force_n": [float(f) for f in internals.normal_force],
+        "final_gear": int(internals.gear),
+        "sim_seconds": float(sim_seconds),
+        "wall_seconds": float(wall_seconds),
+        "real_time_factor": float(sim_seconds / wall_seconds) if wall_seconds > 0 else math.inf,
+    }

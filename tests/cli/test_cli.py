@@ -1,0 +1,84 @@
+"""The command line: outputs of simulate and wheel-test, and one-line errors with status 2."""
+
+import csv
+import json
+import subprocess
+import sys
+
+import pytest
+
+from ac2mpc.cli import main
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "ac2mpc.cli", *args], capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_simulate_writes_trace_figure_and_json(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["simulate", "--controller", "open-loop", "--throttle", "0.6", "--terrain",
+                 "terrain-1", "--duration", "3", "--seed", "1", "--out", str(out),
+                 "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    for key in ("final_speed_mps", "mean_speed_mps", "distance_m", "wheel_sinkage_m",
+                "wheel_normal_force_n", "final_gear", "sim_seconds", "wall_seconds"):
+        assert key in summary
+    assert len(summary["wheel_sinkage_m"]) == 4 and len(summary["wheel_normal_force_n"]) == 4
+    assert summary["sim_seconds"] == pytest.approx(3.0, abs=0.1)
+    assert 0.0 < summary["wall_seconds"] < summary["sim_seconds"]
+    assert summary["final_speed_mps"] > 1.0 and summary["distance_m"] > 1.0
+    with (out / "trace.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 30
+    for col in ("t_s", "x_m", "y_m", "speed_mps", "command", "steer_rad", "sinkage_FL_m",
+                "slip_RR", "normal_force_FR_n", "engine_rpm", "gear"):
+        assert col in rows[0]
+    assert float(rows[-1]["speed_mps"]) == pytest.approx(summary["final_speed_mps"], rel=1e-5)
+    png = (out / "simulation.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+
+
+def test_wheel_test_json(capsys):
+    assert main(["wheel-test", "--terrain", "terrain-2", "--load", "5000", "--slip", "0.2",
+                 "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["drawbar_pull_n"] > 0.0 and r["driving_torque_nm"] > 0.0
+    assert 0.02 < r["sinkage_m"] < 0.2 and r["compaction_resistance_n"] > 0.0
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["simulate", "--throttle", "1.5", "--terrain", "rigid", "--duration", "1"],
+         r"--throttle = 1.5 is outside the allowed range [0, 1]"),
+        (["simulate", "--throttle", "nan", "--terrain", "rigid", "--duration", "1"],
+         "--throttle = nan"),
+        (["simulate", "--terrain", "clay", "--duration", "1"], "terrain = 'clay'"),
+        (["simulate", "--terrain", "rigid", "--duration", "0"], "--duration = 0 s"),
+        (["simulate", "--throttle", "0.4", "--brake", "0.4", "--terrain", "rigid",
+          "--duration", "1"], "one pedal"),
+        (["wheel-test", "--terrain", "rigid", "--load", "100", "--slip", "0.1"],
+         "needs a deformable soil"),
+        (["wheel-test", "--terrain", "terrain-1", "--load", "-5", "--slip", "0.1"],
+         "--load = -5 N"),
+        (["wheel-test", "--terrain", "terrain-1", "--load", "5", "--slip", "1.5"],
+         "--slip = 1.5"),
+    ],
+)
+def test_bad_input_exits_2_with_one_line(tmp_path, args, expected):
+    res = run_cli(*args, *(["--out", str(tmp_path)] if args[0] == "simulate" else []))
+    assert res.returncode == 2
+    assert "Traceback" not in res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and expected in lines[0], res.stderr
+
+
+def test_bad_soil_file_exits_2(tmp_path):
+    soil = tmp_path / "bad.toml"
+    soil.write_text("bekker_kphi = 1e6\nbekker_kc = 0\nbekker_n = 0\nmohr_cohesion = 0\n"
+                    "mohr_friction_deg = 20\njanosi_shear = 0.01\nelastic_stiffness = 1e8\n"
+                    "damping = 0\n")
+    res = run_cli("simulate", "--terrain", str(soil), "--duration", "1", "--out",
+                  str(tmp_path / "o"))
+    assert res.returncode == 2 and "bekker_n = 0 is outside the allowed range (0, 3]" in res.stderr

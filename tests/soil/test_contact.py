@@ -1,0 +1,122 @@
+"""The SCM kernel against its definition, node by node, and the wheel rig's trends."""
+
+import math
+
+import numpy as np
+import pytest
+
+from ac2mpc.soil.contact import (
+    C_FZ,
+    CONTACT_SIZE,
+    contact_buffers,
+    janosi_factor,
+    pack_soil,
+    scm_wheel_contact,
+    sinkage_power,
+)
+from ac2mpc.soil.grid import N_LEVEL, N_SPLASTIC, N_SYIELD, SoilGrid
+from ac2mpc.soil.params import PRESETS, SoilParams
+from ac2mpc.soil.rig import wheel_test
+
+R, W, DX = 0.467, 0.254, 0.05
+
+
+@pytest.mark.parametrize("name", ["terrain-1", "terrain-2", "terrain-3"])
+def test_tabulated_power_and_janosi_factor_are_accurate(name):
+    soil = PRESETS[name]
+    packed = pack_soil(soil)
+    for s in np.geomspace(1e-4, 0.95, 800):
+        exact = s**soil.bekker_n
+        assert abs(sinkage_power(packed, s) / exact - 1.0) < 1e-5
+    for x in np.linspace(0.0, 40.0, 4001):
+        assert abs(janosi_factor(packed, x) - (1.0 - math.exp(-x))) < 4e-6
+
+
+class StaticWheel:
+    """A wheel pressed vertically into the soil by imposed positions (no velocities)."""
+
+    def __init__(self, soil: SoilParams) -> None:
+        self.soil = soil
+        self.packed = pack_soil(soil)
+        self.grid = SoilGrid(DX)
+        self.rows, self.work = contact_buffers(R, W, DX)
+        self.out = np.zeros((1, CONTACT_SIZE))
+        self.inv_b = 0.0
+
+    def press(self, sinkage: float) -> float:
+        self.grid.ensure_free(16)
+        scm_wheel_contact(*self.grid.state_arrays(), self.packed, DX, 0.013, 0.011,
+                          R - sinkage, 1.0, 0.0, R, W, 0.0, 0.0, 0.0, 0.0, 0.0, 0.003,
+                          self.inv_b, self.rows, self.work, self.out, 0)
+        return float(self.out[0, C_FZ])
+
+    def nodes_under(self) -> list[np.ndarray]:
+        return [self.grid.node(i, j) for i in range(-4, 5) for j in range(-2, 3)]
+
+
+def test_elastic_unload_and_reload_follow_the_elastic_line():
+    soil = PRESETS["terrain-1"]
+    ke = soil.effective_elastic_stiffness
+    wheel = StaticWheel(soil)
+    for s in np.linspace(0.001, 0.05, 50):  # plastic loading along the Bekker curve
+        f_loaded = wheel.press(s)
+    loaded = wheel.nodes_under()
+    for lift in (0.0001, 0.0002, 0.0003):  # unload by up to 0.3 mm: elastic
+        f = wheel.press(0.05 - lift)
+        now = wheel.nodes_under()
+        expected = 0.0
+        for before, after in zip(loaded, now, strict=True):
+            if before[N_SYIELD] == 0.0:
+                continue
+            # plastic sinkage and yield pressure stay; pressure drops by K_e * lift
+            assert after[N_SPLASTIC] == before[N_SPLASTIC]
+            assert after[N_SYIELD] == before[N_SYIELD]
+            expected += max(before[N_SYIELD] - ke * lift, 0.0) * DX * DX
+        assert f == pytest.approx(expected, rel=1e-9)
+        assert f < f_loaded
+    # reload to the old depth: back on the same line, to the same force, nothing yields
+    assert wheel.press(0.05) == pytest.approx(f_loaded, rel=1e-9)
+    assert [n[N_SPLASTIC] for n in wheel.nodes_under()] == [n[N_SPLASTIC] for n in loaded]
+    # lifted clear: the rut (plastic sinkage) stays in the soil
+    wheel.press(-0.05)
+    for before, after in zip(loaded, wheel.nodes_under(), strict=True):
+        if before[N_SYIELD] > 0.0:
+            assert after[N_SPLASTIC] == before[N_SPLASTIC] > 0.0
+            assert after[N_LEVEL] <= -before[N_SPLASTIC] + 1e-12
+    # pressing deeper than before yields again
+    f_deeper = wheel.press(0.06)
+    assert f_deeper > f_loaded
+    assert all(a[N_SPLASTIC] >= b[N_SPLASTIC]
+               for a, b in zip(wheel.nodes_under(), loaded, strict=True))
+
+
+def test_second_pass_over_a_rut_sinks_less_than_the_first():
+    soil = PRESETS["terrain-1"]
+    grid = SoilGrid(DX)
+    first = wheel_test(soil, 6000.0, 0.1, grid=grid)
+    second = wheel_test(soil, 6000.0, 0.1, grid=grid)
+    # the rut stays, so the second wheel starts deep; what it adds is far less than the
+    # first pass's sinkage (the soil was compacted to this pressure already)
+    assert second.sinkage_m >= first.sinkage_m - 0.002
+    assert second.sinkage_m - first.sinkage_m < 0.3 * first.sinkage_m
+
+
+@pytest.mark.parametrize("name", ["terrain-1", "terrain-3"])
+def test_wheel_rig_drawbar_pull_and_torque_against_slip(name):
+    soil = PRESETS[name]
+    slips = [0.0, 0.05, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9]
+    runs = [wheel_test(soil, 6000.0, s) for s in slips]
+    pull = np.array([r.drawbar_pull_n for r in runs])
+    torque = np.array([r.driving_torque_nm for r in runs])
+    # towed-like at zero slip: the soil resists (compaction resistance), pull is negative
+    assert pull[0] < 0.0
+    # pull rises with slip ...
+    assert np.all(np.diff(pull) > -20.0)  # N; monotone up to averaging noise
+    assert pull[4] > pull[1] + 1000.0
+    # ... and saturates: the last 40% of slip add less than a tenth of the pull gained so far
+    assert pull[-1] - pull[5] < 0.1 * (pull[5] - pull[0])
+    # the torque to drive the wheel grows with slip
+    assert np.all(np.diff(torque) > -20.0) and torque[-1] > torque[0] + 500.0
+    # the soil carries the load
+    for r in runs:
+        assert r.normal_force_n == pytest.approx(6000.0, rel=0.02)
