@@ -41,33 +41,28 @@ class _Parser(argparse.ArgumentParser):
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from ac2mpc.control.open_loop import OpenLoop
-    from ac2mpc.evaluation.figures import plot_simulation
-    from ac2mpc.evaluation.files import write_json
-    from ac2mpc.evaluation.rollout import rollout, warm_up
-    from ac2mpc.evaluation.trace import plant_summary
-    from ac2mpc.vehicle.plant import Plant
+    from ac2mpc.evaluation.simulation import SimulationSetup, simulate
+    from ac2mpc.scenarios import resolve_path, resolve_profile
 
-    terrain = _terrain(args.terrain)
-    duration = check_range("--duration", args.duration, 0.0, 86400.0, low_open=True, unit="s")
-    controller = OpenLoop(args.throttle, args.brake, args.steer, start_s=args.start)
-    plant = Plant(terrain, seed=args.seed)
-    warm_up()
-    result = rollout(plant, controller, duration)
+    setup = SimulationSetup(
+        controller=args.controller, plant=args.plant, terrain=_terrain(args.terrain),
+        profile=resolve_profile(args.profile), path=resolve_path(args.path),
+        duration=args.duration, seed=args.seed,
+        open_loop={"throttle": args.throttle, "brake": args.brake, "steer": args.steer,
+                   "start_s": args.start},
+        mpc_options={"mode": args.mpc_mode, "qp_solver": args.qp_solver})
+    if args.controller != "open-loop" and (args.throttle or args.brake or args.steer):
+        raise ParameterError("--throttle/--brake/--steer apply to --controller open-loop only")
+    summary = simulate(setup, args.out)
     out = Path(args.out)
-    result.trace.write_csv(out / "trace.csv")
-    title = f"open loop, throttle {args.throttle:g}, brake {args.brake:g}, {terrain.name}"
-    plot_simulation(result.trace, out / "simulation.png", title)
-    summary = {"terrain": terrain.name, "controller": controller.name, "seed": args.seed,
-               **plant_summary(result.trace, result.internals, result.sim_seconds,
-                               result.wall_seconds)}
-    write_json(out / "summary.json", summary)
     if args.json:
         print(json.dumps(summary))
     else:
-        print(f"{terrain.name}: {summary['sim_seconds']:.1f} s simulated in "
-              f"{summary['wall_seconds']:.2f} s; final speed {summary['final_speed_mps']:.2f} m/s,"
-              f" gear {summary['final_gear']}, distance {summary['distance_m']:.1f} m")
+        print(f"{args.controller} on {args.plant} ({summary['terrain']}): "
+              f"{summary['sim_seconds']:.1f} s simulated in {summary['wall_seconds']:.2f} s; "
+              f"final speed {summary['final_speed_mps']:.2f} m/s, gear {summary['final_gear']}, "
+              f"distance {summary['distance_m']:.1f} m, speed RMS error "
+              f"{summary['v_rms_error_mps']:.3f} m/s")
         print(f"wrote {out / 'trace.csv'}, {out / 'simulation.png'}, {out / 'summary.json'}")
     return 0
 
@@ -101,7 +96,16 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     sim = sub.add_parser("simulate", help="run a controller on the plant, write trace and figure")
-    sim.add_argument("--controller", choices=["open-loop"], default="open-loop")
+    sim.add_argument("--controller", choices=["open-loop", "mpc", "pid"], default="open-loop")
+    sim.add_argument("--plant", choices=["vehicle", "kinematic"], default="vehicle",
+                     help="the high-fidelity vehicle, or the MPC's own kinematic model (C1)")
+    sim.add_argument("--profile", default="constant:3.0",
+                     help="reference speed: constant:V | varying | FILE.csv (s_m,v_mps)")
+    sim.add_argument("--path", default="straight",
+                     help="straight | s-curve | FILE.csv (x_m,y_m)")
+    sim.add_argument("--mpc-mode", choices=["rti", "sqp"], default="rti")
+    sim.add_argument("--qp-solver", choices=["daqp", "qpoases", "osqp", "qrqp", "proxqp"],
+                     default="daqp")
     sim.add_argument("--throttle", type=_finite("--throttle", 0.0, 1.0), default=0.0)
     sim.add_argument("--brake", type=_finite("--brake", 0.0, 1.0), default=0.0)
     sim.add_argument("--steer", type=_finite("--steer", -0.57, 0.57, unit="rad"), default=0.0,

@@ -1,0 +1,278 @@
+"""Online reference generation (method.md section 2): path, speed profile, references.
+
+References are not timed in advance: at every control step the closest point of the path to
+the vehicle is found and the N + 1 reference states are laid ahead of it, spaced by the
+position-based speed profile (speed is a function of distance along the path). A vehicle
+that fell behind gets references that start where it actually is.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path as FilePath
+
+import numpy as np
+
+from ac2mpc.control.bicycle import NU, NX, REAR_AXLE, WHEELBASE
+from ac2mpc.errors import ParameterError, check_range
+from ac2mpc.jit import kernel
+
+
+@kernel
+def _segment(s_nodes, s):
+    """Index of the segment holding arc length s (clamped to the first/last)."""
+    n = s_nodes.shape[0] - 1
+    lo = 0
+    hi = n
+    while hi - lo > 1:
+        mid = (lo + hi) >> 1
+        if s_nodes[mid] <= s:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+@kernel
+def _point(pts, s_nodes, seg_len, seg_dir, seg_heading, vcurv, s, out):
+    """out = (x, y, heading, curvature) at arc length s; straight extrapolation beyond."""
+    nseg = seg_len.shape[0]
+    k = _segment(s_nodes, s)
+    ds = s - s_nodes[k]
+    out[0] = pts[k, 0] + ds * seg_dir[k, 0]
+    out[1] = pts[k, 1] + ds * seg_dir[k, 1]
+    f = min(max(ds / seg_len[k], 0.0), 1.0)
+    out[3] = (1.0 - f) * vcurv[k] + f * vcurv[k + 1]
+    h = seg_heading[k]
+    if nseg > 1 and 0.0 <= ds <= seg_len[k]:
+        # Heading varies linearly from each vertex (mean of its two segments) to the middle
+        # of the segment: continuous along the path.
+        half = 0.5 * seg_len[k]
+        if ds < half:
+            start = 0.5 * (seg_heading[k - 1] + h) if k > 0 else h
+            w = ds / half
+            h = (1.0 - w) * start + w * h
+        else:
+            end = 0.5 * (h + seg_heading[k + 1]) if k + 1 < nseg else h
+            w = (ds - half) / half
+            h = (1.0 - w) * h + w * end
+    out[2] = h
+
+
+@kernel
+def _project(pts, s_nodes, seg_len, seg_dir, seg_heading, vcurv, x, y, s_hint, window,
+             use_hint, out):
+    """out[0] = arc length of the closest point, out[1] = signed lateral error (left +)."""
+    nseg = seg_len.shape[0]
+    lo = 0
+    hi = nseg
+    if use_hint:
+        lo = _segment(s_nodes, s_hint - window)
+        hi = min(_segment(s_nodes, s_hint + window) + 1, nseg)
+    best = 1e300
+    best_s = 0.0
+    for k in range(lo, hi):
+        rx = x - pts[k, 0]
+        ry = y - pts[k, 1]
+        along = rx * seg_dir[k, 0] + ry * seg_dir[k, 1]
+        t = along
+        if k > 0 and t < 0.0:
+            t = 0.0
+        if k < nseg - 1 and t > seg_len[k]:
+            t = seg_len[k]
+        fx = pts[k, 0] + t * seg_dir[k, 0]
+        fy = pts[k, 1] + t * seg_dir[k, 1]
+        d2 = (x - fx) ** 2 + (y - fy) ** 2
+        if d2 < best:
+            best = d2
+            best_s = s_nodes[k] + t
+    tmp = np.empty(4)
+    _point(pts, s_nodes, seg_len, seg_dir, seg_heading, vcurv, best_s, tmp)
+    out[0] = best_s
+    out[1] = -math.sin(tmp[2]) * (x - tmp[0]) + math.cos(tmp[2]) * (y - tmp[1])
+
+
+@kernel
+def _lay(pts, s_nodes, seg_len, seg_dir, seg_heading, vcurv, prof_s, prof_v, s0, stage_dt,
+         wheelbase, rear, accel_gain, states, controls):
+    """The N + 1 reference states from arc length s0, and feedforward controls."""
+    n = states.shape[1] - 1
+    tmp = np.empty(4)
+    s = s0
+    for k in range(n + 1):
+        _point(pts, s_nodes, seg_len, seg_dir, seg_heading, vcurv, s, tmp)
+        v = np.interp(s, prof_s, prof_v)
+        steer = math.atan(wheelbase * tmp[3])
+        beta = math.atan(rear / wheelbase * math.tan(steer))
+        states[0, k] = tmp[0]
+        states[1, k] = tmp[1]
+        states[2, k] = tmp[2] - beta
+        states[3, k] = steer
+        states[4, k] = v
+        # midpoint rule for the distance covered in one stage at the profile's speed
+        v_mid = np.interp(s + 0.5 * stage_dt * v, prof_s, prof_v)
+        s = s + stage_dt * v_mid
+    for k in range(n):
+        a = (states[4, k + 1] - states[4, k]) / (accel_gain * stage_dt)
+        controls[0, k] = min(max(a, -1.0), 1.0)
+        controls[1, k] = (states[3, k + 1] - states[3, k]) / stage_dt
+
+
+class Path:
+    """A planar path: a polyline with arc length, heading and curvature."""
+
+    def __init__(self, points: np.ndarray, name: str = "path") -> None:
+        pts = np.asarray(points, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 2:
+            raise ParameterError(f"path {name!r} needs at least 2 points (x, y), got {pts.shape}")
+        if not np.all(np.isfinite(pts)):
+            raise ParameterError(f"path {name!r} has non-finite coordinates")
+        seg = np.diff(pts, axis=0)
+        length = np.hypot(seg[:, 0], seg[:, 1])
+        keep = np.r_[True, length > 1e-9]  # drop repeated points
+        pts = pts[keep]
+        if len(pts) < 2:
+            raise ParameterError(f"path {name!r} has zero length")
+        self.name = name
+        self.points = pts
+        seg = np.diff(pts, axis=0)
+        self.seg_len = np.hypot(seg[:, 0], seg[:, 1])
+        self.s = np.r_[0.0, np.cumsum(self.seg_len)]
+        self.seg_dir = seg / self.seg_len[:, None]
+        self.seg_heading = np.unwrap(np.arctan2(seg[:, 1], seg[:, 0]))
+        # Curvature at the vertices from the heading change over the adjacent half segments.
+        dh = np.diff(self.seg_heading)
+        ds = 0.5 * (self.seg_len[1:] + self.seg_len[:-1])
+        self.vertex_curvature = np.r_[0.0, dh / ds, 0.0]
+
+    @property
+    def length(self) -> float:
+        return float(self.s[-1])
+
+    @classmethod
+    def straight(cls, length: float = 10_000.0, heading: float = 0.0) -> Path:
+        end = length * np.array([math.cos(heading), math.sin(heading)])
+        return cls(np.array([[0.0, 0.0], end]), name="straight")
+
+    @classmethod
+    def from_csv(cls, file: str | FilePath) -> Path:
+        """A path from a CSV file with columns ``x_m,y_m``."""
+        cols = _read_csv(file, ("x_m", "y_m"))
+        return cls(np.column_stack([cols["x_m"], cols["y_m"]]), name=FilePath(file).stem)
+
+    def _arrays(self):
+        return (self.points, self.s, self.seg_len, self.seg_dir, self.seg_heading,
+                self.vertex_curvature)
+
+    def point(self, s: float) -> tuple[float, float, float, float]:
+        """(x, y, heading, curvature) at arc length ``s`` (extrapolated straight beyond)."""
+        out = np.empty(4)
+        _point(*self._arrays(), float(s), out)
+        return float(out[0]), float(out[1]), float(out[2]), float(out[3])
+
+    def project(self, x: float, y: float, s_hint: float | None = None,
+                window: float = 30.0) -> tuple[float, float]:
+        """(arc length of the closest point, signed lateral error, left positive).
+
+        With ``s_hint`` only segments within ``window`` metres of it are searched, so that
+        progress along self-crossing or long paths stays continuous. Beyond either end the
+        path continues straight.
+        """
+        out = np.empty(2)
+        _project(*self._arrays(), float(x), float(y), 0.0 if s_hint is None else float(s_hint),
+                 float(window), s_hint is not None, out)
+        return float(out[0]), float(out[1])
+
+
+class SpeedProfile:
+    """Reference speed as a function of distance along the path (linear interpolation)."""
+
+    def __init__(self, s: np.ndarray, v: np.ndarray, name: str = "profile") -> None:
+        s = np.asarray(s, dtype=float)
+        v = np.asarray(v, dtype=float)
+        if s.ndim != 1 or s.shape != v.shape or len(s) < 1:
+            raise ParameterError(f"speed profile {name!r}: s and v must be 1-D of equal length")
+        if not (np.all(np.isfinite(s)) and np.all(np.isfinite(v))):
+            raise ParameterError(f"speed profile {name!r} has non-finite values")
+        if np.any(np.diff(s) <= 0):
+            raise ParameterError(f"speed profile {name!r}: s_m must increase strictly")
+        if np.any(v < 0) or np.any(v > 40.0):
+            bad = v[(v < 0) | (v > 40.0)][0]
+            raise ParameterError(f"speed profile {name!r}: v_mps = {bad:g} is outside the "
+                                 "allowed range [0, 40] m/s")
+        self.s, self.v, self.name = s, v, name
+
+    @classmethod
+    def constant(cls, speed: float) -> SpeedProfile:
+        check_range("constant speed", speed, 0.0, 40.0, unit="m/s")
+        return cls(np.array([0.0]), np.array([float(speed)]), name=f"constant:{speed:g}")
+
+    @classmethod
+    def from_csv(cls, file: str | FilePath) -> SpeedProfile:
+        """A profile from a CSV file with columns ``s_m,v_mps``."""
+        cols = _read_csv(file, ("s_m", "v_mps"))
+        return cls(cols["s_m"], cols["v_mps"], name=FilePath(file).stem)
+
+    def __call__(self, s: float) -> float:
+        return float(np.interp(s, self.s, self.v))
+
+
+def _read_csv(file: str | FilePath, columns: tuple[str, ...]) -> dict[str, np.ndarray]:
+    p = FilePath(file)
+    try:
+        with p.open(newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except FileNotFoundError:
+        raise ParameterError(f"file {str(p)!r} does not exist") from None
+    if not rows or any(c not in rows[0] for c in columns):
+        raise ParameterError(f"{str(p)!r} must have the columns {','.join(columns)}")
+    out = {}
+    for c in columns:
+        try:
+            out[c] = np.array([float(r[c]) for r in rows])
+        except (TypeError, ValueError):
+            raise ParameterError(f"{str(p)!r}: column {c} holds a value that is not a number") \
+                from None
+    return out
+
+
+@dataclass
+class References:
+    """What the MPC gets at one control step."""
+
+    states: np.ndarray
+    """(NX, N + 1) reference states."""
+    controls: np.ndarray
+    """(NU, N) feedforward controls."""
+    s: float
+    """Arc length of the vehicle's closest path point [m]."""
+    lateral_error: float
+    """Signed distance of the vehicle from the path, left positive [m]."""
+    speed: float
+    """Reference speed at the vehicle's position [m/s]."""
+
+
+class ReferenceGenerator:
+    """Lays the N + 1 references ahead of the vehicle's closest path point."""
+
+    def __init__(self, path: Path, profile: SpeedProfile, stages: int = 10, stage_dt: float = 0.5,
+                 wheelbase: float = WHEELBASE, rear: float = REAR_AXLE,
+                 accel_gain: float = 5.0) -> None:
+        self.path, self.profile = path, profile
+        self.stages, self.stage_dt = stages, stage_dt
+        self.wheelbase, self.rear, self.accel_gain = wheelbase, rear, accel_gain
+        self._s: float | None = None
+
+    def reset(self) -> None:
+        self._s = None
+
+    def __call__(self, x: float, y: float) -> References:
+        s0, lateral = self.path.project(x, y, self._s)
+        self._s = s0
+        states = np.zeros((NX, self.stages + 1))
+        controls = np.zeros((NU, self.stages))
+        _lay(*self.path._arrays(), self.profile.s, self.profile.v, s0, self.stage_dt,
+             self.wheelbase, self.rear, self.accel_gain, states, controls)
+        return References(states, controls, s0, lateral, float(states[4, 0]))

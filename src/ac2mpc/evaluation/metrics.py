@@ -1,0 +1,34 @@
+"""Metrics of a run (method.md section 5), computed the same way for every controller.
+
+* ``v_rms_error_mps``: RMS of (speed - reference speed at the vehicle's position) over every
+  control step of the run, start-up included.
+* ``jerk_rms_mps3``: RMS of the jerk, the time derivative of the longitudinal acceleration.
+  The acceleration is the mean over each control step (the speed's change over the 0.099 s
+  step divided by it, which is what a 10 Hz speed sensor gives and what filters the 3 ms
+  soil-contact noise); the jerk is its first difference divided by the control period.
+  No further filtering.
+* ``max_lateral_error_m``: largest distance from the path.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def v_rms_error(speed: np.ndarray, v_ref: np.ndarray) -> float:
+    return float(np.sqrt(np.mean((np.asarray(speed) - np.asarray(v_ref)) ** 2)))
+
+
+def jerk_rms(t: np.ndarray, accel: np.ndarray) -> float:
+    if len(t) < 2:
+        return 0.0
+    jerk = np.diff(np.asarray(accel)) / np.diff(np.asarray(t))
+    return float(np.sqrt(np.mean(jerk**2)))
+
+
+def tracking_metrics(t, speed, accel, v_ref, lateral_error) -> dict[str, float]:
+    return {
+        "v_rms_error_mps": v_rms_error(speed, v_ref),
+        "jerk_rms_mps3": jerk_rms(t, accel),
+        "max_lateral_error_m": float(np.max(np.abs(lateral_error))) if len(t) else 0.0,
+    }

@@ -1,0 +1,118 @@
+"""One simulation, as ``ac2mpc simulate`` runs it: build plant and controller, run, write
+``trace.csv``, a figure and ``summary.json``, return the summary."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path as FilePath
+from typing import Any
+
+import numpy as np
+
+from ac2mpc.control.open_loop import OpenLoop
+from ac2mpc.control.reference import Path, SpeedProfile
+from ac2mpc.errors import ParameterError
+from ac2mpc.evaluation.figures import plot_simulation
+from ac2mpc.evaluation.files import write_json
+from ac2mpc.evaluation.metrics import tracking_metrics
+from ac2mpc.evaluation.rollout import RolloutResult, rollout, warm_up
+from ac2mpc.evaluation.trace import plant_summary
+from ac2mpc.soil.params import Terrain
+from ac2mpc.vehicle.kinematic import KinematicPlant
+from ac2mpc.vehicle.plant import Plant
+
+CONTROLLERS = ("open-loop", "mpc", "pid")
+PLANTS = ("vehicle", "kinematic")
+
+
+@dataclass
+class SimulationSetup:
+    controller: str
+    plant: str
+    terrain: Terrain
+    profile: SpeedProfile
+    path: Path
+    duration: float
+    seed: int = 0
+    open_loop: dict[str, float] | None = None
+    mpc_options: dict[str, Any] | None = None
+
+
+def make_plant(kind: str, terrain: Terrain, seed: int):
+    if kind == "vehicle":
+        return Plant(terrain, seed=seed)
+    if kind == "kinematic":
+        return KinematicPlant(seed=seed)
+    raise ParameterError(f"plant = {kind!r}; choose one of {', '.join(PLANTS)}")
+
+
+def make_controller(setup: SimulationSetup, control_period: float):
+    if setup.controller == "open-loop":
+        return OpenLoop(**(setup.open_loop or {}), control_period=control_period)
+    if setup.controller == "mpc":
+        from ac2mpc.control.mpc import MPCConfig, MPCController
+
+        return MPCController(setup.path, setup.profile, MPCConfig(**(setup.mpc_options or {})),
+                             control_period=control_period)
+    if setup.controller == "pid":
+        from ac2mpc.control.pid import PIDController, PIDSpeed
+
+        return PIDController(setup.path, setup.profile, PIDSpeed(dt=control_period))
+    raise ParameterError(f"controller = {setup.controller!r}; choose one of "
+                         f"{', '.join(CONTROLLERS)}")
+
+
+class PathTracker:
+    """Reference speed and lateral error at the vehicle's position (for traces/metrics),
+    independent of what the controller does."""
+
+    columns = ["v_ref_mps", "lateral_error_m"]
+
+    def __init__(self, path: Path, profile: SpeedProfile) -> None:
+        self.path, self.profile = path, profile
+        self._s: float | None = None
+
+    def __call__(self, m) -> list[float]:
+        self._s, lateral = self.path.project(m.x, m.y, self._s)
+        return [self.profile(self._s), lateral]
+
+
+def run_tracking(plant, controller, setup: SimulationSetup) -> tuple[RolloutResult, dict]:
+    """Run and compute the tracking metrics (and the MPC's statistics, if it is one)."""
+    tracker = PathTracker(setup.path, setup.profile)
+    result = rollout(plant, controller, setup.duration, tracker, PathTracker.columns)
+    tr = result.trace
+    metrics: dict[str, Any] = tracking_metrics(
+        tr.column("t_s"), tr.column("speed_mps"), tr.column("accel_mps2"),
+        tr.column("v_ref_mps"), tr.column("lateral_error_m"))
+    stats = getattr(controller, "stats", None)
+    if stats is not None and hasattr(stats, "summary"):
+        metrics.update(stats.summary())
+    else:
+        metrics.update({"mpc_fallbacks": 0, "mpc_solve_ms_median": None,
+                        "mpc_solve_ms_p99": None})
+    return result, metrics
+
+
+def simulate(setup: SimulationSetup, out: str | FilePath) -> dict[str, Any]:
+    plant = make_plant(setup.plant, setup.terrain, setup.seed)
+    controller = make_controller(setup, plant.control_period)
+    warm_up()
+    if setup.controller == "mpc":  # load the compiled solver before timing
+        rollout(make_plant(setup.plant, setup.terrain, setup.seed), controller, 0.3)
+    result, metrics = run_tracking(plant, controller, setup)
+    out = FilePath(out)
+    result.trace.write_csv(out / "trace.csv")
+    terrain_name = setup.terrain.name if setup.plant == "vehicle" else "none (kinematic)"
+    title = f"{setup.controller} on the {setup.plant} plant, {terrain_name}, {setup.profile.name}"
+    plot_simulation(result.trace, out / "simulation.png", title)
+    summary = {
+        "controller": setup.controller, "plant": setup.plant, "terrain": terrain_name,
+        "profile": setup.profile.name, "path": setup.path.name, "seed": setup.seed,
+        **plant_summary(result.trace, result.internals, result.sim_seconds,
+                        result.wall_seconds),
+        **metrics,
+    }
+    summary = {k: (float(v) if isinstance(v, np.floating) else v) for k, v in summary.items()}
+    write_json(out / "summary.json", summary)
+    return summary

@@ -1,0 +1,87 @@
+"""The MPC's own model as a plant (the paper's case C1): the kinematic bicycle integrated
+with RK4 at the plant step, behind the same interface as :class:`~ac2mpc.vehicle.plant.Plant`.
+
+The normalised command is the bicycle's acceleration input (1.0 = 5 m/s^2, braking included);
+the speed cannot become negative; steering rate and angle saturate at the MPC's limits.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ac2mpc.control.bicycle import ACCEL_GAIN, REAR_AXLE, WHEELBASE, rhs_numpy
+from ac2mpc.errors import DivergenceError, check_range
+from ac2mpc.vehicle.plant import PLANT_DT, SUBSTEPS, Internals, Measurement
+
+
+class KinematicPlant:
+    """Kinematic bicycle plant (no soil, no powertrain)."""
+
+    rigid = True
+
+    def __init__(self, seed: int = 0, *, dt: float = PLANT_DT, substeps: int = SUBSTEPS,
+                 wheelbase: float = WHEELBASE, rear: float = REAR_AXLE,
+                 max_steer: float = 0.57, max_steer_rate: float = 0.05) -> None:
+        self.seed = seed
+        self.dt, self.substeps = dt, substeps
+        self.wheelbase, self.rear = wheelbase, rear
+        self.max_steer, self.max_steer_rate = max_steer, max_steer_rate
+        self.name = "kinematic"
+        self.reset()
+
+    @property
+    def control_period(self) -> float:
+        return self.dt * self.substeps
+
+    @property
+    def time(self) -> float:
+        return self.t
+
+    def reset(self) -> Measurement:
+        self.x = np.zeros(5)
+        self.t = 0.0
+        self._accel = 0.0
+        return self.measurement()
+
+    def step(self, command: float, steer_rate: float = 0.0) -> Measurement:
+        command = float(command)
+        steer_rate = float(steer_rate)
+        if not (-1.0 <= command <= 1.0 and math.isfinite(steer_rate)):
+            check_range("command", command, -1.0, 1.0)
+            check_range("steer_rate", steer_rate, unit="rad/s")
+        u = np.array([command, max(-self.max_steer_rate, min(self.max_steer_rate, steer_rate))])
+        v0 = self.x[4]
+        h = self.dt
+        for _ in range(self.substeps):
+            x = self.x
+            k1 = rhs_numpy(x, u, self.wheelbase, self.rear)
+            k2 = rhs_numpy(x + h / 2 * k1, u, self.wheelbase, self.rear)
+            k3 = rhs_numpy(x + h / 2 * k2, u, self.wheelbase, self.rear)
+            k4 = rhs_numpy(x + h * k3, u, self.wheelbase, self.rear)
+            self.x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            self.x[3] = max(-self.max_steer, min(self.max_steer, self.x[3]))
+            self.x[4] = max(self.x[4], 0.0)
+            self.t += h
+        if not np.all(np.isfinite(self.x)):
+            raise DivergenceError(f"kinematic plant state non-finite at t = {self.t:.3f} s",
+                                  self.t)
+        self._accel = (self.x[4] - v0) / self.control_period
+        return self.measurement()
+
+    def measurement(self) -> Measurement:
+        x = self.x
+        beta = math.atan(self.rear / self.wheelbase * math.tan(x[3]))
+        return Measurement(self.t, float(x[0]), float(x[1]), float(x[2]), float(x[4]),
+                           float(x[4] * math.sin(beta) / self.rear), float(x[3]), self._accel)
+
+    def internals(self) -> Internals:
+        z4 = (0.0, 0.0, 0.0, 0.0)
+        return Internals(sinkage=z4, node_sinkage=z4, slip=z4, normal_force=z4, traction=z4,
+                         wheel_torque=z4, wheel_speed=z4, engine_rpm=0.0, engine_torque=0.0,
+                         tc_out_rpm=0.0, turbine_torque=0.0, gear=0, chassis_z=0.0,
+                         pitch_noseup_deg=0.0, roll_deg=0.0, lateral_speed=0.0, nodes_touched=0)
+
+
+__all__ = ["ACCEL_GAIN", "KinematicPlant"]
