@@ -82,3 +82,30 @@ def test_bad_soil_file_exits_2(tmp_path):
     res = run_cli("simulate", "--terrain", str(soil), "--duration", "1", "--out",
                   str(tmp_path / "o"))
     assert res.returncode == 2 and "bekker_n = 0 is outside the allowed range (0, 3]" in res.stderr
+
+
+@pytest.mark.parametrize("plant", ["kinematic", "vehicle"])
+def test_simulate_mpc_reports_tracking_and_solver_figures(tmp_path, capsys, plant):
+    out = tmp_path / plant
+    assert main(["simulate", "--controller", "mpc", "--plant", plant, "--terrain", "terrain-2",
+                 "--profile", "varying", "--path", "s-curve", "--duration", "8",
+                 "--out", str(out), "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    for key in ("v_rms_error_mps", "jerk_rms_mps3", "max_lateral_error_m", "mpc_fallbacks",
+                "mpc_solve_ms_median", "mpc_solve_ms_p99"):
+        assert key in s
+    assert s["mpc_fallbacks"] == 0 and 0.0 < s["mpc_solve_ms_median"] < 5.0
+    assert s["max_lateral_error_m"] < 0.5 and s["v_rms_error_mps"] < 1.5
+    with (out / "trace.csv").open() as fh:
+        header = next(csv.reader(fh))
+    assert "v_ref_mps" in header and "lateral_error_m" in header
+
+
+def test_simulate_with_profile_and_path_files(tmp_path, capsys):
+    (tmp_path / "v.csv").write_text("s_m,v_mps\n0,2\n30,3\n")
+    (tmp_path / "p.csv").write_text("x_m,y_m\n0,0\n100,0\n200,20\n")
+    assert main(["simulate", "--controller", "pid", "--terrain", "terrain-3", "--profile",
+                 str(tmp_path / "v.csv"), "--path", str(tmp_path / "p.csv"), "--duration", "5",
+                 "--out", str(tmp_path / "o"), "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["profile"] == "v" and s["path"] == "p" and s["mpc_fallbacks"] == 0

@@ -38,7 +38,7 @@ _QP_OPTIONS = {
     "daqp": {},
     "qpoases": {"printLevel": "none", "sparse": False, "hessian_type": "posdef"},
     "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 20000,
-                      "polish": True}},
+                      "polish": False}},
     "qrqp": {"print_iter": False, "print_header": False, "print_info": False},
     "proxqp": {"proxqp": {"eps_abs": 1e-10}},
 }
@@ -455,6 +455,9 @@ class MPCStats:
     """What the MPC did over a run (exposed to logs and results)."""
 
     solve_times_s: list[float] = field(default_factory=list)
+    """Wall time of each MPC solve (start, linearisation, QP, expansion)."""
+    step_times_s: list[float] = field(default_factory=list)
+    """Wall time of each control step: references, solve and fallback logic."""
     fallbacks: int = 0
     """Control steps whose command did not come from a fresh MPC solution."""
     failures: int = 0
@@ -464,12 +467,15 @@ class MPCStats:
 
     def summary(self) -> dict[str, float]:
         t = np.array(self.solve_times_s) * 1e3
+        step = np.array(self.step_times_s) * 1e3
+        nan = float("nan")
         return {
             "mpc_fallbacks": self.fallbacks,
             "mpc_failures": self.failures,
-            "mpc_solve_ms_median": float(np.median(t)) if len(t) else float("nan"),
-            "mpc_solve_ms_p99": float(np.percentile(t, 99)) if len(t) else float("nan"),
-            "mpc_solve_ms_max": float(t.max()) if len(t) else float("nan"),
+            "mpc_solve_ms_median": float(np.median(t)) if len(t) else nan,
+            "mpc_solve_ms_p99": float(np.percentile(t, 99)) if len(t) else nan,
+            "mpc_solve_ms_max": float(t.max()) if len(t) else nan,
+            "mpc_step_ms_median": float(np.median(step)) if len(step) else nan,
         }
 
 
@@ -526,6 +532,7 @@ class MPCController:
             try:
                 refs = self.references(m.x, m.y)
                 sol = self.mpc.solve(x0, refs.states, refs.controls, self.shift)
+                self.stats.solve_times_s.append(sol.solve_time_s)
                 self.last_references, self.last_solution = refs, sol
                 if sol.ok and np.all(np.isfinite(sol.u0)):
                     u = sol.u0
@@ -535,7 +542,7 @@ class MPCController:
         if u is None:
             self.stats.failures += 1
             u = self._fallback()
-        self.stats.solve_times_s.append(time.perf_counter() - t0)
+        self.stats.step_times_s.append(time.perf_counter() - t0)
         a = float(np.clip(u[0], -cfg.max_accel, cfg.max_accel))
         w = float(np.clip(u[1], -cfg.max_steer_rate, cfg.max_steer_rate))
         return Command(a, w)

@@ -1,0 +1,86 @@
+import math
+
+import numpy as np
+import pytest
+
+from ac2mpc.control.reference import Path, ReferenceGenerator, SpeedProfile
+from ac2mpc.errors import ParameterError
+from ac2mpc.scenarios import resolve_path, resolve_profile, s_curve_path, varying_profile
+
+
+def test_arc_length_heading_and_curvature_of_a_circle():
+    r = 25.0
+    a = np.linspace(0, math.pi, 400)
+    path = Path(np.column_stack([r * np.sin(a), r - r * np.cos(a)]))
+    assert path.length == pytest.approx(math.pi * r, rel=1e-4)
+    x, y, heading, curv = path.point(path.length / 2)
+    assert (x, y) == pytest.approx((r, r), abs=1e-3)
+    assert heading == pytest.approx(math.pi / 2, abs=1e-3)
+    assert curv == pytest.approx(1 / r, rel=1e-3)
+
+
+def test_projection_gives_arc_length_and_signed_lateral_error():
+    path = Path.straight(100.0)
+    assert path.project(10.0, 2.0) == pytest.approx((10.0, 2.0))  # left of the path: +
+    assert path.project(10.0, -1.5) == pytest.approx((10.0, -1.5))
+    s, e = s_curve_path().project(30.0, 4.0 + 0.7)
+    assert s == pytest.approx(30.0 + 0.6, abs=1.0) and e == pytest.approx(0.7, abs=0.05)
+
+
+def test_references_follow_the_position_based_speed_profile():
+    profile = SpeedProfile(np.array([0.0, 10.0, 20.0]), np.array([2.0, 2.0, 6.0]))
+    gen = ReferenceGenerator(Path.straight(), profile, stages=10, stage_dt=0.5)
+    refs = gen(3.0, 0.4)
+    assert refs.s == pytest.approx(3.0) and refs.lateral_error == pytest.approx(0.4)
+    xs, v = refs.states[0], refs.states[4]
+    assert xs[0] == pytest.approx(3.0)
+    np.testing.assert_allclose(v, [profile(x) for x in xs])  # speed is a function of position
+    # spacing matches the speed (midpoint rule), and grows where the profile accelerates
+    gaps = np.diff(xs)
+    expected = [0.5 * profile(x + 0.25 * profile(x)) for x in xs[:-1]]
+    np.testing.assert_allclose(gaps, expected, rtol=1e-12)
+    assert gaps[0] == pytest.approx(1.0) and gaps[-1] > 1.5
+    assert refs.controls[0, -1] > 0.0  # feedforward acceleration
+
+
+def test_references_restart_where_the_vehicle_actually_is():
+    gen = ReferenceGenerator(Path.straight(), SpeedProfile.constant(5.0))
+    first = gen(0.0, 0.0)
+    # the vehicle made less progress than planned (2 m instead of 2.5 m in half a second)
+    later = gen(2.0, 0.0)
+    assert later.states[0, 0] == pytest.approx(2.0)
+    assert later.states[0, 1] == pytest.approx(4.5)
+    assert first.states[0, 1] == pytest.approx(2.5)
+
+
+def test_profiles_and_paths_from_files(tmp_path):
+    (tmp_path / "p.csv").write_text("s_m,v_mps\n0,1\n50,3\n")
+    (tmp_path / "path.csv").write_text("x_m,y_m\n0,0\n10,0\n20,5\n")
+    prof = resolve_profile(str(tmp_path / "p.csv"))
+    assert prof(25.0) == pytest.approx(2.0)
+    assert resolve_path(str(tmp_path / "path.csv")).length == pytest.approx(10 + math.hypot(10, 5))
+    assert resolve_profile("constant:4.5")(1e4) == 4.5
+    v = np.array([varying_profile()(s) for s in np.arange(0, 200, 0.5)])
+    assert v.min() == pytest.approx(1.5, abs=1e-3) and v.max() == pytest.approx(3.5, abs=1e-3)
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [("s_m,v\n0,1\n", "columns s_m,v_mps"), ("s_m,v_mps\n0,1\n0,2\n", "increase"),
+     ("s_m,v_mps\n0,-1\n", r"v_mps = -1 is outside the allowed range \[0, 40\]"),
+     ("s_m,v_mps\n0,fast\n", "not a number")],
+)
+def test_bad_profile_files(tmp_path, text, match):
+    f = tmp_path / "bad.csv"
+    f.write_text(text)
+    with pytest.raises(ParameterError, match=match):
+        SpeedProfile.from_csv(f)
+
+
+def test_bad_specs():
+    with pytest.raises(ParameterError, match="constant:V"):
+        resolve_profile("constant:fast")
+    with pytest.raises(ParameterError, match="path = 'zigzag'"):
+        resolve_path("zigzag")
+    with pytest.raises(ParameterError, match="at least 2 points"):
+        Path(np.array([[0.0, 0.0]]))
