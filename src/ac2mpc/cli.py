@@ -50,7 +50,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         duration=args.duration, seed=args.seed,
         open_loop={"throttle": args.throttle, "brake": args.brake, "steer": args.steer,
                    "start_s": args.start},
-        mpc_options={"mode": args.mpc_mode, "qp_solver": args.qp_solver})
+        mpc_options={"mode": args.mpc_mode, "qp_solver": args.qp_solver}, policy=args.policy)
     if args.controller != "open-loop" and (args.throttle or args.brake or args.steer):
         raise ParameterError("--throttle/--brake/--steer apply to --controller open-loop only")
     summary = simulate(setup, args.out)
@@ -89,6 +89,44 @@ def cmd_wheel_test(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    from ac2mpc.agents.training import TrainConfig, steps_to_fraction, train
+    from ac2mpc.soil.params import resolve_terrain
+
+    resolve_terrain(args.terrain)  # fail early on a bad terrain
+    overrides = {k: v for k, v in (("learning_rate", args.learning_rate),
+                                   ("clip_range", args.clip_range),
+                                   ("batch_size", args.batch_size),
+                                   ("rollout_steps", args.rollout_steps),
+                                   ("n_epochs", args.epochs)) if v is not None}
+    cfg = TrainConfig(args.controller, args.steps, seed=args.seed, terrain=args.terrain,
+                      envs=args.envs, tensorboard=args.tensorboard,
+                      progress_bar=not args.no_progress, **overrides)
+    r = train(cfg, args.out)
+    s90, final = steps_to_fraction(r.curve)
+    what = f"resumed from step {r.resumed_from}" if r.resumed_from else "trained"
+    print(f"{args.controller}: {what} to {r.steps} steps, {r.episodes} episodes in "
+          f"{r.wall_seconds:.1f} s; final episode reward {final:.1f}, 90% of it at step "
+          f"{s90:.0f}")
+    print(f"wrote {Path(args.out) / 'policy_2000.zip'}, {Path(args.out) / 'policy_final.zip'}, "
+          f"{Path(args.out) / 'training_curve.csv'}, {Path(args.out) / 'training_curve.png'}")
+    return 0
+
+
+def _count(name: str):
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} = {text!r} is not an integer") from None
+        if v < 1:
+            raise argparse.ArgumentTypeError(f"{name} = {v} is outside the allowed range "
+                                             "[1, inf)")
+        return v
+
+    return parse
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(
         prog="ac2mpc",
@@ -96,7 +134,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     sim = sub.add_parser("simulate", help="run a controller on the plant, write trace and figure")
-    sim.add_argument("--controller", choices=["open-loop", "mpc", "pid"], default="open-loop")
+    sim.add_argument("--controller", choices=["open-loop", "mpc", "pid", "ac", "ac2mpc"],
+                     default="open-loop")
+    sim.add_argument("--policy", help="trained policy (.zip) for --controller ac|ac2mpc")
     sim.add_argument("--plant", choices=["vehicle", "kinematic"], default="vehicle",
                      help="the high-fidelity vehicle, or the MPC's own kinematic model (C1)")
     sim.add_argument("--profile", default="constant:3.0",
@@ -120,6 +160,24 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", required=True, help="output folder")
     sim.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     sim.set_defaults(func=cmd_simulate)
+
+    tr = sub.add_parser("train", help="train the AC or AC2MPC agent with PPO (resumable)")
+    tr.add_argument("--controller", choices=["ac", "ac2mpc"], required=True)
+    tr.add_argument("--steps", type=_count("--steps"), required=True)
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--out", required=True, help="output folder (re-use it to resume)")
+    tr.add_argument("--terrain", default="terrain-1")
+    tr.add_argument("--envs", type=_count("--envs"), default=1,
+                    help="environments in subprocesses (rollout steps are shared among them)")
+    tr.add_argument("--learning-rate", type=_finite("--learning-rate", 0.0, 1.0,
+                                                    low_open=True))
+    tr.add_argument("--clip-range", type=_finite("--clip-range", 0.0, 1.0, low_open=True))
+    tr.add_argument("--batch-size", type=_count("--batch-size"))
+    tr.add_argument("--rollout-steps", type=_count("--rollout-steps"))
+    tr.add_argument("--epochs", type=_count("--epochs"))
+    tr.add_argument("--tensorboard", help="write TensorBoard logs here (needs tensorboard)")
+    tr.add_argument("--no-progress", action="store_true", help="no progress bar")
+    tr.set_defaults(func=cmd_train)
 
     wt = sub.add_parser("wheel-test", help="single rigid wheel at fixed slip on a soil")
     wt.add_argument("--terrain", required=True, help="terrain-1|terrain-2|terrain-3|FILE.toml")

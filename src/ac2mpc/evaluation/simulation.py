@@ -21,7 +21,7 @@ from ac2mpc.soil.params import Terrain
 from ac2mpc.vehicle.kinematic import KinematicPlant
 from ac2mpc.vehicle.plant import Plant
 
-CONTROLLERS = ("open-loop", "mpc", "pid")
+CONTROLLERS = ("open-loop", "mpc", "pid", "ac", "ac2mpc")
 PLANTS = ("vehicle", "kinematic")
 
 
@@ -36,6 +36,7 @@ class SimulationSetup:
     seed: int = 0
     open_loop: dict[str, float] | None = None
     mpc_options: dict[str, Any] | None = None
+    policy: str | None = None
 
 
 def make_plant(kind: str, terrain: Terrain, seed: int):
@@ -58,6 +59,17 @@ def make_controller(setup: SimulationSetup, control_period: float):
         from ac2mpc.control.pid import PIDController, PIDSpeed
 
         return PIDController(setup.path, setup.profile, PIDSpeed(dt=control_period))
+    if setup.controller in ("ac", "ac2mpc"):
+        from ac2mpc.agents.controllers import AC2MPCController, ACController
+
+        if not setup.policy:
+            raise ParameterError(f"--controller {setup.controller} needs --policy PATH")
+        if setup.controller == "ac":
+            return ACController(setup.policy, setup.path, setup.profile)
+        from ac2mpc.control.mpc import MPCConfig
+
+        return AC2MPCController(setup.policy, setup.path, setup.profile,
+                                MPCConfig(**(setup.mpc_options or {})), control_period)
     raise ParameterError(f"controller = {setup.controller!r}; choose one of "
                          f"{', '.join(CONTROLLERS)}")
 
@@ -98,7 +110,7 @@ def simulate(setup: SimulationSetup, out: str | FilePath) -> dict[str, Any]:
     plant = make_plant(setup.plant, setup.terrain, setup.seed)
     controller = make_controller(setup, plant.control_period)
     warm_up()
-    if setup.controller == "mpc":  # load the compiled solver before timing
+    if setup.controller in ("mpc", "ac2mpc"):  # load the compiled solver before timing
         rollout(make_plant(setup.plant, setup.terrain, setup.seed), controller, 0.3)
     result, metrics = run_tracking(plant, controller, setup)
     out = FilePath(out)
@@ -109,6 +121,7 @@ def simulate(setup: SimulationSetup, out: str | FilePath) -> dict[str, Any]:
     summary = {
         "controller": setup.controller, "plant": setup.plant, "terrain": terrain_name,
         "profile": setup.profile.name, "path": setup.path.name, "seed": setup.seed,
+        "policy": setup.policy,
         **plant_summary(result.trace, result.internals, result.sim_seconds,
                         result.wall_seconds),
         **metrics,

@@ -1,0 +1,77 @@
+"""Saving and loading policies: an SB3 PPO zip plus ``ac2mpc.json`` describing how it was
+trained (mode, observation layout and scales, reward weights), written atomically and
+checked on loading."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import Any
+
+from ac2mpc.agents.observations import OBS_SIZE, ObservationBuilder, check_mode
+from ac2mpc.errors import ParameterError
+
+META_NAME = "ac2mpc.json"
+FORMAT = 1
+
+
+def save_policy(model, path: str | Path, metadata: dict[str, Any]) -> Path:
+    """Save ``model`` (SB3) to ``path`` atomically, with our metadata inside the zip."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.stem}.", suffix=".zip", dir=p.parent)
+    os.close(fd)
+    try:
+        model.save(tmp)
+        with zipfile.ZipFile(tmp, "a") as zf:
+            zf.writestr(META_NAME, json.dumps({"format": FORMAT, **metadata}, indent=2))
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return p
+
+
+def read_metadata(path: str | Path) -> dict[str, Any]:
+    p = Path(path)
+    if not p.is_file():
+        raise ParameterError(f"policy {str(p)!r} does not exist")
+    if not zipfile.is_zipfile(p):
+        raise ParameterError(f"policy {str(p)!r} is not a policy file (not a zip archive)")
+    try:
+        with zipfile.ZipFile(p) as zf:
+            if META_NAME not in zf.namelist():
+                raise ParameterError(f"policy {str(p)!r} was not saved by ac2mpc "
+                                     f"(no {META_NAME} inside)")
+            meta = json.loads(zf.read(META_NAME))
+    except (zipfile.BadZipFile, json.JSONDecodeError, OSError) as exc:
+        raise ParameterError(f"policy {str(p)!r} is corrupt: {exc}") from None
+    return meta
+
+
+def load_policy(path: str | Path, mode: str):
+    """Load a PPO policy for ``mode`` ('ac' or 'ac2mpc'), refusing a mismatched one."""
+    check_mode(mode)
+    meta = read_metadata(path)
+    if meta.get("mode") != mode:
+        raise ParameterError(f"policy {str(path)!r} was trained for mode {meta.get('mode')!r}, "
+                             f"not {mode!r}")
+    expected = ObservationBuilder(mode).metadata()
+    for key, value in expected.items():
+        if meta.get(key) != value:
+            raise ParameterError(f"policy {str(path)!r}: {key} = {meta.get(key)!r}, this "
+                                 f"version of ac2mpc uses {value!r}")
+    from stable_baselines3 import PPO
+
+    try:
+        model = PPO.load(str(path), device="cpu")
+    except Exception as exc:  # SB3 raises many kinds on a damaged archive
+        raise ParameterError(f"policy {str(path)!r} could not be loaded: {exc}") from None
+    shape = tuple(model.observation_space.shape)
+    if shape != (OBS_SIZE[mode],):
+        raise ParameterError(f"policy {str(path)!r} observes {shape}, mode {mode!r} "
+                             f"needs ({OBS_SIZE[mode]},)")
+    return model, meta

@@ -1,0 +1,265 @@
+"""PPO training of the standalone agent (AC) and the compensator (AC2MPC), resumable.
+
+Settings default to the paper's (method.md section 3): learning rate 0.01, clip 0.2, batch
+50, 300 steps per rollout, Adam, policy and value networks {8, 32, 16, 8} with ReLU;
+terrain-1, constant reference speeds drawn per episode. Other PPO settings are SB3's
+defaults (10 epochs, gamma 0.99, GAE lambda 0.95).
+
+Outputs in ``out``: ``policy_2000.zip`` (the policy in use at step 2,000: the under-trained
+u-AC / u-AC2MPC), ``policy_final.zip``, ``training_curve.csv`` (one row per finished episode)
+and ``training_curve.png``; ``checkpoint.zip`` and ``train_state.json`` while training.
+Every file is written atomically. Re-running with the same ``out`` resumes from the last
+checkpoint (model, optimiser and step count; the random streams restart, so a resumed run
+is not bit-identical to an uninterrupted one) and does nothing if training had finished.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ac2mpc.agents.observations import ObservationBuilder, check_mode
+from ac2mpc.agents.policy import save_policy
+from ac2mpc.agents.rewards import RewardWeights
+from ac2mpc.errors import ParameterError, check_range
+from ac2mpc.evaluation.files import write_atomic, write_json
+
+CURVE_COLUMNS = ["episode", "steps", "episode_reward", "episode_v_rms_mps", "reference_speed_mps"]
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    controller: str
+    steps: int
+    seed: int = 0
+    terrain: str = "terrain-1"
+    envs: int = 1
+    learning_rate: float = 0.01
+    clip_range: float = 0.2
+    batch_size: int = 50
+    rollout_steps: int = 300
+    """Steps per rollout, over all environments together."""
+    n_epochs: int = 10
+    gamma: float = 0.99
+    net_arch: tuple[int, ...] = (8, 32, 16, 8)
+    episode_seconds: float = 20.0
+    speed_range: tuple[float, float] = (1.5, 4.0)
+    undertrained_steps: int = 2000
+    checkpoint_every: int = 3000
+    reward_weights: RewardWeights = field(default_factory=RewardWeights)
+    tensorboard: str | None = None
+    progress_bar: bool = False
+
+    def __post_init__(self) -> None:
+        check_mode(self.controller)
+        for name in ("steps", "envs", "batch_size", "rollout_steps", "n_epochs",
+                     "undertrained_steps", "checkpoint_every"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ParameterError(f"{name} = {v!r} must be an integer >= 1")
+        if self.rollout_steps % self.envs:
+            raise ParameterError(f"rollout_steps = {self.rollout_steps} must divide evenly "
+                                 f"among envs = {self.envs}")
+        if self.rollout_steps % self.batch_size:
+            raise ParameterError(f"batch_size = {self.batch_size} must divide "
+                                 f"rollout_steps = {self.rollout_steps}")
+        check_range("learning_rate", self.learning_rate, 0.0, 1.0, low_open=True)
+        check_range("clip_range", self.clip_range, 0.0, 1.0, low_open=True)
+        check_range("gamma", self.gamma, 0.0, 1.0, low_open=True)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["reward_weights"] = self.reward_weights.to_dict()
+        return d
+
+
+def _make_env(cfg: TrainConfig, rank: int):
+    def make():
+        import ac2mpc  # noqa: F401  (registers the environments)
+        from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
+
+        env = SpeedTrackingEnv(cfg.controller, cfg.terrain, speed_range=cfg.speed_range,
+                               episode_seconds=cfg.episode_seconds,
+                               reward_weights=cfg.reward_weights)
+        env.reset(seed=cfg.seed * 1000 + rank)
+        return env
+
+    return make
+
+
+def _read_curve(path: Path) -> list[list[float]]:
+    if not path.exists():
+        return []
+    with path.open() as fh:
+        rows = list(csv.reader(fh))
+    return [[float(x) for x in r] for r in rows[1:]]
+
+
+def write_curve(rows: list[list[float]], path: Path) -> None:
+    def write(fh) -> None:
+        w = csv.writer(fh)
+        w.writerow(CURVE_COLUMNS)
+        for r in rows:
+            w.writerow([int(r[0]), int(r[1]), f"{r[2]:.6g}", f"{r[3]:.6g}", f"{r[4]:.6g}"])
+
+    write_atomic(path, write)
+
+
+def plot_curve(rows: list[list[float]], path: Path, title: str) -> None:
+    from ac2mpc.evaluation.figures import plt, save_figure
+
+    a = np.array(rows) if rows else np.zeros((0, 5))
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    axes[0].plot(a[:, 1], a[:, 2], ".", alpha=0.4, label="episode")
+    if len(a) >= 5:
+        k = min(10, len(a))
+        smooth = np.convolve(a[:, 2], np.ones(k) / k, mode="valid")
+        axes[0].plot(a[k - 1:, 1], smooth, label=f"mean of {k}")
+    axes[0].set_ylabel("episode reward")
+    axes[0].legend()
+    axes[1].plot(a[:, 1], a[:, 3], ".", alpha=0.6)
+    axes[1].set_ylabel("episode speed RMS error [m/s]")
+    axes[1].set_xlabel("training steps")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[0].set_title(title)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+@dataclass
+class TrainResult:
+    out: Path
+    steps: int
+    episodes: int
+    resumed_from: int
+    wall_seconds: float
+    curve: list[list[float]]
+
+
+def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
+    """Train (or resume training) and write the outputs into ``out``."""
+    import time
+
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    torch.set_num_threads(1)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    state_file = out / "train_state.json"
+    checkpoint = out / "checkpoint.zip"
+    curve_file = out / "training_curve.csv"
+    final = out / "policy_final.zip"
+    config_dict = cfg.to_dict()
+    # What may change between an interrupted run and its resumption: how long, how shown.
+    volatile = ("steps", "progress_bar", "tensorboard")
+    fixed = {k: v for k, v in json.loads(json.dumps(config_dict)).items() if k not in volatile}
+    if state_file.exists():
+        state = json.loads(state_file.read_text())
+        stored = {k: v for k, v in state.get("config", {}).items() if k not in volatile}
+        if stored != fixed:
+            diff = sorted(k for k in fixed if stored.get(k) != fixed[k])
+            raise ParameterError(f"{out} holds a training run with other settings "
+                                 f"({', '.join(diff)}); use a new --out or remove it")
+        if state.get("finished") and final.exists() and state["steps"] >= cfg.steps:
+            rows = _read_curve(curve_file)
+            return TrainResult(out, state["steps"], len(rows), state["steps"], 0.0, rows)
+    t_start = time.perf_counter()
+    envs = [_make_env(cfg, k) for k in range(cfg.envs)]
+    vec = SubprocVecEnv(envs) if cfg.envs > 1 else DummyVecEnv(envs)
+    meta = {"mode": cfg.controller, **ObservationBuilder(cfg.controller).metadata(),
+            "terrain": cfg.terrain, "seed": cfg.seed,
+            "reward_weights": cfg.reward_weights.to_dict()}
+    rows = _read_curve(curve_file)
+    resumed_from = 0
+    if checkpoint.exists() and state_file.exists():
+        model = PPO.load(str(checkpoint), env=vec, device="cpu")
+        resumed_from = int(model.num_timesteps)
+        rows = [r for r in rows if r[1] <= resumed_from]  # episodes after it are replayed
+    else:
+        model = PPO(
+            "MlpPolicy", vec, learning_rate=cfg.learning_rate,
+            n_steps=cfg.rollout_steps // cfg.envs,
+            batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma,
+            clip_range=cfg.clip_range, seed=cfg.seed, device="cpu", verbose=0,
+            tensorboard_log=cfg.tensorboard,
+            policy_kwargs={"net_arch": {"pi": list(cfg.net_arch), "vf": list(cfg.net_arch)},
+                           "activation_fn": torch.nn.ReLU})
+        rows = []
+
+    def save_state(steps: int, finished: bool) -> None:
+        write_curve(rows, curve_file)
+        write_json(state_file, {"config": config_dict, "steps": steps, "finished": finished})
+
+    class Recorder(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.ep_reward = np.zeros(cfg.envs)
+
+        def _on_step(self) -> bool:
+            rewards = self.locals["rewards"]
+            dones = self.locals["dones"]
+            infos = self.locals["infos"]
+            self.ep_reward += rewards
+            steps = self.model.num_timesteps
+            for i, done in enumerate(dones):
+                if done:
+                    info = infos[i]
+                    ref = float(info.get("v_ref", math.nan))
+                    rows.append([len(rows) + 1, steps, float(self.ep_reward[i]),
+                                 float(info.get("episode_v_rms", math.nan)), ref])
+                    self.ep_reward[i] = 0.0
+            if steps == cfg.undertrained_steps or (
+                    steps > cfg.undertrained_steps and not (out / "policy_2000.zip").exists()
+                    and steps - cfg.envs < cfg.undertrained_steps):
+                save_policy(self.model, out / "policy_2000.zip",
+                            {**meta, "steps": int(steps)})
+            if steps % cfg.checkpoint_every < cfg.envs and steps > resumed_from:
+                save_policy(self.model, checkpoint, {**meta, "steps": int(steps)})
+                save_state(int(steps), False)
+            return True
+
+    remaining = cfg.steps - resumed_from
+    if remaining > 0:
+        model.learn(total_timesteps=remaining, callback=Recorder(),
+                    reset_num_timesteps=resumed_from == 0, progress_bar=cfg.progress_bar,
+                    tb_log_name=f"{cfg.controller}_seed{cfg.seed}")
+    steps = int(model.num_timesteps)
+    if not (out / "policy_2000.zip").exists():  # training shorter than 2,000 steps
+        save_policy(model, out / "policy_2000.zip", {**meta, "steps": steps})
+    save_policy(model, final, {**meta, "steps": steps})
+    save_policy(model, checkpoint, {**meta, "steps": steps})
+    save_state(steps, True)
+    plot_curve(rows, out / "training_curve.png",
+               f"{cfg.controller.upper()} on {cfg.terrain}, seed {cfg.seed}")
+    vec.close()
+    return TrainResult(out, steps, len(rows), resumed_from, time.perf_counter() - t_start, rows)
+
+
+def steps_to_fraction(rows: list[list[float]], fraction: float = 0.9, window: int = 5,
+                      final_fraction: float = 0.2) -> tuple[float, float]:
+    """(training steps at which the moving-average episode reward first reaches
+    ``fraction`` of the final reward, final reward). The final reward is the mean of the last
+    ``final_fraction`` of episodes; the moving average is over ``window`` episodes."""
+    a = np.array(rows)
+    if len(a) < window:
+        return math.nan, math.nan
+    r = a[:, 2]
+    final = float(np.mean(r[-max(window, int(len(r) * final_fraction)):]))
+    smooth = np.convolve(r, np.ones(window) / window, mode="valid")
+    target = fraction * final if final > 0 else final / fraction
+    hit = np.nonzero(smooth >= target)[0]
+    return (float(a[hit[0] + window - 1, 1]) if len(hit) else math.nan), final
+
+
+__all__ = ["TrainConfig", "TrainResult", "io", "steps_to_fraction", "train"]

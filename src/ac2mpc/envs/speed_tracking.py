@@ -1,0 +1,181 @@
+"""Gymnasium environment: speed tracking on deformable soil by a throttle agent.
+
+``mode='ac'``: the agent's action is the throttle/brake command; steering is the
+proportional controller on the path error. ``mode='ac2mpc'``: the MPC runs inside ``step``,
+the agent's action is a correction added to the MPC's throttle, ``u = clip(u_mpc + u_rl)``;
+the MPC also steers.
+
+Observation space
+    ``Box(-5, 5, (12,))`` for AC, ``Box(-5, 5, (32,))`` for AC2MPC; the layout, units and
+    normalisation are the tables of :mod:`ac2mpc.agents.observations`.
+
+Action space
+    ``Box(-1, 1, (1,))``: throttle (AC) or throttle correction (AC2MPC), saturated.
+
+Reward
+    r1 (AC) or r2 (AC2MPC) of :mod:`ac2mpc.agents.rewards`, per control step;
+    ``info["rewards"]`` holds the named terms, whose sum is the reward.
+
+Episode end
+    Every episode starts from rest on fresh soil (the vehicle is dropped 2 cm, as in Chrono,
+    and settles). *Truncated* after ``episode_seconds`` of simulated time. *Terminated* if the
+    vehicle strays more than ``max_lateral_error`` from the path or the plant diverges
+    (neither happens on the standard scenarios); the last reward then includes a penalty of
+    -(remaining steps) * max tracking reward, so that ending early never pays.
+
+Reference
+    A given ``profile``, or (the default, as in the paper's training) a constant speed drawn
+    per episode uniformly from ``speed_range`` with ``self.np_random``.
+
+Version history
+    v0: first version.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from ac2mpc.agents.observations import CLIP, OBS_SIZE, ObservationBuilder, check_mode
+from ac2mpc.agents.rewards import RewardWeights, reward_terms
+from ac2mpc.control.pid import ProportionalSteering
+from ac2mpc.control.reference import Path, SpeedProfile
+from ac2mpc.errors import DivergenceError, ParameterError, check_range
+from ac2mpc.soil.params import Terrain, resolve_terrain
+from ac2mpc.vehicle.plant import Plant
+
+DEFAULT_SPEED_RANGE = (1.5, 4.0)  # [m/s], reachable on terrain-1 with throttle to spare
+
+
+class SpeedTrackingEnv(gym.Env):
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        mode: str = "ac2mpc",
+        terrain: str | Terrain = "terrain-1",
+        profile: SpeedProfile | str | None = None,
+        speed_range: tuple[float, float] = DEFAULT_SPEED_RANGE,
+        path: Path | str = "straight",
+        episode_seconds: float = 20.0,
+        reward_weights: RewardWeights | None = None,
+        max_lateral_error: float = 10.0,
+        mpc_config=None,
+    ) -> None:
+        from ac2mpc.scenarios import resolve_path, resolve_profile
+
+        self.mode = check_mode(mode)
+        self.terrain = resolve_terrain(terrain) if isinstance(terrain, str) else terrain
+        self.fixed_profile = resolve_profile(profile) if isinstance(profile, str) else profile
+        lo, hi = speed_range
+        check_range("speed_range[0]", lo, 0.0, 40.0, unit="m/s")
+        check_range("speed_range[1]", hi, lo, 40.0, unit="m/s")
+        self.speed_range = (float(lo), float(hi))
+        self.path = resolve_path(path) if isinstance(path, str) else path
+        self.episode_seconds = check_range("episode_seconds", episode_seconds, 0.0, 3600.0,
+                                           low_open=True, unit="s")
+        self.weights = reward_weights or RewardWeights()
+        self.max_lateral_error = check_range("max_lateral_error", max_lateral_error, 0.0,
+                                             None, low_open=True, unit="m")
+        self.observation_space = gym.spaces.Box(-CLIP, CLIP, (OBS_SIZE[self.mode],),
+                                                dtype=np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
+        self.plant = Plant(self.terrain)
+        self.obs_builder = ObservationBuilder(self.mode)
+        self.profile = self.fixed_profile or SpeedProfile.constant(self.speed_range[0])
+        if self.mode == "ac2mpc":
+            from ac2mpc.control.mpc import MPCController
+
+            self.mpc = MPCController(self.path, self.profile, mpc_config,
+                                     control_period=self.plant.control_period)
+            self.steering = None
+        else:
+            self.mpc = None
+            self.steering = ProportionalSteering(self.path)
+        self.max_steps = int(round(self.episode_seconds / self.plant.control_period))
+
+    # --- helpers ------------------------------------------------------------------------
+    def _track(self, m) -> tuple[float, float]:
+        self._s, lateral = self.path.project(m.x, m.y, self._s)
+        return self.profile(self._s), lateral
+
+    def _obs(self) -> np.ndarray:
+        return self.obs_builder.observe(self._m.speed, self._v_ref)
+
+    # --- gymnasium API --------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if self.fixed_profile is None:
+            v = float(self.np_random.uniform(*self.speed_range))
+            self.profile = SpeedProfile.constant(round(v, 6))
+        if self.mpc is not None:
+            self.mpc.references.profile = self.profile
+            self.mpc.reset()
+        if self.steering is not None:
+            self.steering.reset()
+        self.obs_builder.reset()
+        self._s = None
+        self._m = self.plant.reset()
+        self._v_ref, _ = self._track(self._m)
+        self._steps = 0
+        self._sq_err = 0.0
+        self._u_mpc = (0.0, 0.0)
+        if self.mpc is not None:
+            c = self.mpc.act(self._m)
+            self._u_mpc = (c.pedal, c.steer_rate)
+            self.obs_builder.push_mpc(c.pedal)
+        return self._obs(), {"v_ref": self._v_ref, "profile": self.profile.name}
+
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (1,) or not np.isfinite(a[0]):
+            raise ParameterError(f"action = {action!r} must be one finite number")
+        u_rl = float(np.clip(a[0], -1.0, 1.0))
+        if self.mpc is not None:
+            pedal = float(np.clip(self._u_mpc[0] + u_rl, -1.0, 1.0))
+            steer_rate = self._u_mpc[1]
+        else:
+            pedal = u_rl
+            steer_rate = self.steering(self._m)
+        terminated = False
+        diverged = False
+        try:
+            self._m = self.plant.step(pedal, steer_rate)
+        except DivergenceError:
+            terminated = diverged = True
+        self._steps += 1
+        m = self._m
+        self._v_ref, lateral = self._track(m)
+        v_err = m.speed - self._v_ref
+        self._sq_err += v_err * v_err
+        self.obs_builder.push_action(u_rl)
+        self.obs_builder.push_error(self._v_ref - m.speed)
+        terms = reward_terms(self.mode, self.weights, v_err, self.obs_builder.action_std(),
+                             m.speed, u_rl)
+        truncated = self._steps >= self.max_steps
+        if abs(lateral) > self.max_lateral_error or not math.isfinite(m.speed):
+            terminated = True
+        if terminated and not truncated:
+            best = self.weights.w11 if self.mode == "ac" else self.weights.w21
+            terms["early_end"] = -best * (self.max_steps - self._steps)
+        reward = float(sum(terms.values()))
+        u_mpc_applied = self._u_mpc[0]
+        if self.mpc is not None and not (terminated or truncated):
+            c = self.mpc.act(m)
+            self._u_mpc = (c.pedal, c.steer_rate)
+            self.obs_builder.push_mpc(c.pedal)
+        info: dict[str, Any] = {
+            "rewards": terms, "v_ref": self._v_ref, "v_err": v_err, "u_rl": u_rl,
+            "u_mpc": u_mpc_applied, "command": pedal, "lateral_error": lateral, "t": m.t,
+            "diverged": diverged,
+        }
+        if terminated or truncated:
+            info["episode_v_rms"] = math.sqrt(self._sq_err / self._steps)
+            if self.mpc is not None:
+                info["mpc_fallbacks"] = self.mpc.stats.fallbacks
+        obs = self._obs() if np.all(np.isfinite(self._obs())) else np.zeros(
+            self.observation_space.shape, np.float32)
+        return obs, reward, terminated, truncated, info

@@ -1,0 +1,75 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import ac2mpc  # noqa: F401  (registers the environments)
+from ac2mpc.envs import ENV_IDS
+from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
+
+
+@pytest.mark.parametrize("env_id", list(ENV_IDS.values()))
+def test_registered_envs_pass_the_checkers(env_id):
+    env = gym.make(env_id, episode_seconds=3.0)
+    check_env(env.unwrapped, skip_render_check=True)
+    sb3_check_env(env.unwrapped, warn=True)
+    mode = env.unwrapped.mode
+    assert env.observation_space.shape == ({"ac": 12, "ac2mpc": 32}[mode],)
+    assert env.action_space.shape == (1,)
+    assert env.action_space.low[0] == -1.0 and env.action_space.high[0] == 1.0
+
+
+@pytest.mark.parametrize("mode", ["ac", "ac2mpc"])
+def test_seeded_runs_are_identical(mode):
+    def run(seed):
+        env = SpeedTrackingEnv(mode, episode_seconds=4.0)
+        obs, info = env.reset(seed=seed)
+        rng = np.random.default_rng(0)
+        out = [obs]
+        rewards = []
+        done = False
+        while not done:
+            obs, r, term, trunc, info = env.step(rng.uniform(-1, 1, 1).astype(np.float32))
+            out.append(obs)
+            rewards.append(r)
+            done = term or trunc
+        return np.array(out), np.array(rewards), info
+
+    a, ra, ia = run(7)
+    b, rb, ib = run(7)
+    assert np.array_equal(a, b) and np.array_equal(ra, rb)
+    assert ia["episode_v_rms"] == ib["episode_v_rms"]
+    c, _, _ = run(8)
+    assert not np.array_equal(a[0], c[0])  # another seed draws another reference speed
+
+
+def test_reward_terms_sum_to_the_reward_and_the_mpc_runs_inside():
+    env = SpeedTrackingEnv("ac2mpc", episode_seconds=3.0)
+    obs, _ = env.reset(seed=1)
+    assert obs[12] == pytest.approx(env._u_mpc[0])  # newest MPC throttle in the observation
+    for _ in range(25):
+        obs, r, term, trunc, info = env.step(np.array([0.3], np.float32))
+        assert r == pytest.approx(sum(info["rewards"].values()))
+        assert set(info["rewards"]) == {"tracking", "smoothness", "low_speed_compensation"}
+        assert info["command"] == pytest.approx(np.clip(info["u_mpc"] + 0.3, -1, 1))
+        if info["rewards"]["low_speed_compensation"] < 0:
+            assert env.plant.measurement().speed < env.weights.v_threshold
+    assert obs[2] == pytest.approx(0.3)  # own last action
+    ac = SpeedTrackingEnv("ac", episode_seconds=3.0)
+    ac.reset(seed=1)
+    _, r, *_, info = ac.step(np.array([0.5], np.float32))
+    assert set(info["rewards"]) == {"tracking", "smoothness", "reversing"}
+    assert info["command"] == 0.5
+
+
+def test_episode_truncates_after_its_duration():
+    env = SpeedTrackingEnv("ac", episode_seconds=1.0)
+    env.reset(seed=0)
+    steps = 0
+    while True:
+        *_, term, trunc, info = env.step(np.array([0.5], np.float32))
+        steps += 1
+        if term or trunc:
+            break
+    assert trunc and not term and steps == 10 and "episode_v_rms" in info
