@@ -98,7 +98,8 @@ def cmd_train(args: argparse.Namespace) -> int:
                                    ("clip_range", args.clip_range),
                                    ("batch_size", args.batch_size),
                                    ("rollout_steps", args.rollout_steps),
-                                   ("n_epochs", args.epochs)) if v is not None}
+                                   ("n_epochs", args.epochs),
+                                   ("log_std_init", args.log_std_init)) if v is not None}
     cfg = TrainConfig(args.controller, args.steps, seed=args.seed, terrain=args.terrain,
                       envs=args.envs, tensorboard=args.tensorboard,
                       progress_bar=not args.no_progress, **overrides)
@@ -110,6 +111,31 @@ def cmd_train(args: argparse.Namespace) -> int:
           f"{s90:.0f}")
     print(f"wrote {Path(args.out) / 'policy_2000.zip'}, {Path(args.out) / 'policy_final.zip'}, "
           f"{Path(args.out) / 'training_curve.csv'}, {Path(args.out) / 'training_curve.png'}")
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from ac2mpc.evaluation.reproduce import ReproduceConfig, reproduce
+
+    kw = {k: v for k, v in (("seeds", args.seeds), ("workers", args.workers),
+                            ("executor", args.executor)) if v is not None}
+    cfg = ReproduceConfig.quick(**kw) if args.quick else ReproduceConfig(**kw)
+    result = reproduce(cfg, args.out)
+    out = Path(args.out)
+    print(f"reproduction finished in {result['wall_seconds'] / 60:.1f} min: report "
+          f"{out / 'summary.md'}, results {out / 'results.csv'}, figures {out / 'figures'}")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from ac2mpc.evaluation.reproduce import evaluate
+
+    controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    rows = evaluate(args.policies, args.terrain, args.profile, args.path, controllers,
+                    args.duration, args.out, workers=args.workers)
+    out = Path(args.out)
+    print(f"{len(rows)} runs: {out / 'results.csv'}, {out / 'summary.md'}, "
+          f"{out / 'figures' / 'custom.png'}")
     return 0
 
 
@@ -175,9 +201,34 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--batch-size", type=_count("--batch-size"))
     tr.add_argument("--rollout-steps", type=_count("--rollout-steps"))
     tr.add_argument("--epochs", type=_count("--epochs"))
+    tr.add_argument("--log-std-init", type=_finite("--log-std-init", -5.0, 2.0),
+                    help="initial log std of the policy's exploration noise [default -0.5]")
     tr.add_argument("--tensorboard", help="write TensorBoard logs here (needs tensorboard)")
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     tr.set_defaults(func=cmd_train)
+
+    rp = sub.add_parser("reproduce", help="the paper's study over seeds: train, evaluate, "
+                                          "report")
+    rp.add_argument("--seeds", type=_count("--seeds"))
+    rp.add_argument("--quick", action="store_true",
+                    help="2 seeds, 5,000 training steps, 20 s runs: every output in minutes")
+    rp.add_argument("--workers", type=_count("--workers"))
+    rp.add_argument("--executor", choices=["process", "ray"])
+    rp.add_argument("--out", required=True)
+    rp.set_defaults(func=cmd_reproduce)
+
+    ev = sub.add_parser("evaluate", help="evaluate controllers on your terrain and profile")
+    ev.add_argument("--policies", required=True,
+                    help="output folder of `ac2mpc reproduce` or `ac2mpc train`")
+    ev.add_argument("--terrain", required=True)
+    ev.add_argument("--profile", default="constant:3.0")
+    ev.add_argument("--path", default="s-curve")
+    ev.add_argument("--controllers", default="mpc,pid,ac,ac2mpc,u-ac,u-ac2mpc")
+    ev.add_argument("--duration", type=_finite("--duration", 0.0, 3600.0, low_open=True,
+                                                unit="s"), default=30.0)
+    ev.add_argument("--workers", type=_count("--workers"), default=2)
+    ev.add_argument("--out", required=True)
+    ev.set_defaults(func=cmd_evaluate)
 
     wt = sub.add_parser("wheel-test", help="single rigid wheel at fixed slip on a soil")
     wt.add_argument("--terrain", required=True, help="terrain-1|terrain-2|terrain-3|FILE.toml")

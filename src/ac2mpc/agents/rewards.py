@@ -21,19 +21,24 @@ REVERSING_SPEED = 0.01  # [m/s]
 class RewardWeights:
     """Weights, normaliser and threshold of r1 and r2.
 
-    Chosen by experiment on terrain-1 (training soil, constant references; see
-    ``benchmarks/reward_weights.py`` and the agents issue's note): tracking is worth 1 per
-    step at zero error. The AC's smoothness weight 0.5 makes a policy that dithers at full
-    amplitude (sigma = 1, N_sigma = 1) lose half its tracking reward: enough to remove the
-    bang-bang throttle that AC otherwise learns, not so much that it stops tracking. The
-    compensator's smoothness weight is lower (0.1): the MPC already smooths the command, and
-    a larger weight made the compensator stay at zero. The low-speed penalty (0.5 below
-    1.0 m/s) keeps the compensator off during start-up, where the MPC alone brings the
-    vehicle out of its settling hole; W13 = 1 punishes reversing.
+    Tracking is worth at most 1 per step (W11 = W21 = 1); N_sigma = 1 because actions lie in
+    [-1, 1], so sigma <= 1; reversing costs as much as perfect tracking earns (W13 = 1);
+    v_threshold = 1 m/s marks the start-up, where the vehicle climbs out of its settling
+    hole and the MPC alone should act. W12, W22 and W23 were chosen by experiment
+    (``benchmarks/reward_weights.py``: one seed, 15,000 steps on terrain-1 with constant
+    references, then a 30 s run at 3 m/s on terrain-1):
+
+    * AC, W12 = 0.1 / 0.5 / 1.0: dV_rms 0.735 / 0.817 / 0.539 m/s, jerk 1.42 / 4.02 /
+      1.38 m/s^3; 1.0 tracked best and most smoothly.
+    * AC2MPC, (W22, W23) = (0.1, 0.5) / (0.5, 0.5) / (0.1, 0): dV_rms 0.354 / 0.345 /
+      0.345, jerk 2.16 / 2.12 / 2.38, 90% of the final training reward after 6.9k / 11.5k /
+      6.1k steps. Tracking is alike within one seed's noise; W22 = 0.1 learned fastest and
+      W23 = 0.5 lowered the jerk, so (0.1, 0.5) — which is also the paper's intent, a lower
+      smoothness weight for the compensator than for AC.
     """
 
     w11: float = 1.0
-    w12: float = 0.5
+    w12: float = 1.0
     w13: float = 1.0
     w21: float = 1.0
     w22: float = 0.1

@@ -3,7 +3,8 @@
 Settings default to the paper's (method.md section 3): learning rate 0.01, clip 0.2, batch
 50, 300 steps per rollout, Adam, policy and value networks {8, 32, 16, 8} with ReLU;
 terrain-1, constant reference speeds drawn per episode. Other PPO settings are SB3's
-defaults (10 epochs, gamma 0.99, GAE lambda 0.95).
+defaults (10 epochs, gamma 0.99, GAE lambda 0.95) except the initial exploration noise
+(``log_std_init``, see there).
 
 Outputs in ``out``: ``policy_2000.zip`` (the policy in use at step 2,000: the under-trained
 u-AC / u-AC2MPC), ``policy_final.zip``, ``training_curve.csv`` (one row per finished episode)
@@ -49,6 +50,11 @@ class TrainConfig:
     n_epochs: int = 10
     gamma: float = 0.99
     net_arch: tuple[int, ...] = (8, 32, 16, 8)
+    log_std_init: float = -0.5
+    """Initial log standard deviation of the Gaussian policy: std 0.61. Not a paper setting;
+    chosen by experiment (both agents alike): with SB3's default std 1 on actions in [-1, 1]
+    AC2MPC needed 11.5k-23.6k steps (3 seeds) to reach 90% of its final reward and AC ended
+    at 88-116; with std 0.61 7.1k and 116 (seed 0); with std 0.37 AC collapsed (final 48)."""
     episode_seconds: float = 20.0
     speed_range: tuple[float, float] = (1.5, 4.0)
     undertrained_steps: int = 2000
@@ -194,7 +200,7 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
             clip_range=cfg.clip_range, seed=cfg.seed, device="cpu", verbose=0,
             tensorboard_log=cfg.tensorboard,
             policy_kwargs={"net_arch": {"pi": list(cfg.net_arch), "vf": list(cfg.net_arch)},
-                           "activation_fn": torch.nn.ReLU})
+                           "activation_fn": torch.nn.ReLU, "log_std_init": cfg.log_std_init})
         rows = []
 
     def save_state(steps: int, finished: bool) -> None:

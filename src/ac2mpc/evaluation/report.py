@@ -1,0 +1,261 @@
+"""Results tables, the summary report and the figures of a reproduction or evaluation."""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from ac2mpc.evaluation.files import write_atomic
+from ac2mpc.evaluation.statistics import mean_ci, paired_t_test
+from ac2mpc.evaluation.trace import read_trace_csv
+
+RESULT_COLUMNS = ["scenario", "controller", "seed", "v_rms_error_mps", "jerk_rms_mps3",
+                  "max_lateral_error_m", "mpc_fallbacks"]
+LABEL = {"mpc": "MPC", "pid": "PID", "ac": "AC", "ac2mpc": "AC²MPC", "u-ac": "u-AC",
+         "u-ac2mpc": "u-AC²MPC"}
+
+#: The paper's single runs (method.md section 6): (dV_rms, jerk) per scenario and controller.
+PAPER = {
+    "1A": {"mpc": (2.452, 2.835), "ac": (1.801, 4.593), "ac2mpc": (1.757, 1.014),
+           "u-ac": (4.948, 0.47), "u-ac2mpc": (2.019, 1.04)},
+    "1B": {"mpc": (2.140, 3.093), "ac": (1.862, 1.273), "ac2mpc": (1.720, 1.098),
+           "u-ac": (3.314, 0.47), "u-ac2mpc": (1.666, 0.86)},
+    "2A": {"mpc": (3.020, 2.996), "ac": (2.268, 3.947), "ac2mpc": (2.247, 1.218)},
+    "2B": {"mpc": (2.497, 3.049), "ac": (2.004, 2.470), "ac2mpc": (1.988, 1.101)},
+    "3A": {"mpc": (2.492, 2.918), "ac": (2.198, 4.662), "ac2mpc": (2.157, 1.285)},
+    "3B": {"mpc": (1.998, 3.099), "ac": (1.901, 2.546), "ac2mpc": (1.933, 1.120)},
+}
+
+
+def write_results(rows: list[dict], path: Path) -> None:
+    def write(fh) -> None:
+        w = csv.writer(fh)
+        w.writerow(RESULT_COLUMNS)
+        for r in sorted(rows, key=lambda r: (r["scenario"], r["controller"], r["seed"])):
+            w.writerow([r["scenario"], r["controller"], r["seed"],
+                        *(f"{r[c]:.6g}" if r[c] is not None else "nan"
+                          for c in RESULT_COLUMNS[3:6]), r["mpc_fallbacks"]])
+
+    write_atomic(path, write)
+
+
+def read_results(path: Path) -> list[dict]:
+    with path.open() as fh:
+        rows = list(csv.DictReader(fh))
+    for r in rows:
+        r["seed"] = int(r["seed"])
+        for c in RESULT_COLUMNS[3:6]:
+            r[c] = float(r[c])
+        r["mpc_fallbacks"] = int(r["mpc_fallbacks"])
+    return rows
+
+
+def _by_cell(rows: list[dict], metric: str) -> dict[tuple[str, str], dict[int, float]]:
+    cells: dict[tuple[str, str], dict[int, float]] = defaultdict(dict)
+    for r in rows:
+        cells[(r["scenario"], r["controller"])][r["seed"]] = r[metric]
+    return cells
+
+
+def _fmt(m: float, h: float) -> str:
+    if math.isnan(m):
+        return "—"
+    return f"{m:.3f}" if math.isnan(h) or h == 0.0 else f"{m:.3f} ± {h:.3f}"
+
+
+def metric_table(rows: list[dict], metric: str, controllers: list[str],
+                 scenarios: list[str], paper_index: int | None) -> str:
+    cells = _by_cell(rows, metric)
+    head = "| scenario | " + " | ".join(LABEL[c] for c in controllers)
+    sep = "|---|" + "---|" * len(controllers)
+    if paper_index is not None:
+        head += " | paper MPC / AC / AC²MPC"
+        sep += "---|"
+    lines = [head + " |", sep]
+    for sc in scenarios:
+        stats = {c: mean_ci(list(cells[(sc, c)].values())) for c in controllers}
+        valid = {c: s[0] for c, s in stats.items() if not math.isnan(s[0])}
+        best = min(valid, key=valid.get) if valid else None
+        parts = []
+        for c in controllers:
+            text = _fmt(*stats[c])
+            parts.append(f"**{text}**" if c == best else text)
+        line = f"| {sc} | " + " | ".join(parts)
+        if paper_index is not None:
+            p = PAPER.get(sc, {})
+            line += " | " + " / ".join(f"{p[c][paper_index]:.3f}" if c in p else "—"
+                                       for c in ("mpc", "ac", "ac2mpc"))
+        lines.append(line + " |")
+    return "\n".join(lines)
+
+
+def significance(rows: list[dict], scenarios: list[str]) -> tuple[str, list[dict]]:
+    """Paired (by seed) t-tests of AC2MPC's dV_rms against MPC and against AC."""
+    cells = _by_cell(rows, "v_rms_error_mps")
+    lines = ["| scenario | AC²MPC − MPC [m/s] | p | AC²MPC − AC [m/s] | p |",
+             "|---|---|---|---|---|"]
+    findings = []
+    for sc in scenarios:
+        ours = cells.get((sc, "ac2mpc"), {})
+        seeds = sorted(ours)
+        out = {"scenario": sc}
+        parts = []
+        for other in ("mpc", "ac"):
+            theirs = cells.get((sc, other), {})
+            common = [s for s in seeds if s in theirs]
+            d, p = paired_t_test([ours[s] for s in common], [theirs[s] for s in common])
+            out[other] = (d, p)
+            parts.append(f"{d:+.3f} | {p:.3g}" if not math.isnan(d) else "— | —")
+        lines.append(f"| {sc} | " + " | ".join(parts) + " |")
+        findings.append(out)
+    return "\n".join(lines), findings
+
+
+def findings_text(rows: list[dict], scenarios: list[str], tests: list[dict]) -> list[str]:
+    """Plain statements of what the table shows, whatever it shows."""
+    cells_v = _by_cell(rows, "v_rms_error_mps")
+    cells_j = _by_cell(rows, "jerk_rms_mps3")
+    out = []
+    for sc, t in zip(scenarios, tests, strict=True):
+        means = {c: np.mean(list(cells_v[(sc, c)].values())) for c in ("mpc", "pid", "ac",
+                                                                        "ac2mpc")
+                 if cells_v.get((sc, c))}
+        best = min(means, key=means.get)
+        d_mpc, p_mpc = t["mpc"]
+        d_ac, p_ac = t["ac"]
+        rel = 100.0 * d_mpc / means["mpc"] if "mpc" in means else math.nan
+        s = (f"{sc}: lowest tracking error {LABEL[best]} ({means[best]:.3f} m/s). AC²MPC vs "
+             f"MPC {rel:+.0f}% (p = {p_mpc:.2g}, "
+             f"{'significant' if p_mpc < 0.05 else 'not significant'} at 5%); vs AC "
+             f"{d_ac:+.3f} m/s (p = {p_ac:.2g}).")
+        if cells_j.get((sc, "ac")) and cells_j.get((sc, "ac2mpc")):
+            ratio = (np.mean(list(cells_j[(sc, "ac2mpc")].values()))
+                     / np.mean(list(cells_j[(sc, "ac")].values())))
+            s += f" AC²MPC's jerk is {ratio:.2f} of AC's."
+        out.append(s)
+    return out
+
+
+def _grid(traces: list[dict[str, np.ndarray]], column: str):
+    t = traces[0]["t_s"]
+    values = np.array([np.interp(t, tr["t_s"], tr[column]) for tr in traces])
+    return t, values
+
+
+def plot_scenarios(run_dir: Path, scenarios: list[str], controllers: list[str],
+                   out: Path, name: str, title: str) -> Path:
+    """Speed tracking (top) and control effort (bottom) per scenario; seeds as bands."""
+    from ac2mpc.evaluation.figures import plt, save_figure
+
+    colours = {"mpc": "tab:blue", "pid": "tab:gray", "ac": "tab:orange", "ac2mpc": "tab:green",
+               "u-ac": "tab:red", "u-ac2mpc": "tab:olive"}
+    fig, axes = plt.subplots(2, len(scenarios), figsize=(6 * len(scenarios), 7), sharex=True,
+                             squeeze=False)
+    for j, sc in enumerate(scenarios):
+        ref_drawn = False
+        for c in controllers:
+            traces = [read_trace_csv(p) for p in sorted((run_dir / sc).glob(f"{c}_seed*.csv"))]
+            if not traces:
+                continue
+            t, speed = _grid(traces, "speed_mps")
+            _, cmd = _grid(traces, "command")
+            if not ref_drawn:
+                axes[0, j].plot(t, traces[0]["v_ref_mps"], "k--", lw=1, label="reference")
+                ref_drawn = True
+            for row, values in ((0, speed), (1, cmd)):
+                ax = axes[row, j]
+                ax.plot(t, values.mean(axis=0), color=colours[c], lw=1.2, label=LABEL[c])
+                if len(values) > 1:
+                    ax.fill_between(t, values.min(axis=0), values.max(axis=0),
+                                    color=colours[c], alpha=0.2)
+        axes[0, j].set_title(f"scenario {sc}")
+        axes[0, j].set_ylabel("speed [m/s]")
+        axes[1, j].set_ylabel("throttle/brake command [-]")
+        axes[1, j].set_xlabel("time [s]")
+        for ax in axes[:, j]:
+            ax.grid(alpha=0.3)
+        axes[0, j].legend(loc="lower right", fontsize=8)
+    fig.suptitle(title + " (lines: mean over seeds; bands: min-max)")
+    fig.tight_layout()
+    return save_figure(fig, out / f"{name}.png")
+
+
+def plot_training(train_dir: Path, out: Path, bin_steps: int = 500) -> Path:
+    """Episode reward against training steps, mean over seeds with a min-max band (7a)."""
+    from ac2mpc.agents.training import _read_curve
+    from ac2mpc.evaluation.figures import plt, save_figure
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for agent, colour in (("ac", "tab:orange"), ("ac2mpc", "tab:green")):
+        curves = [np.array(_read_curve(p / "training_curve.csv"))
+                  for p in sorted(train_dir.glob(f"{agent}_seed*"))]
+        curves = [c for c in curves if len(c)]
+        if not curves:
+            continue
+        top = min(c[-1, 1] for c in curves)
+        edges = np.arange(0, top + bin_steps, bin_steps)
+        binned = []
+        for c in curves:
+            idx = np.digitize(c[:, 1], edges)
+            binned.append([c[idx == k, 2].mean() if np.any(idx == k) else np.nan
+                           for k in range(1, len(edges))])
+        b = np.array(binned)
+        mid = 0.5 * (edges[1:] + edges[:-1])
+        ax.plot(mid, np.nanmean(b, axis=0), color=colour, label=LABEL[agent])
+        ax.fill_between(mid, np.nanmin(b, axis=0), np.nanmax(b, axis=0), color=colour,
+                        alpha=0.2)
+    ax.set_xlabel("training steps")
+    ax.set_ylabel("episode reward")
+    ax.set_title("Training on terrain-1 (mean over seeds, min-max band)")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    return save_figure(fig, out / "fig7a_training.png")
+
+
+def plot_undertrained(rows: list[dict], out: Path, scenarios=("1A", "1B")) -> Path:
+    """dV_rms of the under-trained (2,000 steps) against the trained agents and MPC (7b)."""
+    from ac2mpc.evaluation.figures import plt, save_figure
+
+    cells = _by_cell(rows, "v_rms_error_mps")
+    controllers = ["mpc", "u-ac", "u-ac2mpc", "ac", "ac2mpc"]
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    width = 0.15
+    for k, c in enumerate(controllers):
+        stats = [mean_ci(list(cells[(sc, c)].values())) for sc in scenarios]
+        x = np.arange(len(scenarios)) + (k - 2) * width
+        ax.bar(x, [s[0] for s in stats], width, yerr=[0 if math.isnan(s[1]) else s[1]
+                                                      for s in stats],
+               label=LABEL[c], capsize=3)
+    ax.set_xticks(np.arange(len(scenarios)), scenarios)
+    ax.set_ylabel("speed RMS error [m/s]")
+    ax.set_title("Under-trained (2,000 steps) against trained agents (95% CI)")
+    ax.legend()
+    ax.grid(alpha=0.3, axis="y")
+    fig.tight_layout()
+    return save_figure(fig, out / "fig7b_undertrained.png")
+
+
+def plot_motivating(run_dir: Path, out: Path) -> Path:
+    from ac2mpc.evaluation.figures import plt, save_figure
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4), sharey=True)
+    names = {"C1": "C1: MPC on its own model", "C2": "C2: vehicle, rigid ground",
+             "C3": "C3: vehicle, terrain-1"}
+    for ax, case in zip(axes, ("C1", "C2", "C3"), strict=True):
+        f = run_dir / f"{case}.csv"
+        if f.exists():
+            tr = read_trace_csv(f)
+            ax.plot(tr["t_s"], tr["v_ref_mps"], "k--", lw=1, label="reference")
+            ax.plot(tr["t_s"], tr["speed_mps"], label="speed")
+        ax.set_title(names[case])
+        ax.set_xlabel("time [s]")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("speed [m/s]")
+    axes[0].legend()
+    fig.tight_layout()
+    return save_figure(fig, out / "fig3_motivating.png")

@@ -1,0 +1,92 @@
+"""The unit jobs of a reproduction or evaluation — each writes its own result files
+atomically and is skipped when they exist, so an interrupted run loses nothing finished.
+
+Jobs are top-level functions of plain arguments, so that a process pool or Ray can run them.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+CONTROLLER_POLICY = {"ac": "policy_final.zip", "ac2mpc": "policy_final.zip",
+                     "u-ac": "policy_2000.zip", "u-ac2mpc": "policy_2000.zip"}
+CONTROLLERS = ("mpc", "pid", "ac", "ac2mpc", "u-ac", "u-ac2mpc")
+LEARNED = ("ac", "ac2mpc", "u-ac", "u-ac2mpc")
+
+
+def base_controller(name: str) -> str:
+    return name.removeprefix("u-")
+
+
+def train_job(agent: str, seed: int, steps: int, out: str, terrain: str = "terrain-1") -> dict:
+    from ac2mpc.agents.training import TrainConfig, train
+
+    r = train(TrainConfig(agent, steps, seed=seed, terrain=terrain), out)
+    return {"agent": agent, "seed": seed, "steps": r.steps, "episodes": r.episodes,
+            "wall_seconds": r.wall_seconds}
+
+
+def eval_job(scenario: str, controller: str, seed: int, terrain: str, profile: str,
+             path: str, seconds: float, policy: str | None, out_json: str) -> dict[str, Any]:
+    """Run one controller on one scenario; write ``out_json`` (metrics) and a trace CSV."""
+    out = Path(out_json)
+    if out.exists():
+        return json.loads(out.read_text())
+    from ac2mpc.evaluation.files import write_json
+    from ac2mpc.evaluation.simulation import (
+        SimulationSetup,
+        make_controller,
+        make_plant,
+        run_tracking,
+    )
+    from ac2mpc.scenarios import resolve_path, resolve_profile
+    from ac2mpc.soil.params import resolve_terrain
+
+    setup = SimulationSetup(base_controller(controller), "vehicle", resolve_terrain(terrain),
+                            resolve_profile(profile), resolve_path(path), seconds, seed=seed,
+                            policy=policy)
+    plant = make_plant("vehicle", setup.terrain, seed)
+    result, metrics = run_tracking(plant, make_controller(setup, plant.control_period), setup)
+    result.trace.write_csv(out.with_suffix(".csv"))
+    record = {"scenario": scenario, "controller": controller, "seed": seed,
+              "v_rms_error_mps": metrics["v_rms_error_mps"],
+              "jerk_rms_mps3": metrics["jerk_rms_mps3"],
+              "max_lateral_error_m": metrics["max_lateral_error_m"],
+              "mpc_fallbacks": int(metrics.get("mpc_fallbacks") or 0),
+              "wall_seconds": result.wall_seconds}
+    record = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+              for k, v in record.items()}
+    write_json(out, record)
+    return record
+
+
+def motivating_job(case: str, seconds: float, out_json: str) -> dict[str, Any]:
+    """C1 (MPC on its own model), C2 (vehicle, rigid ground), C3 (vehicle, terrain-1), all at
+    the A scenarios' constant speed on the straight path."""
+    out = Path(out_json)
+    if out.exists():
+        return json.loads(out.read_text())
+    from ac2mpc.control.mpc import MPCController
+    from ac2mpc.control.reference import Path as RefPath
+    from ac2mpc.evaluation.files import write_json
+    from ac2mpc.evaluation.simulation import SimulationSetup, make_plant, run_tracking
+    from ac2mpc.scenarios import constant_profile
+    from ac2mpc.soil.params import PRESETS, RigidGround
+
+    plant_kind, terrain = {"C1": ("kinematic", RigidGround()), "C2": ("vehicle", RigidGround()),
+                           "C3": ("vehicle", PRESETS["terrain-1"])}[case]
+    setup = SimulationSetup("mpc", plant_kind, terrain, constant_profile(), RefPath.straight(),
+                            seconds)
+    plant = make_plant(plant_kind, terrain, 0)
+    ctl = MPCController(setup.path, setup.profile, control_period=plant.control_period)
+    result, metrics = run_tracking(plant, ctl, setup)
+    result.trace.write_csv(out.with_suffix(".csv"))
+    record = {"case": case, "plant": plant_kind, "terrain": terrain.name,
+              "v_rms_error_mps": metrics["v_rms_error_mps"],
+              "jerk_rms_mps3": metrics["jerk_rms_mps3"],
+              "mpc_fallbacks": int(metrics["mpc_fallbacks"])}
+    write_json(out, record)
+    return record
