@@ -64,7 +64,8 @@ def _by_cell(rows: list[dict], metric: str) -> dict[tuple[str, str], dict[int, f
 def _fmt(m: float, h: float) -> str:
     if math.isnan(m):
         return "—"
-    return f"{m:.3f}" if math.isnan(h) or h == 0.0 else f"{m:.3f} ± {h:.3f}"
+    # identical values (deterministic controllers) give a rounding-level width: no interval
+    return f"{m:.3f}" if math.isnan(h) or h < 1e-9 else f"{m:.3f} ± {h:.3f}"
 
 
 def metric_table(rows: list[dict], metric: str, controllers: list[str],
@@ -137,6 +138,53 @@ def findings_text(rows: list[dict], scenarios: list[str], tests: list[dict]) -> 
                      / np.mean(list(cells_j[(sc, "ac")].values())))
             s += f" AC²MPC's jerk is {ratio:.2f} of AC's."
         out.append(s)
+    return out
+
+
+def _mean(cells, sc: str, c: str) -> float:
+    v = list(cells.get((sc, c), {}).values())
+    return float(np.mean(v)) if v else math.nan
+
+
+def claims_text(rows: list[dict], scenarios: list[str], tests: list[dict],
+                efficiency: list[tuple[str, int, float, float]]) -> list[str]:
+    """The paper's claims (method.md section 6), each checked against these results."""
+    cv = _by_cell(rows, "v_rms_error_mps")
+    cj = _by_cell(rows, "jerk_rms_mps3")
+    n = len(scenarios)
+    best_of_three = sum(
+        1 for sc in scenarios
+        if _mean(cv, sc, "ac2mpc") <= min(_mean(cv, sc, "mpc"), _mean(cv, sc, "ac")))
+    gains = [100 * (1 - _mean(cv, sc, "ac2mpc") / _mean(cv, sc, "mpc")) for sc in scenarios]
+    sig_mpc = sum(1 for t in tests if t["mpc"][1] < 0.05 and t["mpc"][0] < 0)
+    sig_ac = sum(1 for t in tests if t["ac"][1] < 0.05 and t["ac"][0] < 0)
+    jerk = [_mean(cj, sc, "ac2mpc") / _mean(cj, sc, "ac") for sc in scenarios]
+    under = sum(1 for sc in scenarios if _mean(cv, sc, "u-ac2mpc") < _mean(cv, sc, "mpc"))
+    pid = sum(1 for sc in scenarios
+              if _mean(cv, sc, "pid") < min(_mean(cv, sc, c) for c in ("mpc", "ac", "ac2mpc")))
+    s90 = {a: [x for ag, _, x, _ in efficiency if ag == a and not math.isnan(x)]
+           for a in ("ac", "ac2mpc")}
+    fin = {a: [f for ag, _, _, f in efficiency if ag == a] for a in ("ac", "ac2mpc")}
+    out = [
+        f"Lowest tracking error of MPC, AC and AC²MPC: AC²MPC in {best_of_three} of {n} "
+        "scenarios (paper: almost all).",
+        f"AC²MPC below MPC by {min(gains):.0f}% to {max(gains):.0f}% (paper: 13-28%); "
+        f"significant (p < 0.05) in {sig_mpc} of {n}; below AC significantly in {sig_ac} of "
+        f"{n}.",
+        f"AC²MPC's jerk is {min(jerk):.2f} to {max(jerk):.2f} times AC's (paper: about half "
+        "or less).",
+        f"Under-trained (2,000 steps) AC²MPC below MPC in {under} of {n} scenarios (paper: "
+        "it beats MPC even under-trained).",
+    ]
+    if s90["ac"] and s90["ac2mpc"]:
+        m_ac, m_c = float(np.median(s90["ac"])), float(np.median(s90["ac2mpc"]))
+        out.append(
+            f"Steps to 90% of the final training reward, median over seeds: AC²MPC {m_c:.0f}, "
+            f"AC {m_ac:.0f}, ratio {m_ac / m_c:.2f} (paper: under 5,000 against about 20,000). "
+            f"Final episode reward: AC²MPC {np.mean(fin['ac2mpc']):.1f}, AC "
+            f"{np.mean(fin['ac']):.1f}.")
+    out.append(f"PID, which the paper does not include, has the lowest tracking error in "
+               f"{pid} of {n} scenarios.")
     return out
 
 

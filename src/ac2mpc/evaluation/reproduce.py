@@ -138,6 +138,7 @@ def training_efficiency(train_dir: Path) -> list[tuple[str, int, float, float]]:
 def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[dict],
                   cfg: ReproduceConfig, wall: float) -> None:
     from ac2mpc.evaluation.report import (
+        claims_text,
         findings_text,
         metric_table,
         plot_motivating,
@@ -184,7 +185,11 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
         "",
         sig,
         "",
-        "## What the tables show",
+        "## The paper's claims against these results",
+        "",
+        *[f"- {s}" for s in claims_text(rows, scenarios, tests, eff)],
+        "",
+        "## What the tables show, per scenario",
         "",
         *[f"- {s}" for s in findings_text(rows, scenarios, tests)],
         "",
