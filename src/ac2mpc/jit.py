@@ -6,11 +6,41 @@
   raising, and no checks in the hot loops;
 * fast-math without the no-NaN/no-Inf assumptions: reassociation and contraction let the
   soil loop vectorise, while non-finite states still compare as such.
+
+Numba checks a cached function only against its own source file, not the kernels it calls
+from other files; a stale caller would keep calling an old callee (with, say, an old
+scratch-array layout) and crash. So the cache lives in a directory named by a hash of every
+kernel source file (and numba's version): change any kernel and all are recompiled. Set
+``NUMBA_CACHE_DIR`` to override.
 """
 
 from __future__ import annotations
 
+import hashlib
+import os
+from pathlib import Path
+
+import numba
 from numba import njit
+from numba.core import config
+
+_PACKAGE = Path(__file__).resolve().parent
+KERNEL_SOURCES = ("jit.py", "soil/grid.py", "soil/contact.py", "soil/rig.py",
+                  "vehicle/dynamics.py", "control/reference.py", "control/mpc.py")
+
+
+def _kernel_digest() -> str:
+    h = hashlib.sha256(numba.__version__.encode())
+    for rel in KERNEL_SOURCES:
+        h.update(rel.encode())
+        h.update((_PACKAGE / rel).read_bytes())
+    return h.hexdigest()[:16]
+
+
+if not os.environ.get("NUMBA_CACHE_DIR"):
+    _root = os.environ.get("AC2MPC_CACHE_DIR")
+    _base = Path(_root) if _root else Path.home() / ".cache" / "ac2mpc"
+    config.CACHE_DIR = str(_base / "numba" / _kernel_digest())
 
 FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 

@@ -45,6 +45,7 @@ from ac2mpc.soil.grid import (
     STATUS_OK,
     TILE_BITS,
     TILE_MASK,
+    TILE_NODES,
     find_or_add_tile,
     find_tile,
     tile_key,
@@ -117,8 +118,8 @@ def pack_soil(soil: SoilParams) -> np.ndarray:
 
 
 # Rows of the per-wheel scratch array holding the loaded nodes (structure of arrays).
-W_SLOT, W_LOCAL, W_D, W_LAT, W_H, W_S, W_SIG, W_SY, W_SP, W_KSH = range(10)
-WORK_ROWS = 10
+W_SLOT, W_D, W_LAT, W_H, W_S, W_SY, W_SP, W_KSH = range(8)  # W_SLOT: slot*TILE_NODES+local
+WORK_ROWS = 8
 
 
 def contact_buffers(radius: float, width: float, spacing: float) -> tuple[np.ndarray, np.ndarray]:
@@ -336,57 +337,84 @@ def scm_wheel_contact(
     n = 0
     nhit = 0
     new_touched = 0
-    for i in range(i0, i1 + 1):
-        dx = i * spacing - xc
-        ta = (i >> TILE_BITS) - ti0
-        for j in range(j0, j0 + nrows):
-            dy = j * spacing - yc
-            d = dx * cos_h + dy * sin_h
-            lat = -dx * sin_h + dy * cos_h
-            if abs(lat) > half_w or abs(d) >= radius:
-                continue
-            zs = zc - math.sqrt(r2 - d * d)  # wheel surface above the node (ray hit)
-            tb = (j >> TILE_BITS) - tj0
+    # Row by row (grid j), over exactly the columns inside the wheel's rotated footprint
+    # |lat| <= half_w, |d| <= half_len; within a row, tile by tile so that the tile slot is
+    # fixed in the inner loop.
+    lim = min(half_len, radius * (1.0 - 1e-12))
+    for j in range(j0, j0 + nrows):
+        dy = j * spacing - yc
+        lo = -1e30
+        hi = 1e30
+        # lat = -dx sin_h + dy cos_h within [-half_w, half_w]
+        if abs(sin_h) > 1e-12:
+            e0 = (dy * cos_h - half_w) / sin_h
+            e1 = (dy * cos_h + half_w) / sin_h
+            lo = max(lo, min(e0, e1))
+            hi = min(hi, max(e0, e1))
+        elif abs(dy * cos_h) > half_w:
+            continue
+        # d = dx cos_h + dy sin_h within [-lim, lim]
+        if abs(cos_h) > 1e-12:
+            e0 = (-lim - dy * sin_h) / cos_h
+            e1 = (lim - dy * sin_h) / cos_h
+            lo = max(lo, min(e0, e1))
+            hi = min(hi, max(e0, e1))
+        elif abs(dy * sin_h) > lim:
+            continue
+        ia = max(i0, int(math.ceil((xc + lo) * inv_d)))
+        ib = min(i1, int(math.floor((xc + hi) * inv_d)))
+        if ia > ib:
+            continue
+        tb = (j >> TILE_BITS) - tj0
+        jl = j & TILE_MASK
+        krow = j - j0
+        i = ia
+        while i <= ib:
+            ta = (i >> TILE_BITS) - ti0
+            seg_end = min(ib, (((i >> TILE_BITS) + 1) << TILE_BITS) - 1)
             if ta == 0:
                 slot = t00 if tb == 0 else (t01 if tb == 1 else t02)
             elif ta == 1:
                 slot = t10 if tb == 0 else (t11 if tb == 1 else t12)
             else:
                 slot = t20 if tb == 0 else (t21 if tb == 1 else t22)
-            if slot < 0:
-                # No tile: the wheel is above the initial surface here (a hit only if it is
-                # within RAY_UP of it), and the node carries nothing.
-                if zs <= RAY_UP:
-                    nhit += 1
-                    if need_patch:
-                        _extend_row(rows, j - j0, i)
-                continue
-            local = ((i & TILE_MASK) << TILE_BITS) | (j & TILE_MASK)
-            level_old = data[slot, local, N_LEVEL]
-            if zs > level_old + RAY_UP or zs < level_old - RAY_DOWN:
-                continue
-            nhit += 1
-            if need_patch:
-                _extend_row(rows, j - j0, i)
-            sinkage = -zs
-            s_p = data[slot, local, N_SPLASTIC]
-            sigma = ke * (sinkage - s_p)
-            if sigma < 0.0 or n >= cap:
-                continue  # above the plastic surface: no contact
-            if data[slot, local, N_TOUCHED] == 0.0:
-                data[slot, local, N_TOUCHED] = 1.0
-                new_touched += 1
-            work[W_SLOT, n] = slot
-            work[W_LOCAL, n] = local
-            work[W_D, n] = d
-            work[W_LAT, n] = lat
-            work[W_H, n] = zc - level_old  # the force acts at the node at its old level
-            work[W_S, n] = sinkage
-            work[W_SIG, n] = sigma
-            work[W_SY, n] = data[slot, local, N_SYIELD]
-            work[W_SP, n] = s_p
-            work[W_KSH, n] = data[slot, local, N_KSHEAR]
-            n += 1
+            for ii in range(i, seg_end + 1):
+                dx = ii * spacing - xc
+                d = dx * cos_h + dy * sin_h
+                zs = zc - math.sqrt(r2 - d * d)  # wheel surface above the node (ray hit)
+                if slot < 0:
+                    # No tile: the wheel is above the initial surface here (a hit only if
+                    # it is within RAY_UP of it), and the node carries nothing.
+                    if zs <= RAY_UP:
+                        nhit += 1
+                        if need_patch:
+                            _extend_row(rows, krow, ii)
+                    continue
+                local = ((ii & TILE_MASK) << TILE_BITS) | jl
+                level_old = data[slot, local, N_LEVEL]
+                if zs > level_old + RAY_UP or zs < level_old - RAY_DOWN:
+                    continue
+                nhit += 1
+                if need_patch:
+                    _extend_row(rows, krow, ii)
+                sinkage = -zs
+                s_p = data[slot, local, N_SPLASTIC]
+                sigma = ke * (sinkage - s_p)
+                if sigma < 0.0 or n >= cap:
+                    continue  # above the plastic surface: no contact
+                if data[slot, local, N_TOUCHED] == 0.0:
+                    data[slot, local, N_TOUCHED] = 1.0
+                    new_touched += 1
+                work[W_SLOT, n] = slot * TILE_NODES + local
+                work[W_D, n] = d
+                work[W_LAT, n] = -dx * sin_h + dy * cos_h
+                work[W_H, n] = zc - level_old  # the force acts at the node at its old level
+                work[W_S, n] = sinkage
+                work[W_SY, n] = data[slot, local, N_SYIELD]
+                work[W_SP, n] = s_p
+                work[W_KSH, n] = data[slot, local, N_KSHEAR]
+                n += 1
+            i = seg_end + 1
 
     # Phase B (branch-free, vectorisable): SCM update and forces of the loaded nodes.
     pow0 = int(soil[S_POW0])
@@ -427,8 +455,9 @@ def scm_wheel_contact(
         k += fine0 if fine else pow0
         a = soil[k]
         bekker = kb * (a + f * (soil[k + 1] - a))
-        plastic = work[W_SIG, q] > work[W_SY, q]
-        sigma = bekker if plastic else work[W_SIG, q]
+        trial = ke * (sinkage - work[W_SP, q])  # the elastic trial pressure (>= 0 here)
+        plastic = trial > work[W_SY, q]
+        sigma = bekker if plastic else trial
         tangent = min(n_exp * bekker / max(sinkage, 1e-9), ke)
         kz += tangent if plastic else ke
         work[W_SY, q] = bekker if plastic else work[W_SY, q]
@@ -459,8 +488,9 @@ def scm_wheel_contact(
 
     # Phase C: scatter the new node state; the node level follows the wheel.
     for q in range(n):
-        slot = int(work[W_SLOT, q])
-        local = int(work[W_LOCAL, q])
+        flat = int(work[W_SLOT, q])
+        slot = flat >> (2 * TILE_BITS)
+        local = flat & (TILE_NODES - 1)
         data[slot, local, N_LEVEL] = -work[W_S, q]
         data[slot, local, N_SPLASTIC] = work[W_SP, q]
         data[slot, local, N_SYIELD] = work[W_SY, q]

@@ -101,8 +101,8 @@ P_SIZE = 76
 
 # --- per-wheel and scalar diagnostics (values at the end of the last step) ---------------
 W_SINK, W_SINK_SCM, W_SLIP, W_FZ, W_FL, W_FA, W_TORQUE, W_HITS, W_LOADED, W_INV_B, \
-    W_WORK, W_STEER, W_COS, W_SIN = range(14)
-WDIAG_SIZE = 14
+    W_WORK, W_COS, W_SIN = range(13)
+WDIAG_SIZE = 13
 D_ENGINE_TORQUE, D_TC_OUT, D_TURBINE_TORQUE, D_PUMP_TORQUE, D_AX, D_AY = range(6)
 DDIAG_SIZE = 6
 
@@ -353,21 +353,26 @@ def advance(state, p, emap, lmap, tc_cap, tc_tr,
         tan_d = math.tan(delta)
         wb = p[P_WHEELBASE]
         half_t = 0.5 * p[P_TRACK]
-        d_left = math.atan2(wb * tan_d, wb - half_t * tan_d)
-        d_right = math.atan2(wb * tan_d, wb + half_t * tan_d)
+        # each front wheel's angle is atan2(wb tan_d, wb -/+ half_t tan_d): its cosine and sine
+        # follow without trigonometry
+        ay = wb * tan_d
+        ax_left = wb - half_t * tan_d
+        ax_right = wb + half_t * tan_d
+        h_left = 1.0 / math.sqrt(ax_left * ax_left + ay * ay)
+        h_right = 1.0 / math.sqrt(ax_right * ax_right + ay * ay)
 
         # --- contact forces at every wheel -----------------------------------------------
         for i in range(4):
             xi = p[P_CX + i]
             yi = p[P_CY + i]
-            di = 0.0
             cd = 1.0
             sd = 0.0
-            if i < 2:
-                di = d_left if i == 0 else d_right
-                cd = math.cos(di)
-                sd = math.sin(di)
-            wdiag[i, W_STEER] = di
+            if i == 0:
+                cd = ax_left * h_left
+                sd = ay * h_left
+            elif i == 1:
+                cd = ax_right * h_right
+                sd = ay * h_right
             wdiag[i, W_COS] = cd
             wdiag[i, W_SIN] = sd
             vbx = u - r * yi
