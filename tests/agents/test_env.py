@@ -48,9 +48,19 @@ def test_reward_terms_sum_to_the_reward_and_the_mpc_runs_inside():
     env = SpeedTrackingEnv("ac2mpc", episode_seconds=3.0)
     obs, _ = env.reset(seed=1)
     assert obs[12] == pytest.approx(env._u_mpc[0])  # newest MPC throttle in the observation
+    w = env.weights
+    actions = []
     for _ in range(25):
         obs, r, term, trunc, info = env.step(np.array([0.3], np.float32))
+        actions.append(0.3)
         assert r == pytest.approx(sum(info["rewards"].values()))
+        # r2 = W21/(1+|v_err|) - W22 sigma(last 10 actions)/N_sigma - W23 [a > 0, v < v_thr]
+        last10 = (actions + [0.0] * 10)[:10] if len(actions) < 10 else actions[-10:]
+        assert info["rewards"]["tracking"] == pytest.approx(w.w21 / (1 + abs(info["v_err"])))
+        assert info["rewards"]["smoothness"] == pytest.approx(
+            -w.w22 * np.std(last10) / w.n_sigma, rel=1e-6)  # float32 actions
+        slow = env.plant.measurement().speed < w.v_threshold
+        assert info["rewards"]["low_speed_compensation"] == (-w.w23 if slow else 0.0)
         assert set(info["rewards"]) == {"tracking", "smoothness", "low_speed_compensation"}
         assert info["command"] == pytest.approx(np.clip(info["u_mpc"] + 0.3, -1, 1))
         if info["rewards"]["low_speed_compensation"] < 0:
@@ -61,6 +71,11 @@ def test_reward_terms_sum_to_the_reward_and_the_mpc_runs_inside():
     _, r, *_, info = ac.step(np.array([0.5], np.float32))
     assert set(info["rewards"]) == {"tracking", "smoothness", "reversing"}
     assert info["command"] == 0.5
+    # r1 = W11/(1+|v_err|) - W12 sigma/N_sigma - W13 [v < -0.01 m/s]
+    assert info["rewards"]["tracking"] == pytest.approx(ac.weights.w11 / (1 + abs(info["v_err"])))
+    sigma = np.std([0.5] + [0.0] * 9)
+    assert info["rewards"]["smoothness"] == pytest.approx(-ac.weights.w12 * sigma, rel=1e-6)
+    assert info["rewards"]["reversing"] == 0.0
 
 
 def test_episode_truncates_after_its_duration():

@@ -117,14 +117,13 @@ def bad_measurement(**kw):
 @pytest.mark.parametrize("kw", [dict(speed=math.nan), dict(x=math.inf), dict(yaw=math.nan)])
 def test_non_finite_measurement_gives_a_counted_fallback(kw):
     ctl = MPCController(Path.straight(), SpeedProfile.constant(5.0))
-    ok = ctl.act(bad_measurement())
+    ctl.act(bad_measurement())
     assert ctl.stats.fallbacks == 0
     cmd = ctl.act(bad_measurement(**kw))
     assert ctl.stats.fallbacks == 1 and ctl.stats.failures == 1
     # first the shifted previous plan, and the bounds always hold
     assert abs(cmd.pedal) <= 1.0 and abs(cmd.steer_rate) <= 0.05
     assert cmd.pedal == pytest.approx(ctl._plan[0, 1])
-    assert ok.pedal != cmd.pedal or ok.steer_rate != cmd.steer_rate or True
 
 
 def test_wildly_infeasible_state_falls_back_then_brakes():

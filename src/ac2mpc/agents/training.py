@@ -17,7 +17,6 @@ is not bit-identical to an uninterrupted one) and does nothing if training had f
 from __future__ import annotations
 
 import csv
-import io
 import json
 import math
 from dataclasses import asdict, dataclass, field
@@ -268,4 +267,4 @@ def steps_to_fraction(rows: list[list[float]], fraction: float = 0.9, window: in
     return (float(a[hit[0] + window - 1, 1]) if len(hit) else math.nan), final
 
 
-__all__ = ["TrainConfig", "TrainResult", "io", "steps_to_fraction", "train"]
+__all__ = ["TrainConfig", "TrainResult", "steps_to_fraction", "train"]

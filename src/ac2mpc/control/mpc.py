@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from ac2mpc.control.base import Command
 from ac2mpc.control.bicycle import NU, NX, REAR_AXLE, WHEELBASE, lateral_accel, rk4_casadi
 from ac2mpc.control.codegen import compiled
 from ac2mpc.errors import ParameterError, check_range
@@ -520,9 +521,7 @@ class MPCController:
         self.stats.braking_fallbacks += 1
         return np.array([self.brake_command, 0.0])
 
-    def act(self, measurement) -> object:
-        from ac2mpc.control.base import Command
-
+    def act(self, measurement) -> Command:
         cfg = self.config
         t0 = time.perf_counter()
         m = measurement

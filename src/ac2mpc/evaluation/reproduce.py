@@ -11,7 +11,6 @@ and their row is repeated for every seed.
 from __future__ import annotations
 
 import json
-import os
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -276,4 +275,4 @@ def evaluate(policies: str | Path, terrain: str, profile: str, path: str,
     return rows
 
 
-__all__ = ["ReproduceConfig", "evaluate", "os", "reproduce"]
+__all__ = ["ReproduceConfig", "evaluate", "reproduce"]

@@ -17,14 +17,18 @@ This follows Chrono's SCM (``SCMTerrain::ComputeInternalForces``) node by node:
   velocity of the wheel surface at the node, applied at the node at its old level;
   the node's level follows the wheel (ruts persist).
 
-Two deliberate departures from Chrono, both numerical rather than physical:
+Departures from Chrono, numerical rather than physical:
 
 * the shear direction is the slip direction regularised over ``SLIP_SPEED_EPS`` (Chrono divides
   by |v_t| exactly, which makes the force jump at zero slip); and a node in tension (possible
-  through the undamped-and-unclamped damping term, as in Chrono) carries no shear;
+  through the unclamped damping term, as in Chrono) carries no shear;
 * besides the forces the kernel returns their secant sensitivities (the shear force is
   ``-c_k v_k`` with ``c_k = A tau / |v_k|``), so that the vehicle can integrate wheel spin and
-  chassis velocities linearly implicitly at the 3 ms step instead of chattering.
+  chassis velocities linearly implicitly at the 3 ms step instead of chattering;
+* b comes from the patch of the previous step (one 3 ms step late), so that every node is
+  visited once; with K_c = 0 (b has no effect) only nodes below the initial surface, the only
+  ones that can carry load, are visited;
+* s^n and 1 - exp(-x) come from fine lookup tables (error below 1e-5, see below).
 """
 
 from __future__ import annotations
