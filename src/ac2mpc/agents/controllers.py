@@ -18,7 +18,7 @@ from ac2mpc.agents.observations import ObservationBuilder
 from ac2mpc.agents.policy import load_policy
 from ac2mpc.control.base import Command
 from ac2mpc.control.pid import ProportionalSteering
-from ac2mpc.control.reference import Path, SpeedProfile
+from ac2mpc.control.reference import Path, PathTracker, SpeedProfile
 
 
 class _PolicyController:
@@ -28,16 +28,16 @@ class _PolicyController:
         self.model, self.metadata = load_policy(policy, self.mode)
         self.policy_path = str(policy)
         self.path, self.profile = path, profile
+        self.tracker = PathTracker(path, profile)
         self.obs = ObservationBuilder(self.mode)
 
     def reset(self) -> None:
         self.obs.reset()
-        self._s: float | None = None
+        self.tracker.reset()
         self._last_action: float | None = None
 
     def _observe(self, m) -> np.ndarray:
-        self._s, _ = self.path.project(m.x, m.y, self._s)
-        v_ref = self.profile(self._s)
+        v_ref, _ = self.tracker(m)
         if self._last_action is not None:
             self.obs.push_action(self._last_action)
             self.obs.push_error(v_ref - m.speed)

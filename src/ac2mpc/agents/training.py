@@ -210,6 +210,7 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
         def __init__(self) -> None:
             super().__init__()
             self.ep_reward = np.zeros(cfg.envs)
+            self.undertrained_saved = (out / "policy_2000.zip").exists()
 
         def _on_step(self) -> bool:
             rewards = self.locals["rewards"]
@@ -224,11 +225,11 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
                     rows.append([len(rows) + 1, steps, float(self.ep_reward[i]),
                                  float(info.get("episode_v_rms", math.nan)), ref])
                     self.ep_reward[i] = 0.0
-            if steps == cfg.undertrained_steps or (
-                    steps > cfg.undertrained_steps and not (out / "policy_2000.zip").exists()
-                    and steps - cfg.envs < cfg.undertrained_steps):
+            if (not self.undertrained_saved
+                    and cfg.undertrained_steps <= steps < cfg.undertrained_steps + cfg.envs):
                 save_policy(self.model, out / "policy_2000.zip",
                             {**meta, "steps": int(steps)})
+                self.undertrained_saved = True
             if steps % cfg.checkpoint_every < cfg.envs and steps > resumed_from:
                 save_policy(self.model, checkpoint, {**meta, "steps": int(steps)})
                 save_state(int(steps), False)

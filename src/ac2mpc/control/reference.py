@@ -238,6 +238,28 @@ def _read_csv(file: str | FilePath, columns: tuple[str, ...]) -> dict[str, np.nd
     return out
 
 
+class PathTracker:
+    """Where the vehicle is on the path: reference speed and lateral error at its position.
+
+    Keeps the last arc length as the search hint, so progress stays continuous. ``profile``
+    may be replaced between runs; call ``reset()`` at the start of each.
+    """
+
+    columns = ["v_ref_mps", "lateral_error_m"]
+
+    def __init__(self, path: Path, profile: SpeedProfile) -> None:
+        self.path, self.profile = path, profile
+        self.s: float | None = None
+
+    def reset(self) -> None:
+        self.s = None
+
+    def __call__(self, m) -> list[float]:
+        """[reference speed, signed lateral error] at the measurement's position."""
+        self.s, lateral = self.path.project(m.x, m.y, self.s)
+        return [self.profile(self.s), lateral]
+
+
 @dataclass
 class References:
     """What the MPC gets at one control step."""

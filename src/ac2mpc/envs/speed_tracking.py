@@ -42,7 +42,7 @@ import numpy as np
 from ac2mpc.agents.observations import CLIP, OBS_SIZE, ObservationBuilder, check_mode
 from ac2mpc.agents.rewards import RewardWeights, reward_terms
 from ac2mpc.control.pid import ProportionalSteering
-from ac2mpc.control.reference import Path, SpeedProfile
+from ac2mpc.control.reference import Path, PathTracker, SpeedProfile
 from ac2mpc.errors import DivergenceError, ParameterError, check_range
 from ac2mpc.soil.params import Terrain, resolve_terrain
 from ac2mpc.vehicle.plant import Plant
@@ -86,6 +86,7 @@ class SpeedTrackingEnv(gym.Env):
         self.plant = Plant(self.terrain)
         self.obs_builder = ObservationBuilder(self.mode)
         self.profile = self.fixed_profile or SpeedProfile.constant(self.speed_range[0])
+        self.tracker = PathTracker(self.path, self.profile)
         if self.mode == "ac2mpc":
             from ac2mpc.control.mpc import MPCController
 
@@ -98,10 +99,6 @@ class SpeedTrackingEnv(gym.Env):
         self.max_steps = int(round(self.episode_seconds / self.plant.control_period))
 
     # --- helpers ------------------------------------------------------------------------
-    def _track(self, m) -> tuple[float, float]:
-        self._s, lateral = self.path.project(m.x, m.y, self._s)
-        return self.profile(self._s), lateral
-
     def _obs(self) -> np.ndarray:
         return self.obs_builder.observe(self._m.speed, self._v_ref)
 
@@ -111,15 +108,16 @@ class SpeedTrackingEnv(gym.Env):
         if self.fixed_profile is None:
             v = float(self.np_random.uniform(*self.speed_range))
             self.profile = SpeedProfile.constant(round(v, 6))
+        self.tracker.profile = self.profile
+        self.tracker.reset()
         if self.mpc is not None:
             self.mpc.references.profile = self.profile
             self.mpc.reset()
         if self.steering is not None:
             self.steering.reset()
         self.obs_builder.reset()
-        self._s = None
         self._m = self.plant.reset()
-        self._v_ref, _ = self._track(self._m)
+        self._v_ref, _ = self.tracker(self._m)
         self._steps = 0
         self._sq_err = 0.0
         self._u_mpc = (0.0, 0.0)
@@ -148,7 +146,7 @@ class SpeedTrackingEnv(gym.Env):
             terminated = diverged = True
         self._steps += 1
         m = self._m
-        self._v_ref, lateral = self._track(m)
+        self._v_ref, lateral = self.tracker(m)
         v_err = m.speed - self._v_ref
         self._sq_err += v_err * v_err
         self.obs_builder.push_action(u_rl)
@@ -176,6 +174,7 @@ class SpeedTrackingEnv(gym.Env):
             info["episode_v_rms"] = math.sqrt(self._sq_err / self._steps)
             if self.mpc is not None:
                 info["mpc_fallbacks"] = self.mpc.stats.fallbacks
-        obs = self._obs() if np.all(np.isfinite(self._obs())) else np.zeros(
-            self.observation_space.shape, np.float32)
+        obs = self._obs()
+        if not np.all(np.isfinite(obs)):
+            obs = np.zeros(self.observation_space.shape, np.float32)
         return obs, reward, terminated, truncated, info

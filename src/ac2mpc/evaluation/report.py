@@ -43,17 +43,6 @@ def write_results(rows: list[dict], path: Path) -> None:
     write_atomic(path, write)
 
 
-def read_results(path: Path) -> list[dict]:
-    with path.open() as fh:
-        rows = list(csv.DictReader(fh))
-    for r in rows:
-        r["seed"] = int(r["seed"])
-        for c in RESULT_COLUMNS[3:6]:
-            r[c] = float(r[c])
-        r["mpc_fallbacks"] = int(r["mpc_fallbacks"])
-    return rows
-
-
 def _by_cell(rows: list[dict], metric: str) -> dict[tuple[str, str], dict[int, float]]:
     cells: dict[tuple[str, str], dict[int, float]] = defaultdict(dict)
     for r in rows:

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from ac2mpc.control.open_loop import OpenLoop
-from ac2mpc.control.reference import Path, SpeedProfile
+from ac2mpc.control.reference import Path, PathTracker, SpeedProfile
 from ac2mpc.errors import ParameterError
 from ac2mpc.evaluation.figures import plot_simulation
 from ac2mpc.evaluation.files import write_json
@@ -74,23 +74,9 @@ def make_controller(setup: SimulationSetup, control_period: float):
                          f"{', '.join(CONTROLLERS)}")
 
 
-class PathTracker:
-    """Reference speed and lateral error at the vehicle's position (for traces/metrics),
-    independent of what the controller does."""
-
-    columns = ["v_ref_mps", "lateral_error_m"]
-
-    def __init__(self, path: Path, profile: SpeedProfile) -> None:
-        self.path, self.profile = path, profile
-        self._s: float | None = None
-
-    def __call__(self, m) -> list[float]:
-        self._s, lateral = self.path.project(m.x, m.y, self._s)
-        return [self.profile(self._s), lateral]
-
-
 def run_tracking(plant, controller, setup: SimulationSetup) -> tuple[RolloutResult, dict]:
     """Run and compute the tracking metrics (and the MPC's statistics, if it is one)."""
+    # reference speed and lateral error for traces and metrics, whatever the controller does
     tracker = PathTracker(setup.path, setup.profile)
     result = rollout(plant, controller, setup.duration, tracker, PathTracker.columns)
     tr = result.trace

@@ -122,8 +122,9 @@ def pack_soil(soil: SoilParams) -> np.ndarray:
 
 
 # Rows of the per-wheel scratch array holding the loaded nodes (structure of arrays).
-W_SLOT, W_D, W_LAT, W_H, W_S, W_SY, W_SP, W_KSH = range(8)  # W_SLOT: slot*TILE_NODES+local
-WORK_ROWS = 8
+# W_SLOT: slot * TILE_NODES + local; W_TILES: the pool slots of the wheel's (up to) 3 x 3 tiles.
+W_SLOT, W_D, W_LAT, W_H, W_S, W_SY, W_SP, W_KSH, W_TILES = range(9)
+WORK_ROWS = 9
 
 
 def contact_buffers(radius: float, width: float, spacing: float) -> tuple[np.ndarray, np.ndarray]:
@@ -293,7 +294,6 @@ def scm_wheel_contact(
     # A wheel reaching below the initial surface may load nodes anywhere in its box: allocate
     # those tiles first, so that a full pool is reported before any node changes.
     allocate = zc < radius
-    t00 = t01 = t02 = t10 = t11 = t12 = t20 = t21 = t22 = -1
     for a in range(nti):
         for b in range(ntj):
             key = tile_key(ti0 + a, tj0 + b)
@@ -301,27 +301,7 @@ def scm_wheel_contact(
                 keys, slots, key)
             if sl == -2:
                 return STATUS_GRID_FULL
-            if a == 0:
-                if b == 0:
-                    t00 = sl
-                elif b == 1:
-                    t01 = sl
-                else:
-                    t02 = sl
-            elif a == 1:
-                if b == 0:
-                    t10 = sl
-                elif b == 1:
-                    t11 = sl
-                else:
-                    t12 = sl
-            else:
-                if b == 0:
-                    t20 = sl
-                elif b == 1:
-                    t21 = sl
-                else:
-                    t22 = sl
+            work[W_TILES, 3 * a + b] = sl  # pool slot of tile (ti0 + a, tj0 + b), -1: none
 
     kphi = soil[S_KPHI]
     kb = soil[S_KC] * inv_b + kphi
@@ -376,12 +356,7 @@ def scm_wheel_contact(
         while i <= ib:
             ta = (i >> TILE_BITS) - ti0
             seg_end = min(ib, (((i >> TILE_BITS) + 1) << TILE_BITS) - 1)
-            if ta == 0:
-                slot = t00 if tb == 0 else (t01 if tb == 1 else t02)
-            elif ta == 1:
-                slot = t10 if tb == 0 else (t11 if tb == 1 else t12)
-            else:
-                slot = t20 if tb == 0 else (t21 if tb == 1 else t22)
+            slot = int(work[W_TILES, 3 * ta + tb])
             for ii in range(i, seg_end + 1):
                 dx = ii * spacing - xc
                 d = dx * cos_h + dy * sin_h

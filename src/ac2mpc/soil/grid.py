@@ -169,28 +169,5 @@ class SoilGrid:
             return np.zeros(N_FIELDS)
         return self.data[slot, ((i & TILE_MASK) << TILE_BITS) | (j & TILE_MASK)].copy()
 
-    def level_at(self, x: float, y: float) -> float:
-        """Surface level [m] of the node nearest to (x, y)."""
-        i = int(round(x / self.spacing))
-        j = int(round(y / self.spacing))
-        return float(self.node(i, j)[N_LEVEL])
-
     def state_arrays(self) -> tuple[np.ndarray, ...]:
         return self.keys, self.slots, self.data, self.meta
-
-    def snapshot(self) -> dict[str, np.ndarray]:
-        """A deep copy of the storage (for checkpoints and tests)."""
-        return {
-            "data": self.data[: self.tiles].copy(),
-            "keys": self.keys.copy(),
-            "slots": self.slots.copy(),
-            "meta": self.meta.copy(),
-        }
-
-    def restore(self, snap: dict[str, np.ndarray]) -> None:
-        n = max(snap["data"].shape[0] * 2, self._initial_tiles)
-        self.data = np.zeros((n, TILE_NODES, N_FIELDS))
-        self.data[: snap["data"].shape[0]] = snap["data"]
-        self.keys = snap["keys"].copy()
-        self.slots = snap["slots"].copy()
-        self.meta = snap["meta"].copy()

@@ -18,7 +18,6 @@ from ac2mpc.soil.contact import CONTACT_SIZE, contact_buffers, pack_soil
 from ac2mpc.soil.grid import STATUS_GRID_FULL, SoilGrid
 from ac2mpc.soil.params import RigidGround, SoilParams, Terrain
 from ac2mpc.vehicle.dynamics import (
-    D_AX,
     D_ENGINE_TORQUE,
     D_TC_OUT,
     D_TURBINE_TORQUE,
@@ -33,8 +32,6 @@ from ac2mpc.vehicle.dynamics import (
     S_TIME,
     S_U,
     S_V,
-    S_W,
-    S_WZ,
     S_X,
     S_Y,
     S_YAW,
@@ -42,7 +39,6 @@ from ac2mpc.vehicle.dynamics import (
     S_ZW,
     STATE_SIZE,
     STATUS_DIVERGED,
-    W_FA,
     W_FL,
     W_FZ,
     W_SINK,
@@ -273,21 +269,5 @@ class Plant:
             nodes_touched=self.grid.nodes_touched)
 
     @property
-    def lateral_force(self) -> np.ndarray:
-        return self._wdiag[:, W_FA].copy()
-
-    @property
     def time(self) -> float:
         return float(self.state[S_TIME])
-
-    @property
-    def instantaneous_accel(self) -> float:
-        return float(self._ddiag[D_AX])
-
-    @property
-    def vertical_speed(self) -> np.ndarray:
-        return self.state[[S_W, S_WZ, S_WZ + 1, S_WZ + 2, S_WZ + 3]].copy()
-
-    @property
-    def lateral_velocity(self) -> float:
-        return float(self.state[S_V])
