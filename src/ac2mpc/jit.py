@@ -5,7 +5,10 @@
 * numpy's error model: a division by zero gives inf/nan (caught as divergence) instead of
   raising, and no checks in the hot loops;
 * fast-math without the no-NaN/no-Inf assumptions: reassociation and contraction let the
-  soil loop vectorise, while non-finite states still compare as such.
+  soil loop vectorise, while non-finite states still compare as such;
+* no numba runtime (NRT): kernels work in arrays the caller owns and never allocate (an
+  allocation is a compile error). With the runtime, every array argument of every call is
+  reference-counted with atomic instructions: about 300 per plant step, 15% of its time.
 
 Numba checks a cached function only against its own source file, not the kernels it calls
 from other files; a stale caller would keep calling an old callee (with, say, an old
@@ -44,6 +47,6 @@ if not os.environ.get("NUMBA_CACHE_DIR"):
 
 FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
-kernel = njit(cache=True, nogil=True, fastmath=FASTMATH, error_model="numpy")
+kernel = njit(cache=True, nogil=True, fastmath=FASTMATH, error_model="numpy", _nrt=False)
 inline_kernel = njit(cache=True, nogil=True, fastmath=FASTMATH, error_model="numpy",
-                     inline="always")
+                     inline="always", _nrt=False)

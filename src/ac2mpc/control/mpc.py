@@ -199,11 +199,15 @@ def _start(xb, ub, ref, mu, x0, warm, max_steer, shift):
             for i in range(ub.shape[0]):
                 ub[i, k] = (1.0 - f) * ub[i, a] + f * ub[i, b]
     else:
-        xb[:, :] = ref
-        ub[:, :] = mu
         for k in range(n + 1):
+            for i in range(nx):
+                xb[i, k] = ref[i, k]
             xb[3, k] = min(max(xb[3, k], -max_steer), max_steer)
-    xb[:, 0] = x0
+        for k in range(n):
+            for i in range(ub.shape[0]):
+                ub[i, k] = mu[i, k]
+    for i in range(nx):
+        xb[i, 0] = x0[i]
 
 
 @kernel
@@ -236,16 +240,21 @@ def _accept(du, a, lbx, ubx, lba, uba, tol, xb, ub, x_new):
         if not (acc >= lba[i] - tol and acc <= uba[i] + tol):
             return -1.0
     step = 0.0
+    for j in range(nv):
+        if not math.isfinite(du[j]):
+            return -1.0
+        step = max(step, abs(du[j]))
+    for k in range(xb.shape[1]):
+        for i in range(xb.shape[0]):
+            if not math.isfinite(x_new[i, k]):
+                return -1.0
+            step = max(step, abs(x_new[i, k] - xb[i, k]))
     nu = ub.shape[0]
     for j in range(nv):
-        step = max(step, abs(du[j]))
         ub[j % nu, j // nu] += du[j]
     for k in range(xb.shape[1]):
         for i in range(xb.shape[0]):
-            step = max(step, abs(x_new[i, k] - xb[i, k]))
             xb[i, k] = x_new[i, k]
-    if not np.isfinite(step):
-        return -1.0
     return step
 
 

@@ -36,15 +36,27 @@ def _segment(s_nodes, s):
 
 
 @kernel
-def _point(pts, s_nodes, seg_len, seg_dir, seg_heading, vcurv, s, out):
-    """out = (x, y, heading, curvature) at arc length s; straight extrapolation beyond."""
+def _interp(xs, ys, x):
+    """np.interp(x, xs, ys) for a scalar x: linear, held constant beyond either end."""
+    if x <= xs[0]:
+        return ys[0]
+    if x >= xs[-1]:
+        return ys[-1]
+    k = _segment(xs, x)
+    slope = (ys[k + 1] - ys[k]) / (xs[k + 1] - xs[k])
+    return slope * (x - xs[k]) + ys[k]
+
+
+@kernel
+def _point(pts, s_nodes, seg_len, seg_dir, seg_heading, vcurv, s):
+    """(x, y, heading, curvature) at arc length s; straight extrapolation beyond."""
     nseg = seg_len.shape[0]
     k = _segment(s_nodes, s)
     ds = s - s_nodes[k]
-    out[0] = pts[k, 0] + ds * seg_dir[k, 0]
-    out[1] = pts[k, 1] + ds * seg_dir[k, 1]
+    x = pts[k, 0] + ds * seg_dir[k, 0]
+    y = pts[k, 1] + ds * seg_dir[k, 1]
     f = min(max(ds / seg_len[k], 0.0), 1.0)
-    out[3] = (1.0 - f) * vcurv[k] + f * vcurv[k + 1]
+    curvature = (1.0 - f) * vcurv[k] + f * vcurv[k + 1]
     h = seg_heading[k]
     if nseg > 1 and 0.0 <= ds <= seg_len[k]:
         # Heading varies linearly from each vertex (mean of its two segments) to the middle
@@ -58,7 +70,7 @@ def _point(pts, s_nodes, seg_len, seg_dir, seg_heading, vcurv, s, out):
             end = 0.5 * (h + seg_heading[k + 1]) if k + 1 < nseg else h
             w = (ds - half) / half
             h = (1.0 - w) * h + w * end
-    out[2] = h
+    return x, y, h, curvature
 
 
 @kernel
@@ -88,10 +100,9 @@ def _project(pts, s_nodes, seg_len, seg_dir, seg_heading, vcurv, x, y, s_hint, w
         if d2 < best:
             best = d2
             best_s = s_nodes[k] + t
-    tmp = np.empty(4)
-    _point(pts, s_nodes, seg_len, seg_dir, seg_heading, vcurv, best_s, tmp)
+    px, py, heading, _ = _point(pts, s_nodes, seg_len, seg_dir, seg_heading, vcurv, best_s)
     out[0] = best_s
-    out[1] = -math.sin(tmp[2]) * (x - tmp[0]) + math.cos(tmp[2]) * (y - tmp[1])
+    out[1] = -math.sin(heading) * (x - px) + math.cos(heading) * (y - py)
 
 
 @kernel
@@ -99,20 +110,20 @@ def _lay(pts, s_nodes, seg_len, seg_dir, seg_heading, vcurv, prof_s, prof_v, s0,
          wheelbase, rear, accel_gain, states, controls):
     """The N + 1 reference states from arc length s0, and feedforward controls."""
     n = states.shape[1] - 1
-    tmp = np.empty(4)
     s = s0
     for k in range(n + 1):
-        _point(pts, s_nodes, seg_len, seg_dir, seg_heading, vcurv, s, tmp)
-        v = np.interp(s, prof_s, prof_v)
-        steer = math.atan(wheelbase * tmp[3])
+        px, py, heading, curvature = _point(pts, s_nodes, seg_len, seg_dir, seg_heading,
+                                            vcurv, s)
+        v = _interp(prof_s, prof_v, s)
+        steer = math.atan(wheelbase * curvature)
         beta = math.atan(rear / wheelbase * math.tan(steer))
-        states[0, k] = tmp[0]
-        states[1, k] = tmp[1]
-        states[2, k] = tmp[2] - beta
+        states[0, k] = px
+        states[1, k] = py
+        states[2, k] = heading - beta
         states[3, k] = steer
         states[4, k] = v
         # midpoint rule for the distance covered in one stage at the profile's speed
-        v_mid = np.interp(s + 0.5 * stage_dt * v, prof_s, prof_v)
+        v_mid = _interp(prof_s, prof_v, s + 0.5 * stage_dt * v)
         s = s + stage_dt * v_mid
     for k in range(n):
         a = (states[4, k + 1] - states[4, k]) / (accel_gain * stage_dt)
@@ -168,9 +179,7 @@ class Path:
 
     def point(self, s: float) -> tuple[float, float, float, float]:
         """(x, y, heading, curvature) at arc length ``s`` (extrapolated straight beyond)."""
-        out = np.empty(4)
-        _point(*self._arrays(), float(s), out)
-        return float(out[0]), float(out[1]), float(out[2]), float(out[3])
+        return _point(*self._arrays(), float(s))
 
     def project(self, x: float, y: float, s_hint: float | None = None,
                 window: float = 30.0) -> tuple[float, float]:
