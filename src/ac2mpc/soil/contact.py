@@ -325,6 +325,8 @@ def scm_wheel_contact(
     # |lat| <= half_w, |d| <= half_len; within a row, tile by tile so that the tile slot is
     # fixed in the inner loop.
     lim = min(half_len, radius * (1.0 - 1e-12))
+    zc_up = zc - RAY_UP
+    zc_down = zc + RAY_DOWN
     for j in range(j0, j0 + nrows):
         dy = j * spacing - yc
         lo = -1e30
@@ -360,27 +362,34 @@ def scm_wheel_contact(
             for ii in range(i, seg_end + 1):
                 dx = ii * spacing - xc
                 d = dx * cos_h + dy * sin_h
-                zs = zc - math.sqrt(r2 - d * d)  # wheel surface above the node (ray hit)
+                # The wheel surface above the node is at zs = zc - R, R = sqrt(r^2 - d^2).
+                # The tests below compare R^2 instead, so that only loaded nodes need the root.
+                rr = r2 - d * d
                 if slot < 0:
                     # No tile: the wheel is above the initial surface here (a hit only if
-                    # it is within RAY_UP of it), and the node carries nothing.
-                    if zs <= RAY_UP:
+                    # it is within RAY_UP of it: zs <= RAY_UP), and the node carries nothing.
+                    if zc_up <= 0.0 or zc_up * zc_up <= rr:
                         nhit += 1
                         if need_patch:
                             _extend_row(rows, krow, ii)
                     continue
                 local = ((ii & TILE_MASK) << TILE_BITS) | jl
                 level_old = data[slot, local, N_LEVEL]
-                if zs > level_old + RAY_UP or zs < level_old - RAY_DOWN:
+                above = zc_up - level_old  # hit: zs <= level + RAY_UP, i.e. R >= above
+                if above > 0.0 and above * above > rr:
+                    continue
+                below = zc_down - level_old  # hit: zs >= level - RAY_DOWN, i.e. R <= below
+                if below < 0.0 or rr > below * below:
                     continue
                 nhit += 1
                 if need_patch:
                     _extend_row(rows, krow, ii)
-                sinkage = -zs
                 s_p = data[slot, local, N_SPLASTIC]
-                sigma = ke * (sinkage - s_p)
-                if sigma < 0.0 or n >= cap:
+                plastic_surface = zc + s_p  # contact: sinkage = R - zc >= s_p
+                if (plastic_surface > 0.0 and plastic_surface * plastic_surface > rr) \
+                        or n >= cap:
                     continue  # above the plastic surface: no contact
+                sinkage = math.sqrt(rr) - zc
                 if data[slot, local, N_TOUCHED] == 0.0:
                     data[slot, local, N_TOUCHED] = 1.0
                     new_touched += 1
