@@ -123,8 +123,9 @@ def pack_soil(soil: SoilParams) -> np.ndarray:
 
 # Rows of the per-wheel scratch array holding the loaded nodes (structure of arrays).
 # W_SLOT: slot * TILE_NODES + local; W_TILES: the pool slots of the wheel's (up to) 3 x 3 tiles.
-W_SLOT, W_D, W_LAT, W_H, W_S, W_SY, W_SP, W_KSH, W_TILES = range(9)
-WORK_ROWS = 9
+# W_INV_VT, W_BEKKER, W_JAN: intermediate results of the node update (phase B).
+W_SLOT, W_D, W_LAT, W_H, W_S, W_SY, W_SP, W_KSH, W_INV_VT, W_BEKKER, W_JAN, W_TILES = range(12)
+WORK_ROWS = 12
 
 
 def contact_buffers(radius: float, width: float, spacing: float) -> tuple[np.ndarray, np.ndarray]:
@@ -256,7 +257,8 @@ def scm_wheel_contact(
     is this step's patch, for the next step). Returns STATUS_GRID_FULL, before changing any
     node, if a tile could not be allocated; the caller grows the grid and repeats the call.
     """
-    out[wi, :] = 0.0
+    for c in range(CONTACT_SIZE):  # a fixed count: stores, not a call to memset
+        out[wi, c] = 0.0
     if zc - radius > RAY_UP:
         return STATUS_OK  # levels never rise above the initial surface z = 0
     need_patch = soil[S_KC] > 0.0
@@ -359,60 +361,91 @@ def scm_wheel_contact(
             ta = (i >> TILE_BITS) - ti0
             seg_end = min(ib, (((i >> TILE_BITS) + 1) << TILE_BITS) - 1)
             slot = int(work[W_TILES, 3 * ta + tb])
-            for ii in range(i, seg_end + 1):
-                dx = ii * spacing - xc
-                d = dx * cos_h + dy * sin_h
-                # The wheel surface above the node is at zs = zc - R, R = sqrt(r^2 - d^2).
-                # The tests below compare R^2 instead, so that only loaded nodes need the root.
-                rr = r2 - d * d
-                if slot < 0:
-                    # No tile: the wheel is above the initial surface here (a hit only if
-                    # it is within RAY_UP of it: zs <= RAY_UP), and the node carries nothing.
-                    if zc_up <= 0.0 or zc_up * zc_up <= rr:
+            # The wheel surface above node ii is at zs = zc - R, R = sqrt(r^2 - d^2); the tests
+            # compare R^2 instead, and only loaded nodes (phase B) take the root.
+            if slot < 0:
+                # No tile: the wheel is above the initial surface here (a hit only if it is
+                # within RAY_UP of it: zs <= RAY_UP), and the node carries nothing.
+                for ii in range(i, seg_end + 1):
+                    d = (ii * spacing - xc) * cos_h + dy * sin_h
+                    if zc_up <= 0.0 or zc_up * zc_up <= r2 - d * d:
                         nhit += 1
                         if need_patch:
                             _extend_row(rows, krow, ii)
-                    continue
+                i = seg_end + 1
+                continue
+            # Branch-free: every node is written to the next free column of `work`, which
+            # only advances for a loaded node. (The box holds at most `cap` nodes; the bound
+            # is a guard.)
+            seg_end = min(seg_end, i + cap - n - 1)
+            for ii in range(i, seg_end + 1):
+                dx = ii * spacing - xc
+                d = dx * cos_h + dy * sin_h
+                rr = r2 - d * d
                 local = ((ii & TILE_MASK) << TILE_BITS) | jl
                 level_old = data[slot, local, N_LEVEL]
                 above = zc_up - level_old  # hit: zs <= level + RAY_UP, i.e. R >= above
-                if above > 0.0 and above * above > rr:
-                    continue
                 below = zc_down - level_old  # hit: zs >= level - RAY_DOWN, i.e. R <= below
-                if below < 0.0 or rr > below * below:
-                    continue
-                nhit += 1
-                if need_patch:
-                    _extend_row(rows, krow, ii)
+                hit = (((above <= 0.0) | (above * above <= rr)) & (below >= 0.0)
+                       & (rr <= below * below))
                 s_p = data[slot, local, N_SPLASTIC]
-                plastic_surface = zc + s_p  # contact: sinkage = R - zc >= s_p
-                if (plastic_surface > 0.0 and plastic_surface * plastic_surface > rr) \
-                        or n >= cap:
-                    continue  # above the plastic surface: no contact
-                sinkage = math.sqrt(rr) - zc
-                if data[slot, local, N_TOUCHED] == 0.0:
-                    data[slot, local, N_TOUCHED] = 1.0
-                    new_touched += 1
+                surface = zc + s_p  # contact: sinkage = R - zc >= s_p (else above the
+                loaded = hit & ((surface <= 0.0) | (surface * surface <= rr))  # plastic surface)
+                nhit += hit
+                if need_patch and hit:
+                    _extend_row(rows, krow, ii)
                 work[W_SLOT, n] = slot * TILE_NODES + local
                 work[W_D, n] = d
                 work[W_LAT, n] = -dx * sin_h + dy * cos_h
                 work[W_H, n] = zc - level_old  # the force acts at the node at its old level
-                work[W_S, n] = sinkage
+                work[W_S, n] = rr  # R^2 for now
                 work[W_SY, n] = data[slot, local, N_SYIELD]
                 work[W_SP, n] = s_p
                 work[W_KSH, n] = data[slot, local, N_KSHEAR]
-                n += 1
+                n += loaded
             i = seg_end + 1
 
-    # Phase B (branch-free, vectorisable): SCM update and forces of the loaded nodes.
-    pow0 = int(soil[S_POW0])
+    # Phase B: SCM update and forces of the loaded nodes, in three loops so that the two
+    # arithmetic ones vectorise and the table look-ups (gathers) between them stay short.
+    # B1: slip velocity of the wheel surface at the node, shear displacement, table positions.
     inv_pow_step = 1.0 / soil[S_POW_STEP]
     pow_last = soil[S_POW_N] - 2.0
-    fine0 = int(soil[S_FINE0])
     inv_fine_step = 1.0 / soil[S_FINE_STEP]
-    jan0 = int(soil[S_JAN0])
     inv_jan_step = 1.0 / soil[S_JAN_STEP]
     jan_last = soil[S_JAN_N] - 2.0
+    for q in range(n):
+        d = work[W_D, q]
+        lat = work[W_LAT, q]
+        h = work[W_H, q]
+        sinkage = math.sqrt(work[W_S, q]) - zc
+        work[W_S, q] = sinkage
+        vl = v_l - omega * h - yaw_rate * lat
+        va = v_a + yaw_rate * d
+        vt2 = vl * vl + va * va
+        ksh = work[W_KSH, q] + math.sqrt(vt2) * dt
+        work[W_KSH, q] = ksh
+        work[W_INV_VT, q] = 1.0 / math.sqrt(vt2 + eps2)
+        fine = sinkage < FINE_TABLE_MAX
+        work[W_BEKKER, q] = sinkage * inv_fine_step if fine else min(
+            sinkage * inv_pow_step, pow_last)
+        work[W_JAN, q] = min(ksh * inv_kj * inv_jan_step, jan_last)
+    # B2: s^n and 1 - exp(-j/K) from their tables.
+    pow0 = int(soil[S_POW0])
+    fine0 = int(soil[S_FINE0])
+    jan0 = int(soil[S_JAN0])
+    for q in range(n):
+        f = work[W_BEKKER, q]
+        k = int(f)
+        f -= k
+        k += fine0 if work[W_S, q] < FINE_TABLE_MAX else pow0
+        a = soil[k]
+        work[W_BEKKER, q] = kb * (a + f * (soil[k + 1] - a))
+        g = work[W_JAN, q]
+        k = int(g)
+        g -= k
+        a = soil[jan0 + k]
+        work[W_JAN, q] = a + g * (soil[jan0 + k + 1] - a)
+    # B3: elastic/plastic update, pressure, shear, and the sums over the patch.
     fl = 0.0
     fa = 0.0
     fz = 0.0
@@ -430,19 +463,10 @@ def scm_wheel_contact(
         lat = work[W_LAT, q]
         h = work[W_H, q]
         sinkage = work[W_S, q]
+        bekker = work[W_BEKKER, q]
         vl = v_l - omega * h - yaw_rate * lat
         va = v_a + yaw_rate * d
         vn = v_z - omega * d
-        vt = math.sqrt(vl * vl + va * va)
-        ksh = work[W_KSH, q] + vt * dt
-        # Bekker pressure from the table of s^n.
-        fine = sinkage < FINE_TABLE_MAX
-        f = sinkage * inv_fine_step if fine else min(sinkage * inv_pow_step, pow_last)
-        k = int(f)
-        f -= k
-        k += fine0 if fine else pow0
-        a = soil[k]
-        bekker = kb * (a + f * (soil[k + 1] - a))
         trial = ke * (sinkage - work[W_SP, q])  # the elastic trial pressure (>= 0 here)
         plastic = trial > work[W_SY, q]
         sigma = bekker if plastic else trial
@@ -452,13 +476,7 @@ def scm_wheel_contact(
         work[W_SP, q] = sinkage - bekker * inv_ke if plastic else work[W_SP, q]
         sigma -= damp * vn
         tau_max = max(coh + sigma * tanphi, 0.0)
-        g = min(ksh * inv_kj * inv_jan_step, jan_last)
-        k = int(g)
-        g -= k
-        a = soil[jan0 + k]
-        jan = a + g * (soil[jan0 + k + 1] - a)
-        c = area * tau_max * jan / math.sqrt(vt * vt + eps2)
-        work[W_KSH, q] = ksh
+        c = area * tau_max * work[W_JAN, q] * work[W_INV_VT, q]
         f_l = -c * vl
         f_a = -c * va
         f_z = area * sigma
@@ -483,6 +501,9 @@ def scm_wheel_contact(
         data[slot, local, N_SPLASTIC] = work[W_SP, q]
         data[slot, local, N_SYIELD] = work[W_SY, q]
         data[slot, local, N_KSHEAR] = work[W_KSH, q]
+        if data[slot, local, N_TOUCHED] == 0.0:
+            data[slot, local, N_TOUCHED] = 1.0
+            new_touched += 1
     loaded = n
     work_done = wk
     # Chrono's sink_scm: sinkage of the node nearest below the wheel centre.

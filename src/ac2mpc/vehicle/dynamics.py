@@ -62,6 +62,7 @@ from ac2mpc.soil.contact import (
     C_SINK_CENTRE,
     C_SPIN_DAMP,
     C_WORK,
+    CONTACT_SIZE,
     scm_wheel_contact,
 )
 from ac2mpc.soil.grid import META_HASH_USED, META_TILES, STATUS_GRID_FULL
@@ -238,7 +239,8 @@ def _tmeasy_curve(s, df0, fm, sm, fs, ss):
 @kernel
 def tyre_contact(p, zc, v_l, v_a, v_z, omega, out, wi):
     """Slip-based tyre on rigid flat ground; results in the ``C_*`` layout of the SCM kernel."""
-    out[wi, :] = 0.0
+    for c in range(CONTACT_SIZE):
+        out[wi, c] = 0.0
     r0 = p[P_TR]
     defl = r0 - zc
     if defl <= 0.0:
@@ -437,7 +439,9 @@ def advance(state, p, emap, lmap, tc_cap, tc_tr,
 
         # --- implicit solve for planar velocities and wheel spins ----------------------------
         # Unknowns: du, dv, dr, domega_0..3.
-        mat[:, :] = 0.0
+        for a in range(7):  # fixed counts: stores, not a call to memset
+            for b in range(7):
+                mat[a, b] = 0.0
         mat[0, 0] = mtot
         mat[1, 1] = mtot
         mat[2, 2] = p[P_IZZ]
