@@ -63,7 +63,8 @@ SLIP_SPEED_EPS = 0.01  # [m/s] regularisation of the shear direction
 # Packed soil parameters (see pack_soil), followed by two lookup tables.
 S_KPHI, S_KC, S_N, S_COH, S_TANPHI, S_KJ, S_KE, S_DAMP = range(8)
 S_POW_STEP, S_POW_N, S_JAN_STEP, S_JAN_N, S_POW0, S_JAN0, S_FINE_STEP, S_FINE0 = range(8, 16)
-SOIL_PARAM_SIZE = 16
+S_INV_KJ, S_INV_KE = 16, 17  # reciprocals, so that the kernel multiplies
+SOIL_PARAM_SIZE = 18
 # s^n and 1 - exp(-x) are tabulated and interpolated linearly: a transcendental call per node
 # costs more than the rest of the node's update. s^n has a fine table below 1 cm and a coarse
 # one up to 1 m; the error is below 1e-5 relative for sinkage above 0.1 mm, that of
@@ -118,6 +119,8 @@ def pack_soil(soil: SoilParams) -> np.ndarray:
     p[S_KJ] = soil.janosi_shear
     p[S_KE] = soil.effective_elastic_stiffness
     p[S_DAMP] = soil.damping
+    p[S_INV_KJ] = 1.0 / soil.janosi_shear
+    p[S_INV_KE] = 1.0 / soil.effective_elastic_stiffness
     return p
 
 
@@ -310,9 +313,9 @@ def scm_wheel_contact(
     n_exp = soil[S_N]
     coh = soil[S_COH]
     tanphi = soil[S_TANPHI]
-    inv_kj = 1.0 / soil[S_KJ]
+    inv_kj = soil[S_INV_KJ]
     ke = soil[S_KE]
-    inv_ke = 1.0 / ke
+    inv_ke = soil[S_INV_KE]
     damp = soil[S_DAMP]
     area = spacing * spacing
     eps2 = SLIP_SPEED_EPS * SLIP_SPEED_EPS
@@ -327,6 +330,9 @@ def scm_wheel_contact(
     # |lat| <= half_w, |d| <= half_len; within a row, tile by tile so that the tile slot is
     # fixed in the inner loop.
     lim = min(half_len, radius * (1.0 - 1e-12))
+    # the row bounds below divide by sin_h and cos_h where they are not ~0
+    inv_sin = 1.0 / sin_h if abs(sin_h) > 1e-12 else 0.0
+    inv_cos = 1.0 / cos_h if abs(cos_h) > 1e-12 else 0.0
     zc_up = zc - RAY_UP
     zc_down = zc + RAY_DOWN
     for j in range(j0, j0 + nrows):
@@ -335,16 +341,16 @@ def scm_wheel_contact(
         hi = 1e30
         # lat = -dx sin_h + dy cos_h within [-half_w, half_w]
         if abs(sin_h) > 1e-12:
-            e0 = (dy * cos_h - half_w) / sin_h
-            e1 = (dy * cos_h + half_w) / sin_h
+            e0 = (dy * cos_h - half_w) * inv_sin
+            e1 = (dy * cos_h + half_w) * inv_sin
             lo = max(lo, min(e0, e1))
             hi = min(hi, max(e0, e1))
         elif abs(dy * cos_h) > half_w:
             continue
         # d = dx cos_h + dy sin_h within [-lim, lim]
         if abs(cos_h) > 1e-12:
-            e0 = (-lim - dy * sin_h) / cos_h
-            e1 = (lim - dy * sin_h) / cos_h
+            e0 = (-lim - dy * sin_h) * inv_cos
+            e1 = (lim - dy * sin_h) * inv_cos
             lo = max(lo, min(e0, e1))
             hi = min(hi, max(e0, e1))
         elif abs(dy * sin_h) > lim:
@@ -408,10 +414,10 @@ def scm_wheel_contact(
     # Phase B: SCM update and forces of the loaded nodes, in three loops so that the two
     # arithmetic ones vectorise and the table look-ups (gathers) between them stay short.
     # B1: slip velocity of the wheel surface at the node, shear displacement, table positions.
-    inv_pow_step = 1.0 / soil[S_POW_STEP]
+    inv_pow_step = 1.0 / POW_TABLE_STEP  # compile-time constants
     pow_last = soil[S_POW_N] - 2.0
-    inv_fine_step = 1.0 / soil[S_FINE_STEP]
-    inv_jan_step = 1.0 / soil[S_JAN_STEP]
+    inv_fine_step = 1.0 / FINE_TABLE_STEP
+    inv_jan_step = 1.0 / JANOSI_TABLE_STEP
     jan_last = soil[S_JAN_N] - 2.0
     for q in range(n):
         d = work[W_D, q]
