@@ -400,15 +400,16 @@ def scm_wheel_contact(
                 nhit += hit
                 if need_patch and hit:
                     _extend_row(rows, krow, ii)
-                work[W_SLOT, n] = slot * TILE_NODES + local
-                work[W_D, n] = d
-                work[W_LAT, n] = -dx * sin_h + dy * cos_h
-                work[W_H, n] = zc - level_old  # the force acts at the node at its old level
-                work[W_S, n] = rr  # R^2 for now
-                work[W_SY, n] = data[slot, local, N_SYIELD]
-                work[W_SP, n] = s_p
-                work[W_KSH, n] = data[slot, local, N_KSHEAR]
-                n += loaded
+                if loaded:
+                    work[W_SLOT, n] = slot * TILE_NODES + local
+                    work[W_D, n] = d
+                    work[W_LAT, n] = -dx * sin_h + dy * cos_h
+                    work[W_H, n] = zc - level_old  # the force acts at the node at its old level
+                    work[W_S, n] = rr  # R^2 for now
+                    work[W_SY, n] = data[slot, local, N_SYIELD]
+                    work[W_SP, n] = s_p
+                    work[W_KSH, n] = data[slot, local, N_KSHEAR]
+                    n += 1
             i = seg_end + 1
 
     # Phase B: SCM update and forces of the loaded nodes, in three loops so that the two
