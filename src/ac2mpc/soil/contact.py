@@ -380,9 +380,9 @@ def scm_wheel_contact(
                             _extend_row(rows, krow, ii)
                 i = seg_end + 1
                 continue
-            # Branch-free: every node is written to the next free column of `work`, which
-            # only advances for a loaded node. (The box holds at most `cap` nodes; the bound
-            # is a guard.)
+            # The ray tests are branch-free; only a loaded node is gathered into `work` (a
+            # branch that mispredicts about once per row, cheaper than writing every node).
+            # The box holds at most `cap` nodes; the bound is a guard.
             seg_end = min(seg_end, i + cap - n - 1)
             for ii in range(i, seg_end + 1):
                 dx = ii * spacing - xc
