@@ -285,35 +285,34 @@ def tyre_contact(p, zc, v_l, v_a, v_z, omega, out, wi):
 
 
 @kernel
-def _solve(a, b, n):
-    """Solve a x = b in place (b becomes x) by Gaussian elimination with partial pivoting."""
-    for k in range(n):
-        piv = k
-        best = abs(a[k, k])
-        for i in range(k + 1, n):
-            if abs(a[i, k]) > best:
-                best = abs(a[i, k])
-                piv = i
-        if piv != k:
-            for j in range(n):
-                tmp = a[k, j]
-                a[k, j] = a[piv, j]
-                a[piv, j] = tmp
-            tmp = b[k]
-            b[k] = b[piv]
-            b[piv] = tmp
-        inv = 1.0 / a[k, k]
-        for i in range(k + 1, n):
-            f = a[i, k] * inv
-            if f != 0.0:
-                for j in range(k, n):
-                    a[i, j] -= f * a[k, j]
-                b[i] -= f * b[k]
-    for k in range(n - 1, -1, -1):
-        acc = b[k]
-        for j in range(k + 1, n):
-            acc -= a[k, j] * b[j]
-        b[k] = acc / a[k, k]
+def _solve_spd(a, b, n):
+    """Solve a x = b in place (b becomes x) for a symmetric positive definite a, by LDL^T
+    without pivoting from the lower triangle; L overwrites the strict lower triangle, D the
+    diagonal. Returns False if a pivot is not positive (a is not positive definite, or not
+    finite)."""
+    for i in range(n):
+        for j in range(i):
+            acc = a[i, j]
+            for k in range(j):
+                acc -= a[i, k] * a[j, k] * a[k, k]
+            a[i, j] = acc / a[j, j]
+        d = a[i, i]
+        for k in range(i):
+            d -= a[i, k] * a[i, k] * a[k, k]
+        if not d > 0.0:
+            return False
+        a[i, i] = d
+    for i in range(n):
+        acc = b[i]
+        for k in range(i):
+            acc -= a[i, k] * b[k]
+        b[i] = acc
+    for i in range(n - 1, -1, -1):
+        acc = b[i] / a[i, i]
+        for k in range(i + 1, n):
+            acc -= a[k, i] * b[k]
+        b[i] = acc
+    return True
 
 
 @kernel
@@ -496,7 +495,8 @@ def advance(state, p, emap, lmap, tc_cap, tc_tr,
         rhs[0] = dt * (fx_sum + mtot * v * r)
         rhs[1] = dt * (fy_sum - mtot * u * r)
         rhs[2] = dt * mz_sum
-        _solve(mat, rhs, 7)
+        if not _solve_spd(mat, rhs, 7):
+            return STATUS_DIVERGED, step + 1
         u_new = u + rhs[0]
         v_new = v + rhs[1]
         r_new = r + rhs[2]
