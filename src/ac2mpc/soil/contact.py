@@ -82,7 +82,7 @@ C_ML, C_MA, C_MZ = 3, 4, 5  # moment about the wheel centre [N m]; C_MA about th
 C_S0, C_S1, C_S2 = 6, 7, 8  # secant shear sums: sum c, sum c h, sum c h^2 (h: depth below centre)
 C_SPIN_DAMP = 9  # d(-M_a)/d(omega) of the damping term [N m s]
 C_KZ, C_CZ = 10, 11  # vertical stiffness [N/m] and damping [N s/m] of the contact
-C_HITS = 12  # hit nodes
+C_HITS = 12  # hit nodes (with K_c = 0, where the patch does not matter: the loaded ones)
 C_LOADED = 13  # nodes carrying load
 C_INV_B = 14  # 1/b of the patch [1/m]
 C_WORK = 15  # work of the normal forces on the soil this step [J]
@@ -174,6 +174,27 @@ def janosi_factor(soil, x):
     if x >= JANOSI_TABLE_MAX - JANOSI_TABLE_STEP:
         return 1.0
     return _table(soil, int(soil[S_JAN0]), int(soil[S_JAN_N]), soil[S_JAN_STEP], x)
+
+
+@inline_kernel
+def _ray_hit(above, below, rr):
+    """Chrono's ray test on squared distances: the wheel surface zs = zc - R (R^2 = rr) lies
+    within [level - RAY_DOWN, level + RAY_UP], i.e. R >= above = zc - RAY_UP - level and
+    R <= below = zc + RAY_DOWN - level (branch-free)."""
+    return ((above <= 0.0) | (above * above <= rr)) & (below >= 0.0) & (rr <= below * below)
+
+
+@inline_kernel
+def _gather(work, n, slot, local, data, dx, d, dy, sin_h, cos_h, zc, level_old, rr, s_p):
+    """Column n of `work`: a loaded node's geometry and state."""
+    work[W_SLOT, n] = slot * TILE_NODES + local
+    work[W_D, n] = d
+    work[W_LAT, n] = -dx * sin_h + dy * cos_h
+    work[W_H, n] = zc - level_old  # the force acts at the node at its old level
+    work[W_S, n] = rr  # R^2 for now; phase B takes the root
+    work[W_SY, n] = data[slot, local, N_SYIELD]
+    work[W_SP, n] = s_p
+    work[W_KSH, n] = data[slot, local, N_KSHEAR]
 
 
 @kernel
@@ -380,36 +401,48 @@ def scm_wheel_contact(
                             _extend_row(rows, krow, ii)
                 i = seg_end + 1
                 continue
-            # The ray tests are branch-free; only a loaded node is gathered into `work` (a
-            # branch that mispredicts about once per row, cheaper than writing every node).
-            # The box holds at most `cap` nodes; the bound is a guard.
+            # Only a loaded node is gathered into `work` (a branch that mispredicts about
+            # once per row, cheaper than writing every node). The box holds at most `cap`
+            # nodes; the bound is a guard.
             seg_end = min(seg_end, i + cap - n - 1)
-            for ii in range(i, seg_end + 1):
-                dx = ii * spacing - xc
-                d = dx * cos_h + dy * sin_h
-                rr = r2 - d * d
-                local = ((ii & TILE_MASK) << TILE_BITS) | jl
-                level_old = data[slot, local, N_LEVEL]
-                above = zc_up - level_old  # hit: zs <= level + RAY_UP, i.e. R >= above
-                below = zc_down - level_old  # hit: zs >= level - RAY_DOWN, i.e. R <= below
-                hit = (((above <= 0.0) | (above * above <= rr)) & (below >= 0.0)
-                       & (rr <= below * below))
-                s_p = data[slot, local, N_SPLASTIC]
-                surface = zc + s_p  # contact: sinkage = R - zc >= s_p (else above the
-                loaded = hit & ((surface <= 0.0) | (surface * surface <= rr))  # plastic surface)
-                nhit += hit
-                if need_patch and hit:
-                    _extend_row(rows, krow, ii)
-                if loaded:
-                    work[W_SLOT, n] = slot * TILE_NODES + local
-                    work[W_D, n] = d
-                    work[W_LAT, n] = -dx * sin_h + dy * cos_h
-                    work[W_H, n] = zc - level_old  # the force acts at the node at its old level
-                    work[W_S, n] = rr  # R^2 for now
-                    work[W_SY, n] = data[slot, local, N_SYIELD]
-                    work[W_SP, n] = s_p
-                    work[W_KSH, n] = data[slot, local, N_KSHEAR]
-                    n += 1
+            if need_patch:
+                # Every hit counts for the patch: branch-free ray tests first.
+                for ii in range(i, seg_end + 1):
+                    dx = ii * spacing - xc
+                    d = dx * cos_h + dy * sin_h
+                    rr = r2 - d * d
+                    local = ((ii & TILE_MASK) << TILE_BITS) | jl
+                    level_old = data[slot, local, N_LEVEL]
+                    hit = _ray_hit(zc_up - level_old, zc_down - level_old, rr)
+                    s_p = data[slot, local, N_SPLASTIC]
+                    surface = zc + s_p  # contact: sinkage = R - zc >= s_p (else above the
+                    loaded = hit & ((surface <= 0.0) | (surface * surface <= rr))  # plastic
+                    nhit += hit
+                    if hit:
+                        _extend_row(rows, krow, ii)
+                    if loaded:
+                        _gather(work, n, slot, local, data, dx, d, dy, sin_h, cos_h, zc,
+                                level_old, rr, s_p)
+                        n += 1
+            else:
+                # Without the patch, a node above its plastic surface (most of the rut
+                # behind the wheel) is rejected before its ray is tested; hits are then
+                # only counted among the nodes that carry load.
+                for ii in range(i, seg_end + 1):
+                    dx = ii * spacing - xc
+                    d = dx * cos_h + dy * sin_h
+                    rr = r2 - d * d
+                    local = ((ii & TILE_MASK) << TILE_BITS) | jl
+                    s_p = data[slot, local, N_SPLASTIC]
+                    surface = zc + s_p
+                    if surface > 0.0 and surface * surface > rr:
+                        continue
+                    level_old = data[slot, local, N_LEVEL]
+                    if _ray_hit(zc_up - level_old, zc_down - level_old, rr):
+                        nhit += 1
+                        _gather(work, n, slot, local, data, dx, d, dy, sin_h, cos_h, zc,
+                                level_old, rr, s_p)
+                        n += 1
             i = seg_end + 1
 
     # Phase B: SCM update and forces of the loaded nodes, in three loops so that the two
