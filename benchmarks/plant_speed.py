@@ -98,6 +98,9 @@ def main() -> None:
     repeats = 3 if args.quick else 7
     print(f"machine: {os.cpu_count()} cores; numba threads {os.environ['NUMBA_NUM_THREADS']}")
     real_time_factor(PRESETS["terrain-1"], 20.0, repeats)
+    # the other soils have K_c > 0: every ray hit counts for the patch size b
+    real_time_factor(PRESETS["terrain-2"], 20.0, repeats)
+    real_time_factor(PRESETS["terrain-3"], 20.0, repeats)
     real_time_factor(RigidGround(), 20.0, repeats)
     batch_throughput([1, 2, 4, 8, 16], 2.0 if args.quick else 5.0)
     memory_1km()
