@@ -120,3 +120,25 @@ def test_wheel_rig_drawbar_pull_and_torque_against_slip(name):
     # the soil carries the load
     for r in runs:
         assert r.normal_force_n == pytest.approx(6000.0, rel=0.02)
+
+
+def test_cohesionless_fast_path_loads_the_same_nodes_as_the_general_scan():
+    # With K_c = 0 the patch size b does not matter, and the kernel rejects a node above its
+    # plastic surface before testing its ray. A K_c so small that it changes the pressure
+    # by ~1e-12 relative takes the general scan (every hit, the patch hull) instead: both
+    # must load the same nodes, so a multi-pass rig run agrees to rounding level.
+    base = PRESETS["terrain-1"]
+    assert base.bekker_kc == 0.0
+    tiny = SoilParams(base.bekker_kphi, 1e-6, base.bekker_n, base.mohr_cohesion,
+                      base.mohr_friction_deg, base.janosi_shear, base.elastic_stiffness,
+                      base.damping, name="terrain-1, K_c = 1e-6")
+    results = []
+    for soil in (base, tiny):
+        grid = SoilGrid(DX)
+        runs = [wheel_test(soil, 6000.0, slip, distance=2.0, grid=grid)
+                for slip in (0.2, -0.1)]  # the second pass drives over the first's rut
+        results.append(runs)
+    for fast, general in zip(*results, strict=True):
+        assert fast.sinkage_m == pytest.approx(general.sinkage_m, rel=1e-6)
+        assert fast.drawbar_pull_n == pytest.approx(general.drawbar_pull_n, rel=1e-6, abs=1e-3)
+        assert fast.driving_torque_nm == pytest.approx(general.driving_torque_nm, rel=1e-6)
