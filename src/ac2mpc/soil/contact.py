@@ -27,7 +27,8 @@ Departures from Chrono, numerical rather than physical:
   chassis velocities linearly implicitly at the 3 ms step instead of chattering;
 * b comes from the patch of the previous step (one 3 ms step late), so that every node is
   visited once; with K_c = 0 (b has no effect) only nodes below the initial surface, the only
-  ones that can carry load, are visited;
+  ones that can carry load, are visited, and a node above its plastic surface is rejected
+  before its ray is tested (the hit count then covers the loaded nodes only);
 * s^n and 1 - exp(-x) come from fine lookup tables (error below 1e-5, see below).
 """
 
