@@ -135,6 +135,11 @@ def _mean(cells, sc: str, c: str) -> float:
     return float(np.mean(v)) if v else math.nan
 
 
+def _median(cells, sc: str, c: str) -> float:
+    v = list(cells.get((sc, c), {}).values())
+    return float(np.median(v)) if v else math.nan
+
+
 def claims_text(rows: list[dict], scenarios: list[str], tests: list[dict],
                 efficiency: list[tuple[str, int, float, float]]) -> list[str]:
     """The paper's claims (method.md section 6), each checked against these results."""
@@ -144,7 +149,10 @@ def claims_text(rows: list[dict], scenarios: list[str], tests: list[dict],
     best_of_three = sum(
         1 for sc in scenarios
         if _mean(cv, sc, "ac2mpc") <= min(_mean(cv, sc, "mpc"), _mean(cv, sc, "ac")))
-    gains = [100 * (1 - _mean(cv, sc, "ac2mpc") / _mean(cv, sc, "mpc")) for sc in scenarios]
+    change = [100 * (_mean(cv, sc, "ac2mpc") / _mean(cv, sc, "mpc") - 1) for sc in scenarios]
+    median_mpc = sum(1 for sc in scenarios
+                     if _median(cv, sc, "ac2mpc") < _median(cv, sc, "mpc"))
+    median_ac = sum(1 for sc in scenarios if _median(cv, sc, "ac2mpc") < _median(cv, sc, "ac"))
     sig_mpc = sum(1 for t in tests if t["mpc"][1] < 0.05 and t["mpc"][0] < 0)
     sig_ac = sum(1 for t in tests if t["ac"][1] < 0.05 and t["ac"][0] < 0)
     jerk = [_mean(cj, sc, "ac2mpc") / _mean(cj, sc, "ac") for sc in scenarios]
@@ -157,9 +165,11 @@ def claims_text(rows: list[dict], scenarios: list[str], tests: list[dict],
     out = [
         f"Lowest tracking error of MPC, AC and AC²MPC: AC²MPC in {best_of_three} of {n} "
         "scenarios (paper: almost all).",
-        f"AC²MPC below MPC by {min(gains):.0f}% to {max(gains):.0f}% (paper: 13-28%); "
-        f"significant (p < 0.05) in {sig_mpc} of {n}; below AC significantly in {sig_ac} of "
-        f"{n}.",
+        f"AC²MPC's error against MPC's: {min(change):+.0f}% to {max(change):+.0f}% (paper: "
+        f"-13% to -28%); significantly lower (p < 0.05) in {sig_mpc} of {n}; significantly "
+        f"below AC in {sig_ac} of {n}.",
+        f"Median over seeds instead of the mean (robust to a collapsed training run): "
+        f"AC²MPC below MPC in {median_mpc} of {n} scenarios, below AC in {median_ac} of {n}.",
         f"AC²MPC's jerk is {min(jerk):.2f} to {max(jerk):.2f} times AC's (paper: about half "
         "or less).",
         f"Under-trained (2,000 steps) AC²MPC below MPC in {under} of {n} scenarios (paper: "

@@ -11,9 +11,12 @@ and their row is repeated for every seed.
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+
+import numpy as np
 
 from ac2mpc.errors import ParameterError
 from ac2mpc.evaluation.files import write_atomic, write_json
@@ -134,6 +137,33 @@ def training_efficiency(train_dir: Path) -> list[tuple[str, int, float, float]]:
     return out
 
 
+COLLAPSE_FRACTION = 0.5
+"""A run whose final reward is below this fraction of its best 5-episode mean collapsed
+late in training (PPO at the paper's learning rate can fall into a policy that brakes)."""
+
+
+def best_rewards(train_dir: Path, window: int = 5) -> dict[tuple[str, int], float]:
+    """Best moving-average (``window`` episodes) training reward of each run."""
+    from ac2mpc.agents.training import _read_curve
+
+    out = {}
+    for d in sorted(train_dir.glob("*_seed*")):
+        agent, seed = d.name.rsplit("_seed", 1)
+        r = np.array(_read_curve(d / "training_curve.csv"))[:, 2]
+        out[(agent, int(seed))] = (float(np.convolve(r, np.ones(window) / window,
+                                                     mode="valid").max())
+                                   if len(r) >= window else math.nan)
+    return out
+
+
+def _collapsed(eff: list[tuple[str, int, float, float]], best: dict[tuple[str, int], float],
+               agent: str) -> str:
+    runs = [(s, f) for a, s, _, f in eff if a == agent]
+    bad = [s for s, f in runs if f < COLLAPSE_FRACTION * best[(agent, s)]]
+    seeds = f" (seed{'s' if len(bad) > 1 else ''} {', '.join(map(str, bad))})" if bad else ""
+    return f"{len(bad)} of {len(runs)}{seeds}"
+
+
 def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[dict],
                   cfg: ReproduceConfig, wall: float) -> None:
     from ac2mpc.evaluation.report import (
@@ -159,6 +189,7 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
     plot_motivating(out / "runs" / "motivating", figures)
     sig, tests = significance(rows, scenarios)
     eff = training_efficiency(out / "train")
+    best = best_rewards(out / "train")
     lines = [
         "# AC²MPC reproduction",
         "",
@@ -194,9 +225,13 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
         "",
         "## Data efficiency (training steps to 90% of each run's final episode reward)",
         "",
-        "| agent | seed | steps to 90% | final episode reward |",
-        "|---|---|---|---|",
-        *[f"| {a} | {s} | {s90:.0f} | {f:.1f} |" for a, s, s90, f in eff],
+        "| agent | seed | steps to 90% | final episode reward | best (5-episode mean) |",
+        "|---|---|---|---|---|",
+        *[f"| {a} | {s} | {s90:.0f} | {f:.1f} | {best[(a, s)]:.1f} |" for a, s, s90, f in eff],
+        "",
+        f"Collapsed late in training (final reward below {COLLAPSE_FRACTION:.0%} of the best "
+        f"5-episode mean): AC²MPC {_collapsed(eff, best, 'ac2mpc')}; "
+        f"AC {_collapsed(eff, best, 'ac')}.",
         "",
         "## Motivating cases (MPC, constant 3.0 m/s, straight path)",
         "",
