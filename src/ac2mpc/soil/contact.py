@@ -415,9 +415,11 @@ def scm_wheel_contact(
                     local = ((ii & TILE_MASK) << TILE_BITS) | jl
                     level_old = data[slot, local, N_LEVEL]
                     hit = _ray_hit(zc_up - level_old, zc_down - level_old, rr)
+                    # in contact when sinkage = R - zc >= s_p, i.e. R >= zc + s_p; else the
+                    # wheel is above the node's plastic surface
                     s_p = data[slot, local, N_SPLASTIC]
-                    surface = zc + s_p  # contact: sinkage = R - zc >= s_p (else above the
-                    loaded = hit & ((surface <= 0.0) | (surface * surface <= rr))  # plastic
+                    surface = zc + s_p
+                    loaded = hit & ((surface <= 0.0) | (surface * surface <= rr))
                     nhit += hit
                     if hit:
                         _extend_row(rows, krow, ii)
