@@ -10,6 +10,13 @@
   allocation is a compile error). With the runtime, every array argument of every call is
   reference-counted with atomic instructions: about 300 per plant step, 15% of its time.
 
+A kernel called from another kernel is an ``inline_kernel``. Numba keeps a called kernel
+both compiled on its own and linked into its caller, and which copy runs differs between a
+fresh compile and a cache load; optimised differently, the copies disagree in the last bits,
+which the simulation's chaos grows (into, say, a different training run). Inlined, every
+entry point has one copy, and a run is bit-identical whether or not the cache was warm
+(tests/test_jit.py).
+
 Numba checks a cached function only against its own source file, not the kernels it calls
 from other files; a stale caller would keep calling an old callee (with, say, an old
 scratch-array layout) and crash. So the cache lives in a directory named by a hash of every

@@ -17,10 +17,10 @@ import numpy as np
 
 from ac2mpc.control.bicycle import NU, NX, REAR_AXLE, WHEELBASE
 from ac2mpc.errors import ParameterError, check_range
-from ac2mpc.jit import kernel
+from ac2mpc.jit import inline_kernel, kernel
 
 
-@kernel
+@inline_kernel
 def _segment(s_nodes, s):
     """Index of the segment holding arc length s (clamped to the first/last)."""
     n = s_nodes.shape[0] - 1
@@ -35,7 +35,7 @@ def _segment(s_nodes, s):
     return lo
 
 
-@kernel
+@inline_kernel
 def _interp(xs, ys, x):
     """np.interp(x, xs, ys) for a scalar x: linear, held constant beyond either end."""
     if x <= xs[0]:
@@ -47,7 +47,7 @@ def _interp(xs, ys, x):
     return slope * (x - xs[k]) + ys[k]
 
 
-@kernel
+@inline_kernel
 def _point(pts, s_nodes, seg_len, seg_dir, seg_heading, vcurv, s):
     """(x, y, heading, curvature) at arc length s; straight extrapolation beyond."""
     nseg = seg_len.shape[0]

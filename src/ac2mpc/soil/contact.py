@@ -198,7 +198,7 @@ def _gather(work, n, slot, local, data, dx, d, dy, sin_h, cos_h, zc, level_old, 
     work[W_KSH, n] = data[slot, local, N_KSHEAR]
 
 
-@kernel
+@inline_kernel
 def _hull_inv_b(rows, j0, nrows, spacing) -> float:
     """1/b = perimeter / (2 area) of the convex hull of the hit nodes.
 
@@ -265,7 +265,7 @@ def _hull_inv_b(rows, j0, nrows, spacing) -> float:
     return perim * spacing / (2.0 * area)
 
 
-@kernel
+@inline_kernel
 def scm_wheel_contact(
     keys, slots, data, meta, soil, spacing,
     xc, yc, zc, cos_h, sin_h, radius, width,

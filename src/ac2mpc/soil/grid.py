@@ -53,7 +53,7 @@ def _hash_start(key: int, mask: int) -> int:
     return np.int64(h >> np.uint64(40)) & mask
 
 
-@kernel
+@inline_kernel
 def find_tile(keys, slots, key) -> int:
     """Pool slot of the tile with ``key``, or -1 if it was never allocated."""
     mask = keys.shape[0] - 1
@@ -67,7 +67,7 @@ def find_tile(keys, slots, key) -> int:
         pos = (pos + 1) & mask
 
 
-@kernel
+@inline_kernel
 def find_or_add_tile(keys, slots, data, meta, key) -> int:
     """Pool slot of the tile with ``key``, allocating it if needed; -2 if storage is full."""
     mask = keys.shape[0] - 1

@@ -199,7 +199,7 @@ def interp(table, x):
     return table[lo, 1] + f * (table[hi, 1] - table[lo, 1])
 
 
-@kernel
+@inline_kernel
 def torque_converter(tc_cap, tc_tr, w_in, w_out):
     """(pump torque loading the crank, turbine torque driving the gearbox) [N m].
 
@@ -236,7 +236,7 @@ def _tmeasy_curve(s, df0, fm, sm, fs, ss):
     return fm + (fs - fm) * x * x * (3.0 - 2.0 * x)
 
 
-@kernel
+@inline_kernel
 def tyre_contact(p, zc, v_l, v_a, v_z, omega, out, wi):
     """Slip-based tyre on rigid flat ground; results in the ``C_*`` layout of the SCM kernel."""
     for c in range(CONTACT_SIZE):
@@ -284,7 +284,7 @@ def tyre_contact(p, zc, v_l, v_a, v_z, omega, out, wi):
     out[wi, C_LOADED] = 1.0
 
 
-@kernel
+@inline_kernel
 def _solve_spd(a, b, n):
     """Solve a x = b in place (b becomes x) for a symmetric positive definite a, by LDL^T
     without pivoting from the lower triangle; L overwrites the strict lower triangle, D the
