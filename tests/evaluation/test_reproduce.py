@@ -95,7 +95,7 @@ def test_ray_executor_runs_jobs_on_a_local_instance(tmp_path):
 
 def test_late_collapse_of_a_training_run_is_reported(tmp_path):
     from ac2mpc.agents.training import write_curve
-    from ac2mpc.evaluation.reproduce import _collapsed, best_rewards, training_efficiency
+    from ac2mpc.evaluation.reproduce import _collapsed, training_efficiency
 
     # episode, steps, reward, v_rms, reference speed; rewards of 100 episodes
     steady = [100.0 + 0.8 * k for k in range(100)]  # learns, ends at its best
@@ -104,9 +104,9 @@ def test_late_collapse_of_a_training_run_is_reported(tmp_path):
         (tmp_path / name).mkdir()
         write_curve([[k + 1, 202 * (k + 1), r, 1.0, 3.0] for k, r in enumerate(rewards)],
                     tmp_path / name / "training_curve.csv")
-    best = best_rewards(tmp_path)
+    eff = training_efficiency(tmp_path)
+    best = {(a, s): b for a, s, _, _, b in eff}
     # the best 5-episode mean: episodes 76-80 of the collapsing run, the last 5 of the other
     assert best[("ac2mpc", 0)] == pytest.approx(100.0 + 0.8 * 77, rel=1e-5)
     assert best[("ac2mpc", 1)] == pytest.approx(100.0 + 0.8 * 97, rel=1e-5)
-    eff = training_efficiency(tmp_path)
-    assert _collapsed(eff, best, "ac2mpc") == "1 of 2 (seed 0)"
+    assert _collapsed(eff, "ac2mpc") == "1 of 2 (seed 0)"

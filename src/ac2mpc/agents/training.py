@@ -262,10 +262,21 @@ def steps_to_fraction(rows: list[list[float]], fraction: float = 0.9, window: in
         return math.nan, math.nan
     r = a[:, 2]
     final = float(np.mean(r[-max(window, int(len(r) * final_fraction)):]))
-    smooth = np.convolve(r, np.ones(window) / window, mode="valid")
+    smooth = _moving_average(r, window)
     target = fraction * final if final > 0 else final / fraction
     hit = np.nonzero(smooth >= target)[0]
     return (float(a[hit[0] + window - 1, 1]) if len(hit) else math.nan), final
 
 
-__all__ = ["TrainConfig", "TrainResult", "steps_to_fraction", "train"]
+def best_reward(rows: list[list[float]], window: int = 5) -> float:
+    """The best moving-average (``window`` episodes) episode reward of a training curve."""
+    if len(rows) < window:
+        return math.nan
+    return float(_moving_average(np.array(rows)[:, 2], window).max())
+
+
+def _moving_average(r: np.ndarray, window: int) -> np.ndarray:
+    return np.convolve(r, np.ones(window) / window, mode="valid")
+
+
+__all__ = ["TrainConfig", "TrainResult", "best_reward", "steps_to_fraction", "train"]

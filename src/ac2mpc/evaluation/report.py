@@ -141,7 +141,7 @@ def _median(cells, sc: str, c: str) -> float:
 
 
 def claims_text(rows: list[dict], scenarios: list[str], tests: list[dict],
-                efficiency: list[tuple[str, int, float, float]]) -> list[str]:
+                efficiency: list[tuple[str, int, float, float, float]]) -> list[str]:
     """The paper's claims (method.md section 6), each checked against these results."""
     cv = _by_cell(rows, "v_rms_error_mps")
     cj = _by_cell(rows, "jerk_rms_mps3")
@@ -159,9 +159,9 @@ def claims_text(rows: list[dict], scenarios: list[str], tests: list[dict],
     under = sum(1 for sc in scenarios if _mean(cv, sc, "u-ac2mpc") < _mean(cv, sc, "mpc"))
     pid = sum(1 for sc in scenarios
               if _mean(cv, sc, "pid") < min(_mean(cv, sc, c) for c in ("mpc", "ac", "ac2mpc")))
-    s90 = {a: [x for ag, _, x, _ in efficiency if ag == a and not math.isnan(x)]
+    s90 = {a: [x for ag, _, x, _, _ in efficiency if ag == a and not math.isnan(x)]
            for a in ("ac", "ac2mpc")}
-    fin = {a: [f for ag, _, _, f in efficiency if ag == a] for a in ("ac", "ac2mpc")}
+    fin = {a: [f for ag, _, _, f, _ in efficiency if ag == a] for a in ("ac", "ac2mpc")}
     out = [
         f"Lowest tracking error of MPC, AC and AC²MPC: AC²MPC in {best_of_three} of {n} "
         "scenarios (paper: almost all).",

@@ -11,12 +11,9 @@ and their row is repeated for every seed.
 from __future__ import annotations
 
 import json
-import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-
-import numpy as np
 
 from ac2mpc.errors import ParameterError
 from ac2mpc.evaluation.files import write_atomic, write_json
@@ -126,14 +123,17 @@ def reproduce(cfg: ReproduceConfig, out: str | Path) -> dict:
     return {"rows": rows, "wall_seconds": wall, "motivating": motivating}
 
 
-def training_efficiency(train_dir: Path) -> list[tuple[str, int, float, float]]:
-    from ac2mpc.agents.training import _read_curve, steps_to_fraction
+def training_efficiency(train_dir: Path) -> list[tuple[str, int, float, float, float]]:
+    """(agent, seed, steps to 90% of the final reward, final reward, best 5-episode mean
+    reward) of each training run."""
+    from ac2mpc.agents.training import _read_curve, best_reward, steps_to_fraction
 
     out = []
     for d in sorted(train_dir.glob("*_seed*")):
         agent, seed = d.name.rsplit("_seed", 1)
-        s90, final = steps_to_fraction(_read_curve(d / "training_curve.csv"))
-        out.append((agent, int(seed), s90, final))
+        curve = _read_curve(d / "training_curve.csv")
+        s90, final = steps_to_fraction(curve)
+        out.append((agent, int(seed), s90, final, best_reward(curve)))
     return out
 
 
@@ -142,24 +142,9 @@ COLLAPSE_FRACTION = 0.5
 late in training (PPO at the paper's learning rate can fall into a policy that brakes)."""
 
 
-def best_rewards(train_dir: Path, window: int = 5) -> dict[tuple[str, int], float]:
-    """Best moving-average (``window`` episodes) training reward of each run."""
-    from ac2mpc.agents.training import _read_curve
-
-    out = {}
-    for d in sorted(train_dir.glob("*_seed*")):
-        agent, seed = d.name.rsplit("_seed", 1)
-        r = np.array(_read_curve(d / "training_curve.csv"))[:, 2]
-        out[(agent, int(seed))] = (float(np.convolve(r, np.ones(window) / window,
-                                                     mode="valid").max())
-                                   if len(r) >= window else math.nan)
-    return out
-
-
-def _collapsed(eff: list[tuple[str, int, float, float]], best: dict[tuple[str, int], float],
-               agent: str) -> str:
-    runs = [(s, f) for a, s, _, f in eff if a == agent]
-    bad = [s for s, f in runs if f < COLLAPSE_FRACTION * best[(agent, s)]]
+def _collapsed(eff: list[tuple[str, int, float, float, float]], agent: str) -> str:
+    runs = [(s, f, b) for a, s, _, f, b in eff if a == agent]
+    bad = [s for s, f, b in runs if f < COLLAPSE_FRACTION * b]
     seeds = f" (seed{'s' if len(bad) > 1 else ''} {', '.join(map(str, bad))})" if bad else ""
     return f"{len(bad)} of {len(runs)}{seeds}"
 
@@ -189,7 +174,6 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
     plot_motivating(out / "runs" / "motivating", figures)
     sig, tests = significance(rows, scenarios)
     eff = training_efficiency(out / "train")
-    best = best_rewards(out / "train")
     lines = [
         "# AC²MPC reproduction",
         "",
@@ -227,11 +211,10 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
         "",
         "| agent | seed | steps to 90% | final episode reward | best (5-episode mean) |",
         "|---|---|---|---|---|",
-        *[f"| {a} | {s} | {s90:.0f} | {f:.1f} | {best[(a, s)]:.1f} |" for a, s, s90, f in eff],
+        *[f"| {a} | {s} | {s90:.0f} | {f:.1f} | {b:.1f} |" for a, s, s90, f, b in eff],
         "",
         f"Collapsed late in training (final reward below {COLLAPSE_FRACTION:.0%} of the best "
-        f"5-episode mean): AC²MPC {_collapsed(eff, best, 'ac2mpc')}; "
-        f"AC {_collapsed(eff, best, 'ac')}.",
+        f"5-episode mean): AC²MPC {_collapsed(eff, 'ac2mpc')}; AC {_collapsed(eff, 'ac')}.",
         "",
         "## Motivating cases (MPC, constant 3.0 m/s, straight path)",
         "",
