@@ -178,6 +178,24 @@ def janosi_factor(soil, x):
 
 
 @inline_kernel
+def _node(ii, jl, spacing, xc, dy, cos_h, sin_h, r2):
+    """Node ii of the grid row with local index jl, relative to the wheel: (dx, d, R^2,
+    local index in its tile), d along the heading and R^2 = r^2 - d^2 (the wheel surface
+    above the node is at zc - R)."""
+    dx = ii * spacing - xc
+    d = dx * cos_h + dy * sin_h
+    return dx, d, r2 - d * d, ((ii & TILE_MASK) << TILE_BITS) | jl
+
+
+@inline_kernel
+def _below_plastic_surface(zc, s_p, rr):
+    """The wheel reaches the node's plastic surface: sinkage = R - zc >= s_p, i.e.
+    R >= zc + s_p (R^2 = rr; branch-free)."""
+    surface = zc + s_p
+    return (surface <= 0.0) | (surface * surface <= rr)
+
+
+@inline_kernel
 def _ray_hit(above, below, rr):
     """Chrono's ray test on squared distances: the wheel surface zs = zc - R (R^2 = rr) lies
     within [level - RAY_DOWN, level + RAY_UP], i.e. R >= above = zc - RAY_UP - level and
@@ -409,17 +427,11 @@ def scm_wheel_contact(
             if need_patch:
                 # Every hit counts for the patch: branch-free ray tests first.
                 for ii in range(i, seg_end + 1):
-                    dx = ii * spacing - xc
-                    d = dx * cos_h + dy * sin_h
-                    rr = r2 - d * d
-                    local = ((ii & TILE_MASK) << TILE_BITS) | jl
+                    dx, d, rr, local = _node(ii, jl, spacing, xc, dy, cos_h, sin_h, r2)
                     level_old = data[slot, local, N_LEVEL]
                     hit = _ray_hit(zc_up - level_old, zc_down - level_old, rr)
-                    # in contact when sinkage = R - zc >= s_p, i.e. R >= zc + s_p; else the
-                    # wheel is above the node's plastic surface
                     s_p = data[slot, local, N_SPLASTIC]
-                    surface = zc + s_p
-                    loaded = hit & ((surface <= 0.0) | (surface * surface <= rr))
+                    loaded = hit & _below_plastic_surface(zc, s_p, rr)
                     nhit += hit
                     if hit:
                         _extend_row(rows, krow, ii)
@@ -432,13 +444,9 @@ def scm_wheel_contact(
                 # behind the wheel) is rejected before its ray is tested; hits are then
                 # only counted among the nodes that carry load.
                 for ii in range(i, seg_end + 1):
-                    dx = ii * spacing - xc
-                    d = dx * cos_h + dy * sin_h
-                    rr = r2 - d * d
-                    local = ((ii & TILE_MASK) << TILE_BITS) | jl
+                    dx, d, rr, local = _node(ii, jl, spacing, xc, dy, cos_h, sin_h, r2)
                     s_p = data[slot, local, N_SPLASTIC]
-                    surface = zc + s_p
-                    if surface > 0.0 and surface * surface > rr:
+                    if not _below_plastic_surface(zc, s_p, rr):
                         continue
                     level_old = data[slot, local, N_LEVEL]
                     if _ray_hit(zc_up - level_old, zc_down - level_old, rr):
