@@ -12,8 +12,8 @@ import math
 import numpy as np
 
 from ac2mpc.control.bicycle import ACCEL_GAIN, REAR_AXLE, WHEELBASE, rhs_numpy
-from ac2mpc.errors import DivergenceError, check_range
-from ac2mpc.vehicle.plant import PLANT_DT, SUBSTEPS, Internals, Measurement
+from ac2mpc.errors import DivergenceError
+from ac2mpc.vehicle.plant import PLANT_DT, SUBSTEPS, Internals, Measurement, check_pedals
 
 
 class KinematicPlant:
@@ -49,8 +49,7 @@ class KinematicPlant:
         command = float(command)
         steer_rate = float(steer_rate)
         if not (-1.0 <= command <= 1.0 and math.isfinite(steer_rate)):
-            check_range("command", command, -1.0, 1.0)
-            check_range("steer_rate", steer_rate, unit="rad/s")
+            check_pedals(command, steer_rate)
         u = np.array([command, max(-self.max_steer_rate, min(self.max_steer_rate, steer_rate))])
         v0 = self.x[4]
         h = self.dt

@@ -116,7 +116,7 @@ class Internals:
     """SCM nodes that have carried load (0 on rigid ground)."""
 
 
-def _check_pedals(command: float, steer_rate: float) -> None:
+def check_pedals(command: float, steer_rate: float) -> None:
     """Raise a ParameterError naming the bad input (NaN fails every comparison)."""
     check_range("command", command, -1.0, 1.0)
     check_range("steer_rate", steer_rate, unit="rad/s")
@@ -206,7 +206,7 @@ class Plant:
         command = float(command)
         steer_rate = float(steer_rate)
         if not (-1.0 <= command <= 1.0 and math.isfinite(steer_rate)):
-            _check_pedals(command, steer_rate)
+            check_pedals(command, steer_rate)
         return self._control_step(max(command, 0.0), max(-command, 0.0), steer_rate)
 
     def step_pedals(self, throttle: float, brake: float, steer_rate: float = 0.0) -> Measurement:
