@@ -61,11 +61,12 @@ RAY_UP = 0.1  # [m] Chrono's test height above the node level
 RAY_DOWN = 0.4  # [m] the ray starts this far below the node level
 SLIP_SPEED_EPS = 0.01  # [m/s] regularisation of the shear direction
 
-# Packed soil parameters (see pack_soil), followed by two lookup tables.
+# Packed soil parameters (see pack_soil), followed by three lookup tables (their steps are the
+# module constants below; the pack holds their sizes and offsets).
 S_KPHI, S_KC, S_N, S_COH, S_TANPHI, S_KJ, S_KE, S_DAMP = range(8)
-S_POW_STEP, S_POW_N, S_JAN_STEP, S_JAN_N, S_POW0, S_JAN0, S_FINE_STEP, S_FINE0 = range(8, 16)
-S_INV_KJ, S_INV_KE = 16, 17  # reciprocals, so that the kernel multiplies
-SOIL_PARAM_SIZE = 18
+S_POW_N, S_JAN_N, S_POW0, S_JAN0, S_FINE0 = range(8, 13)
+S_INV_KJ, S_INV_KE = 13, 14  # reciprocals, so that the kernel multiplies
+SOIL_PARAM_SIZE = 15
 # s^n and 1 - exp(-x) are tabulated and interpolated linearly: a transcendental call per node
 # costs more than the rest of the node's update. s^n has a fine table below 1 cm and a coarse
 # one up to 1 m; the error is below 1e-5 relative for sinkage above 0.1 mm, that of
@@ -99,9 +100,7 @@ def pack_soil(soil: SoilParams) -> np.ndarray:
     n_jan = int(round(JANOSI_TABLE_MAX / JANOSI_TABLE_STEP)) + 1
     n_fine = int(round(FINE_TABLE_MAX / FINE_TABLE_STEP)) + 1
     p = np.zeros(SOIL_PARAM_SIZE + n_pow + n_jan + n_fine)
-    p[S_POW_STEP] = POW_TABLE_STEP
     p[S_POW_N] = n_pow
-    p[S_JAN_STEP] = JANOSI_TABLE_STEP
     p[S_JAN_N] = n_jan
     p[S_POW0] = SOIL_PARAM_SIZE
     p[S_JAN0] = SOIL_PARAM_SIZE + n_pow
@@ -109,7 +108,6 @@ def pack_soil(soil: SoilParams) -> np.ndarray:
         np.arange(n_pow) * POW_TABLE_STEP) ** soil.bekker_n
     p[SOIL_PARAM_SIZE + n_pow:SOIL_PARAM_SIZE + n_pow + n_jan] = -np.expm1(
         -np.arange(n_jan) * JANOSI_TABLE_STEP)
-    p[S_FINE_STEP] = FINE_TABLE_STEP
     p[S_FINE0] = SOIL_PARAM_SIZE + n_pow + n_jan
     p[SOIL_PARAM_SIZE + n_pow + n_jan:] = (np.arange(n_fine) * FINE_TABLE_STEP) ** soil.bekker_n
     p[S_KPHI] = soil.bekker_kphi
@@ -163,9 +161,9 @@ def sinkage_power(soil, s):
     if s <= 0.0:
         return 0.0
     if s < FINE_TABLE_MAX:
-        return _table(soil, int(soil[S_FINE0]), 0, soil[S_FINE_STEP], s)
+        return _table(soil, int(soil[S_FINE0]), 0, FINE_TABLE_STEP, s)
     if s < POW_TABLE_MAX - POW_TABLE_STEP:
-        return _table(soil, int(soil[S_POW0]), int(soil[S_POW_N]), soil[S_POW_STEP], s)
+        return _table(soil, int(soil[S_POW0]), int(soil[S_POW_N]), POW_TABLE_STEP, s)
     return math.exp(soil[S_N] * math.log(s))
 
 
@@ -174,7 +172,7 @@ def janosi_factor(soil, x):
     """1 - exp(-x) (tabulated; 1 beyond JANOSI_TABLE_MAX)."""
     if x >= JANOSI_TABLE_MAX - JANOSI_TABLE_STEP:
         return 1.0
-    return _table(soil, int(soil[S_JAN0]), int(soil[S_JAN_N]), soil[S_JAN_STEP], x)
+    return _table(soil, int(soil[S_JAN0]), int(soil[S_JAN_N]), JANOSI_TABLE_STEP, x)
 
 
 @inline_kernel
@@ -459,7 +457,7 @@ def scm_wheel_contact(
     # Phase B: SCM update and forces of the loaded nodes, in three loops so that the two
     # arithmetic ones vectorise and the table look-ups (gathers) between them stay short.
     # B1: slip velocity of the wheel surface at the node, shear displacement, table positions.
-    inv_pow_step = 1.0 / POW_TABLE_STEP  # compile-time constants
+    inv_pow_step = 1.0 / POW_TABLE_STEP
     pow_last = soil[S_POW_N] - 2.0
     inv_fine_step = 1.0 / FINE_TABLE_STEP
     inv_jan_step = 1.0 / JANOSI_TABLE_STEP
