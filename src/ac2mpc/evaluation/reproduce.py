@@ -139,7 +139,8 @@ def training_efficiency(train_dir: Path) -> list[tuple[str, int, float, float, f
 
 COLLAPSE_FRACTION = 0.5
 """A run whose final reward is below this fraction of its best 5-episode mean collapsed
-late in training (PPO at the paper's learning rate can fall into a policy that brakes)."""
+late in training (PPO at the paper's learning rate can fall into a policy whose mean lies far
+outside the action bounds; see benchmarks/policy_saturation.py)."""
 
 
 def _collapsed(eff: list[tuple[str, int, float, float, float]], agent: str) -> str:
