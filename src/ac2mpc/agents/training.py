@@ -1,17 +1,23 @@
 """PPO training of the standalone agent (AC) and the compensator (AC2MPC), resumable.
 
-Settings default to the paper's (method.md section 3): learning rate 0.01, clip 0.2, batch
-50, 300 steps per rollout, Adam, policy and value networks {8, 32, 16, 8} with ReLU;
-terrain-1, constant reference speeds drawn per episode. Other PPO settings are SB3's
-defaults (10 epochs, gamma 0.99, GAE lambda 0.95) except the initial exploration noise
-(``log_std_init``, see there).
+Two recipes (``TrainConfig.recipe``), both with the paper's network, rollout length, batch
+and reward (method.md section 3: learning rate 0.01, clip 0.2, batch 50, 300 steps per
+rollout, Adam, policy and value networks {8, 32, 16, 8} with ReLU; terrain-1, constant
+reference speeds drawn per episode; other PPO settings SB3's defaults: 10 epochs, gamma
+0.99, GAE lambda 0.95; our initial exploration noise, ``log_std_init``):
+
+* ``paper``: exactly those settings, one environment, constant learning rate.
+* ``robust`` (the default): the departures named and measured in :data:`RECIPES`.
 
 Outputs in ``out``: ``policy_2000.zip`` (the policy in use at step 2,000: the under-trained
-u-AC / u-AC2MPC), ``policy_final.zip``, ``training_curve.csv`` (one row per finished episode)
-and ``training_curve.png``; ``checkpoint.zip`` and ``train_state.json`` while training.
-Every file is written atomically. Re-running with the same ``out`` resumes from the last
-checkpoint (model, optimiser and step count; the random streams restart, so a resumed run
-is not bit-identical to an uninterrupted one) and does nothing if training had finished.
+u-AC / u-AC2MPC), ``policy_final.zip``, ``training_curve.csv`` (one row per finished episode),
+``training_summary.json`` (recipe, best and final moving-average reward, the collapse and
+degradation flags of :func:`curve_health`) and ``training_curve.png``; ``checkpoint.zip``
+and ``train_state.json`` while training. Every file is written atomically. Re-running with
+the same ``out`` resumes from the last checkpoint (model, optimiser, step count and so the
+learning-rate schedule, which is a function of the step count; the random streams restart,
+so a resumed run is not bit-identical to an uninterrupted one) and does nothing if training
+had finished.
 """
 
 from __future__ import annotations
@@ -32,6 +38,54 @@ from ac2mpc.errors import ParameterError, check_range
 from ac2mpc.evaluation.files import write_atomic, write_json
 
 CURVE_COLUMNS = ["episode", "steps", "episode_reward", "episode_v_rms_mps", "reference_speed_mps"]
+LR_SCHEDULES = ("constant", "linear")
+HEALTH_WINDOW = 5
+"""Episodes in the moving average of the training reward that collapse is judged on."""
+COLLAPSE_FRACTION = 0.8
+"""A run whose final moving-average reward is below this fraction of its best collapsed."""
+DEGRADED_FRACTION = 0.9
+"""... and below this fraction, degraded."""
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """The training settings a recipe fixes (everything else is common to all recipes)."""
+
+    lr_schedule: str
+    """``constant``: the learning rate throughout; ``linear``: from the learning rate at
+    step 0 down to 0 at the last step (SB3's progress-remaining schedule)."""
+    envs: int
+    """Environments stepped together in this process: each rollout (300 steps in all) is
+    ``300 / envs`` steps from each, with one policy call per step for all of them."""
+
+
+RECIPES: dict[str, Recipe] = {
+    "paper": Recipe(lr_schedule="constant", envs=1),
+    "robust": Recipe(lr_schedule="linear", envs=4),
+}
+"""``robust`` departs from ``paper`` in two settings, chosen by experiment
+(``python benchmarks/collapse_rate.py``, 20 seeds of both agents, 20,000 steps, terrain-1;
+the tables are in the README):
+
+* the learning rate decays linearly from 0.01 to 0. At a constant 0.01 a run can learn well
+  and then, within one update, move the Gaussian mean of its policy far outside the action
+  bounds, where the clipped action no longer depends on it and no gradient brings it back
+  (``benchmarks/policy_saturation.py``); the decay makes the late updates, where this
+  happened, small.
+* 4 environments per rollout instead of 1: every update sees 4 episodes (4 reference
+  speeds) instead of 1-2, and 20,000 steps train in about half the time (one policy call per
+  step for all environments).
+"""
+
+
+class LinearSchedule:
+    """Learning rate ``initial * progress_remaining`` (picklable, so checkpoints keep it)."""
+
+    def __init__(self, initial: float) -> None:
+        self.initial = float(initial)
+
+    def __call__(self, progress_remaining: float) -> float:
+        return self.initial * progress_remaining
 
 
 @dataclass(frozen=True)
@@ -39,9 +93,13 @@ class TrainConfig:
     controller: str
     steps: int
     seed: int = 0
+    recipe: str = "robust"
+    """A name of :data:`RECIPES`; fixes ``lr_schedule`` and ``envs`` unless given."""
     terrain: str = "terrain-1"
-    envs: int = 1
+    envs: int | None = None
+    lr_schedule: str | None = None
     learning_rate: float = 0.01
+    """The learning rate at step 0."""
     clip_range: float = 0.2
     batch_size: int = 50
     rollout_steps: int = 300
@@ -64,6 +122,20 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         check_mode(self.controller)
+        if self.recipe not in RECIPES:
+            raise ParameterError(f"recipe = {self.recipe!r}; choose one of "
+                                 f"{', '.join(RECIPES)}")
+        recipe = RECIPES[self.recipe]
+        if self.envs is None:
+            object.__setattr__(self, "envs", recipe.envs)
+        if self.lr_schedule is None:
+            object.__setattr__(self, "lr_schedule", recipe.lr_schedule)
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ParameterError(f"lr_schedule = {self.lr_schedule!r}; choose one of "
+                                 f"{', '.join(LR_SCHEDULES)}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not (
+                0 <= self.seed < 2**31):
+            raise ParameterError(f"seed = {self.seed!r} must be an integer in [0, 2^31)")
         for name in ("steps", "envs", "batch_size", "rollout_steps", "n_epochs",
                      "undertrained_steps", "checkpoint_every"):
             v = getattr(self, name)
@@ -78,6 +150,11 @@ class TrainConfig:
         check_range("learning_rate", self.learning_rate, 0.0, 1.0, low_open=True)
         check_range("clip_range", self.clip_range, 0.0, 1.0, low_open=True)
         check_range("gamma", self.gamma, 0.0, 1.0, low_open=True)
+
+    def learning_rate_schedule(self):
+        if self.lr_schedule == "linear":
+            return LinearSchedule(self.learning_rate)
+        return self.learning_rate
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -147,6 +224,37 @@ class TrainResult:
     resumed_from: int
     wall_seconds: float
     curve: list[list[float]]
+    health: dict[str, Any]
+
+
+def curve_health(rows: list[list[float]], window: int = HEALTH_WINDOW) -> dict[str, Any]:
+    """Best and final ``window``-episode moving-average reward of a training curve, their
+    ratio, and the flags: ``collapsed`` if the final is below :data:`COLLAPSE_FRACTION` of
+    the best, ``degraded`` if below :data:`DEGRADED_FRACTION`. The rewards are positive
+    for any run that tracks at all (the tracking term is positive every step), so a ratio
+    is meaningful; a curve shorter than ``window`` episodes is neither."""
+    if len(rows) < window:
+        return {"best_reward": None, "final_reward": None, "final_over_best": None,
+                "collapsed": False, "degraded": False, "window_episodes": window}
+    smooth = _moving_average(np.array(rows)[:, 2], window)
+    best, final = float(smooth.max()), float(smooth[-1])
+    ratio = final / best if best > 0 else math.nan
+    bad = not math.isfinite(ratio)
+    return {"best_reward": best, "final_reward": final,
+            "final_over_best": None if bad else ratio,
+            "collapsed": bad or ratio < COLLAPSE_FRACTION,
+            "degraded": bad or ratio < DEGRADED_FRACTION, "window_episodes": window}
+
+
+def health_text(health: dict[str, Any]) -> str:
+    """One phrase for a closing line: 'healthy', 'DEGRADED ...' or 'COLLAPSED ...'."""
+    if health["best_reward"] is None:
+        return "too few episodes to judge"
+    word = ("COLLAPSED" if health["collapsed"] else "DEGRADED" if health["degraded"]
+            else "healthy")
+    return (f"{word}: final {health['window_episodes']}-episode mean reward "
+            f"{health['final_reward']:.1f}, best {health['best_reward']:.1f} "
+            f"({100 * (health['final_over_best'] or 0):.0f}%)")
 
 
 def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
@@ -156,7 +264,7 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    from stable_baselines3.common.vec_env import DummyVecEnv
 
     torch.set_num_threads(1)
     out = Path(out)
@@ -164,13 +272,18 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
     state_file = out / "train_state.json"
     checkpoint = out / "checkpoint.zip"
     curve_file = out / "training_curve.csv"
+    summary_file = out / "training_summary.json"
     final = out / "policy_final.zip"
     config_dict = cfg.to_dict()
     # What may change between an interrupted run and its resumption: how long, how shown.
     volatile = ("steps", "progress_bar", "tensorboard")
     fixed = {k: v for k, v in json.loads(json.dumps(config_dict)).items() if k not in volatile}
     if state_file.exists():
-        state = json.loads(state_file.read_text())
+        try:
+            state = json.loads(state_file.read_text())
+        except json.JSONDecodeError as exc:
+            raise ParameterError(f"{state_file} is corrupt ({exc}); remove {out} to start "
+                                 "again") from None
         stored = {k: v for k, v in state.get("config", {}).items() if k not in volatile}
         if stored != fixed:
             diff = sorted(k for k in fixed if stored.get(k) != fixed[k])
@@ -178,28 +291,39 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
                                  f"({', '.join(diff)}); use a new --out or remove it")
         if state.get("finished") and final.exists() and state["steps"] >= cfg.steps:
             rows = _read_curve(curve_file)
-            return TrainResult(out, state["steps"], len(rows), state["steps"], 0.0, rows)
+            return TrainResult(out, state["steps"], len(rows), state["steps"], 0.0, rows,
+                               curve_health(rows))
     t_start = time.perf_counter()
-    envs = [_make_env(cfg, k) for k in range(cfg.envs)]
-    vec = SubprocVecEnv(envs) if cfg.envs > 1 else DummyVecEnv(envs)
+    # In-process environments: one policy call per step for all of them (subprocesses cost
+    # more in pickling than they gain on two cores).
+    vec = DummyVecEnv([_make_env(cfg, k) for k in range(cfg.envs)])
     meta = {"mode": cfg.controller, **ObservationBuilder(cfg.controller).metadata(),
-            "terrain": cfg.terrain, "seed": cfg.seed,
+            "terrain": cfg.terrain, "seed": cfg.seed, "recipe": cfg.recipe,
+            "lr_schedule": cfg.lr_schedule, "envs": cfg.envs,
             "reward_weights": cfg.reward_weights.to_dict()}
     rows = _read_curve(curve_file)
     resumed_from = 0
+    schedule = cfg.learning_rate_schedule()
     if checkpoint.exists() and state_file.exists():
-        model = PPO.load(str(checkpoint), env=vec, device="cpu")
+        try:
+            model = PPO.load(str(checkpoint), env=vec, device="cpu",
+                             custom_objects={"learning_rate": schedule})
+        except Exception as exc:  # SB3 raises many kinds on a damaged archive
+            raise ParameterError(f"{checkpoint} could not be loaded ({exc}); remove {out} "
+                                 "to start again") from None
         resumed_from = int(model.num_timesteps)
         rows = [r for r in rows if r[1] <= resumed_from]  # episodes after it are replayed
     else:
         model = PPO(
-            "MlpPolicy", vec, learning_rate=cfg.learning_rate,
+            "MlpPolicy", vec, learning_rate=schedule,
             n_steps=cfg.rollout_steps // cfg.envs,
             batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma,
             clip_range=cfg.clip_range, seed=cfg.seed, device="cpu", verbose=0,
             tensorboard_log=cfg.tensorboard,
             policy_kwargs={"net_arch": {"pi": list(cfg.net_arch), "vf": list(cfg.net_arch)},
-                           "activation_fn": torch.nn.ReLU, "log_std_init": cfg.log_std_init})
+                           "activation_fn": torch.nn.ReLU, "log_std_init": cfg.log_std_init,
+                           # the same Adam, in one kernel for all parameters (faster on CPU)
+                           "optimizer_kwargs": {"fused": True}})
         rows = []
 
     def save_state(steps: int, finished: bool) -> None:
@@ -237,19 +361,29 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
 
     remaining = cfg.steps - resumed_from
     if remaining > 0:
+        # with reset_num_timesteps=False SB3 counts the total from the resumed step, so the
+        # learning-rate schedule continues where the checkpoint left it
         model.learn(total_timesteps=remaining, callback=Recorder(),
                     reset_num_timesteps=resumed_from == 0, progress_bar=cfg.progress_bar,
                     tb_log_name=f"{cfg.controller}_seed{cfg.seed}")
     steps = int(model.num_timesteps)
     if not (out / "policy_2000.zip").exists():  # training shorter than 2,000 steps
         save_policy(model, out / "policy_2000.zip", {**meta, "steps": steps})
-    save_policy(model, final, {**meta, "steps": steps})
+    health = curve_health(rows)
+    save_policy(model, final, {**meta, "steps": steps, "health": health})
     save_policy(model, checkpoint, {**meta, "steps": steps})
+    write_curve(rows, curve_file)
+    wall = time.perf_counter() - t_start
+    write_json(summary_file, {"controller": cfg.controller, "seed": cfg.seed,
+                              "recipe": cfg.recipe, "steps": steps, "episodes": len(rows),
+                              "resumed_from": resumed_from, "wall_seconds": wall, **health})
     save_state(steps, True)
     plot_curve(rows, out / "training_curve.png",
-               f"{cfg.controller.upper()} on {cfg.terrain}, seed {cfg.seed}")
+               f"{cfg.controller.upper()} on {cfg.terrain}, seed {cfg.seed}, "
+               f"recipe {cfg.recipe}")
     vec.close()
-    return TrainResult(out, steps, len(rows), resumed_from, time.perf_counter() - t_start, rows)
+    return TrainResult(out, steps, len(rows), resumed_from, time.perf_counter() - t_start, rows,
+                       health)
 
 
 def steps_to_fraction(rows: list[list[float]], fraction: float = 0.9, window: int = 5,
@@ -268,6 +402,41 @@ def steps_to_fraction(rows: list[list[float]], fraction: float = 0.9, window: in
     return (float(a[hit[0] + window - 1, 1]) if len(hit) else math.nan), final
 
 
+def steps_below(rows: list[list[float]], threshold: float, window: int = 5) -> float:
+    """Training steps at which the moving-average (``window`` episodes) episode speed RMS
+    error first falls below ``threshold`` [m/s] (nan if it never does): a yardstick common
+    to both agents, unlike a fraction of each run's own final reward."""
+    a = np.array(rows)
+    if len(a) < window:
+        return math.nan
+    smooth = _moving_average(a[:, 3], window)
+    hit = np.nonzero(smooth < threshold)[0]
+    return float(a[hit[0] + window - 1, 1]) if len(hit) else math.nan
+
+
+def mpc_reference_error(cfg: TrainConfig, speeds: int = 11) -> float:
+    """Speed RMS error [m/s] of the MPC alone on the training references: the mean episode
+    error of the AC2MPC environment with zero correction over ``speeds`` constant speeds
+    evenly spread over ``cfg.speed_range`` (training draws them uniformly from it), on the
+    training terrain and episode length. The yardstick of :func:`steps_below`."""
+    from ac2mpc.control.reference import SpeedProfile
+    from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
+
+    errors = []
+    zero = np.zeros(1, np.float32)
+    for v in np.linspace(*cfg.speed_range, speeds):
+        env = SpeedTrackingEnv("ac2mpc", cfg.terrain, profile=SpeedProfile.constant(float(v)),
+                               episode_seconds=cfg.episode_seconds,
+                               reward_weights=cfg.reward_weights)
+        env.reset(seed=0)
+        while True:
+            _, _, term, trunc, info = env.step(zero)
+            if term or trunc:
+                errors.append(info["episode_v_rms"])
+                break
+    return float(np.mean(errors))
+
+
 def best_reward(rows: list[list[float]], window: int = 5) -> float:
     """The best moving-average (``window`` episodes) episode reward of a training curve."""
     if len(rows) < window:
@@ -279,4 +448,5 @@ def _moving_average(r: np.ndarray, window: int) -> np.ndarray:
     return np.convolve(r, np.ones(window) / window, mode="valid")
 
 
-__all__ = ["TrainConfig", "TrainResult", "best_reward", "steps_to_fraction", "train"]
+__all__ = ["RECIPES", "Recipe", "TrainConfig", "TrainResult", "best_reward", "curve_health",
+           "mpc_reference_error", "steps_below", "steps_to_fraction", "train"]

@@ -21,12 +21,21 @@ def base_controller(name: str) -> str:
     return name.removeprefix("u-")
 
 
-def train_job(agent: str, seed: int, steps: int, out: str, terrain: str = "terrain-1") -> dict:
+def train_job(agent: str, seed: int, steps: int, out: str, terrain: str = "terrain-1",
+              recipe: str = "robust") -> dict:
     from ac2mpc.agents.training import TrainConfig, train
 
-    r = train(TrainConfig(agent, steps, seed=seed, terrain=terrain), out)
-    return {"agent": agent, "seed": seed, "steps": r.steps, "episodes": r.episodes,
-            "wall_seconds": r.wall_seconds}
+    r = train(TrainConfig(agent, steps, seed=seed, terrain=terrain, recipe=recipe), out)
+    return {"agent": agent, "seed": seed, "recipe": recipe, "steps": r.steps,
+            "episodes": r.episodes, "wall_seconds": r.wall_seconds, **r.health}
+
+
+def mpc_reference_job(terrain: str = "terrain-1") -> dict:
+    """The MPC's speed RMS error on the training references (the data-efficiency yardstick)."""
+    from ac2mpc.agents.training import TrainConfig, mpc_reference_error
+
+    return {"mpc_training_error_mps": mpc_reference_error(TrainConfig("ac2mpc", 1,
+                                                                       terrain=terrain))}
 
 
 def eval_job(scenario: str, controller: str, seed: int, terrain: str, profile: str,

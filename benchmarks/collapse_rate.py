@@ -1,0 +1,84 @@
+"""How often training collapses: K seeds of both agents with one recipe, 20,000 steps on
+terrain-1, two trainings at a time (one core each). Resumable: re-run with the same --out.
+
+    python benchmarks/collapse_rate.py --recipe paper|robust --seeds 20 [--first-seed 0]
+        [--steps 20000] [--workers 2] [--out out/collapse]
+
+Prints, per agent: collapsed (final 5-episode mean reward < 80% of the best 5-episode
+mean), degraded (< 90%), median and minimum final reward, median steps until the
+5-episode mean training speed error falls below the MPC's own on the training references
+(the data-efficiency yardstick; "never" counts as not reached), median wall time per run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import statistics
+import sys
+from pathlib import Path
+
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(var, "1")
+
+from ac2mpc.agents.training import RECIPES, _read_curve, steps_below  # noqa: E402
+from ac2mpc.evaluation.executors import make_executor  # noqa: E402
+from ac2mpc.evaluation.runs import mpc_reference_job, train_job  # noqa: E402
+
+AGENTS = ("ac2mpc", "ac")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--recipe", choices=list(RECIPES), required=True)
+    ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--first-seed", type=int, default=0)
+    ap.add_argument("--steps", type=int, default=20000)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", default="out/collapse")
+    args = ap.parse_args()
+    root = Path(args.out) / args.recipe
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    jobs = [(train_job, (a, s, args.steps, str(root / f"{a}_seed{s}"), "terrain-1",
+                         args.recipe)) for s in seeds for a in AGENTS]
+    yardstick = root / "mpc_training_error.json"
+    if not yardstick.exists():
+        jobs.append((mpc_reference_job, ()))
+    executor = make_executor("process", args.workers)
+    try:
+        for r in executor.run(jobs):
+            if "mpc_training_error_mps" in r:
+                yardstick.parent.mkdir(parents=True, exist_ok=True)
+                yardstick.write_text(json.dumps(r))
+            else:
+                print(f"  {r['agent']} seed {r['seed']}: final {r['final_reward']:.1f}, best "
+                      f"{r['best_reward']:.1f}, {r['wall_seconds']:.1f} s", file=sys.stderr,
+                      flush=True)
+    finally:
+        executor.close()
+    mpc_error = json.loads(yardstick.read_text())["mpc_training_error_mps"]
+    print(f"recipe {args.recipe}, seeds {seeds.start}-{seeds.stop - 1}, {args.steps} steps; "
+          f"MPC alone on the training references: {mpc_error:.3f} m/s")
+    print("| agent | collapsed (<80%) | degraded (<90%) | final reward median / min | "
+          "steps to MPC's error, median (reached) | wall per run [s], median |")
+    print("|---|---|---|---|---|---|")
+    for a in AGENTS:
+        runs = [json.loads((root / f"{a}_seed{s}" / "training_summary.json").read_text())
+                for s in seeds]
+        collapsed = [r["seed"] for r in runs if r["collapsed"]]
+        degraded = [r["seed"] for r in runs if r["degraded"]]
+        finals = [r["final_reward"] for r in runs]
+        reach = [steps_below(_read_curve(root / f"{a}_seed{s}" / "training_curve.csv"),
+                             mpc_error) for s in seeds]
+        hit = [x for x in reach if not math.isnan(x)]
+        walls = [r["wall_seconds"] for r in runs if not r["resumed_from"]]
+        print(f"| {a} | {len(collapsed)} {collapsed or ''} | {len(degraded)} {degraded or ''} | "
+              f"{statistics.median(finals):.1f} / {min(finals):.1f} | "
+              f"{statistics.median(hit) if hit else math.nan:.0f} ({len(hit)}/{len(reach)}) | "
+              f"{statistics.median(walls) if walls else math.nan:.1f} |")
+
+
+if __name__ == "__main__":
+    main()
