@@ -25,7 +25,7 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA
 
 from ac2mpc.agents.training import RECIPES, _read_curve, steps_below  # noqa: E402
 from ac2mpc.evaluation.executors import make_executor  # noqa: E402
-from ac2mpc.evaluation.runs import mpc_reference_job, train_job  # noqa: E402
+from ac2mpc.evaluation.runs import train_job, yardstick_job  # noqa: E402
 
 AGENTS = ("ac2mpc", "ac")
 
@@ -44,15 +44,11 @@ def main() -> None:
     jobs = [(train_job, (a, s, args.steps, str(root / f"{a}_seed{s}"), "terrain-1",
                          args.recipe)) for s in seeds for a in AGENTS]
     yardstick = root / "mpc_training_error.json"
-    if not yardstick.exists():
-        jobs.append((mpc_reference_job, ()))
+    jobs.append((yardstick_job, (str(yardstick),)))
     executor = make_executor("process", args.workers)
     try:
         for r in executor.run(jobs):
-            if "mpc_training_error_mps" in r:
-                yardstick.parent.mkdir(parents=True, exist_ok=True)
-                yardstick.write_text(json.dumps(r))
-            else:
+            if "agent" in r:
                 print(f"  {r['agent']} seed {r['seed']}: final {r['final_reward']:.1f}, best "
                       f"{r['best_reward']:.1f}, {r['wall_seconds']:.1f} s", file=sys.stderr,
                       flush=True)

@@ -1,21 +1,58 @@
 import math
 
+import numpy as np
 import pytest
 
-from ac2mpc.evaluation.statistics import mean_ci, paired_t_test, t_quantile, t_sf_two_sided
-
-
-@pytest.mark.parametrize(("df", "q975"), [(1, 12.7062047362), (4, 2.7764451052),
-                                         (9, 2.2621571628), (30, 2.0422724563)])
-def test_t_quantiles_match_tables(df, q975):
-    assert t_quantile(0.975, df) == pytest.approx(q975, rel=1e-8)
-    assert t_sf_two_sided(q975, df) == pytest.approx(0.05, rel=1e-8)
+from ac2mpc.evaluation.statistics import (
+    iqm,
+    iqm_ci,
+    iqm_difference_ci,
+    mean_ci,
+    paired_t_test,
+    probability_of_improvement,
+)
 
 
 def test_mean_ci_and_paired_test():
     m, h = mean_ci([1.0, 2.0, 3.0, 4.0, 5.0])
+    # t(0.975, 4) = 2.7764451052 from the tables
     assert m == 3.0 and h == pytest.approx(2.7764451052 * math.sqrt(2.5) / math.sqrt(5))
     # textbook example: differences 1, 2, 3, 4, 5 -> t = 3 / (sqrt(2.5)/sqrt(5)) = 4.2426
     diff, p = paired_t_test([2, 4, 6, 8, 10], [1, 2, 3, 4, 5])
     assert diff == 3.0 and p == pytest.approx(0.013236, rel=1e-4)
     assert paired_t_test([1, 1], [1, 1])[1] == 1.0
+
+
+def test_iqm_by_hand():
+    # 8 values: 2 cut at each end, mean of 3, 4, 5, 6
+    assert iqm([8, 1, 7, 2, 6, 3, 5, 4]) == 4.5
+    # an outlier among 10 runs (a collapsed one) does not move it: mean of the middle 6
+    runs = [0.30, 0.31, 0.32, 0.33, 0.34, 0.35, 0.36, 0.37, 0.38, 3.0]
+    assert iqm(runs) == pytest.approx(np.mean(runs[2:8]))
+
+
+def test_bootstrap_is_stratified_by_scenario():
+    # Runs identical within each scenario: resampling within scenarios cannot change the
+    # IQM (always that of 1,1,1,1,5,5,5,5 = mean(1,1,5,5) = 3), so the CI has no width. A
+    # bootstrap that pooled the scenarios would draw 1s and 5s in any proportion.
+    assert iqm_ci([[1, 1, 1, 1], [5, 5, 5, 5]]) == (3.0, 3.0, 3.0)
+    point, lo, hi = iqm_ci([[1, 2, 3, 4], [5, 6, 7, 8]])
+    assert point == 4.5 and lo < point < hi and 3.0 <= lo and hi <= 6.0
+
+
+def test_probability_of_improvement_by_hand():
+    # scenario 1: 1 < 1.5 twice, 2 > 1.5 twice -> 2/4; scenario 2: 3 = 3 twice (one half
+    # each), 4 > 3 twice -> 1/4; mean over scenarios 0.375
+    p, lo, hi = probability_of_improvement([[1, 2], [3, 4]], [[1.5, 1.5], [3, 3]])
+    assert p == 0.375 and 0.0 <= lo <= p <= hi <= 1.0
+    # every run below every run of the other: 1 with no uncertainty
+    assert probability_of_improvement([[1, 2, 3]], [[4, 5, 6]]) == (1.0, 1.0, 1.0)
+
+
+def test_iqm_difference_against_a_deterministic_baseline():
+    # b is one value repeated (a deterministic controller): the CI is a's shifted
+    d, lo, hi = iqm_difference_ci([[1, 2, 3, 4]], [[5, 5, 5, 5]])
+    a, alo, ahi = iqm_ci([[1, 2, 3, 4]])
+    assert d == -2.5 and (lo, hi) == pytest.approx((alo - 5, ahi - 5))
+    with pytest.raises(ValueError, match="same tasks"):
+        iqm_difference_ci([[1]], [[1], [2]])

@@ -57,11 +57,14 @@ class Recipe:
     envs: int
     """Environments stepped together in this process: each rollout (300 steps in all) is
     ``300 / envs`` steps from each, with one policy call per step for all of them."""
+    bounded_mean: bool
+    """The policy's Gaussian mean squashed into the action bounds by tanh
+    (:class:`~ac2mpc.agents.networks.BoundedMeanPolicy`), instead of SB3's unbounded mean."""
 
 
 RECIPES: dict[str, Recipe] = {
-    "paper": Recipe(lr_schedule="constant", envs=1),
-    "robust": Recipe(lr_schedule="linear", envs=4),
+    "paper": Recipe(lr_schedule="constant", envs=1, bounded_mean=False),
+    "robust": Recipe(lr_schedule="linear", envs=4, bounded_mean=True),
 }
 """``robust`` departs from ``paper`` in two settings, chosen by experiment
 (``python benchmarks/collapse_rate.py``, 20 seeds of both agents, 20,000 steps, terrain-1;
@@ -98,6 +101,7 @@ class TrainConfig:
     terrain: str = "terrain-1"
     envs: int | None = None
     lr_schedule: str | None = None
+    bounded_mean: bool | None = None
     learning_rate: float = 0.01
     """The learning rate at step 0."""
     clip_range: float = 0.2
@@ -130,6 +134,8 @@ class TrainConfig:
             object.__setattr__(self, "envs", recipe.envs)
         if self.lr_schedule is None:
             object.__setattr__(self, "lr_schedule", recipe.lr_schedule)
+        if self.bounded_mean is None:
+            object.__setattr__(self, "bounded_mean", recipe.bounded_mean)
         if self.lr_schedule not in LR_SCHEDULES:
             raise ParameterError(f"lr_schedule = {self.lr_schedule!r}; choose one of "
                                  f"{', '.join(LR_SCHEDULES)}")
@@ -299,7 +305,7 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
     vec = DummyVecEnv([_make_env(cfg, k) for k in range(cfg.envs)])
     meta = {"mode": cfg.controller, **ObservationBuilder(cfg.controller).metadata(),
             "terrain": cfg.terrain, "seed": cfg.seed, "recipe": cfg.recipe,
-            "lr_schedule": cfg.lr_schedule, "envs": cfg.envs,
+            "lr_schedule": cfg.lr_schedule, "envs": cfg.envs, "bounded_mean": cfg.bounded_mean,
             "reward_weights": cfg.reward_weights.to_dict()}
     rows = _read_curve(curve_file)
     resumed_from = 0
@@ -314,8 +320,10 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
         resumed_from = int(model.num_timesteps)
         rows = [r for r in rows if r[1] <= resumed_from]  # episodes after it are replayed
     else:
+        from ac2mpc.agents.networks import BoundedMeanPolicy
+
         model = PPO(
-            "MlpPolicy", vec, learning_rate=schedule,
+            BoundedMeanPolicy if cfg.bounded_mean else "MlpPolicy", vec, learning_rate=schedule,
             n_steps=cfg.rollout_steps // cfg.envs,
             batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma,
             clip_range=cfg.clip_range, seed=cfg.seed, device="cpu", verbose=0,

@@ -10,7 +10,13 @@ from pathlib import Path
 import numpy as np
 
 from ac2mpc.evaluation.files import write_atomic
-from ac2mpc.evaluation.statistics import mean_ci, paired_t_test
+from ac2mpc.evaluation.statistics import (
+    iqm_ci,
+    iqm_difference_ci,
+    mean_ci,
+    paired_t_test,
+    probability_of_improvement,
+)
 from ac2mpc.evaluation.trace import read_trace_csv
 
 RESULT_COLUMNS = ["scenario", "controller", "seed", "v_rms_error_mps", "jerk_rms_mps3",
@@ -81,6 +87,65 @@ def metric_table(rows: list[dict], metric: str, controllers: list[str],
                                        for c in ("mpc", "ac", "ac2mpc"))
         lines.append(line + " |")
     return "\n".join(lines)
+
+
+def _runs(cells, sc: str, c: str) -> list[float]:
+    return [v for _, v in sorted(cells.get((sc, c), {}).items()) if v is not None]
+
+
+def _interval(point: float, lo: float, hi: float, digits: int = 3) -> str:
+    if math.isnan(lo):
+        return f"{point:.{digits}f}"
+    return f"{point:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def iqm_table(rows: list[dict], metric: str, controllers: list[str],
+              scenarios: list[str]) -> tuple[str, dict]:
+    """IQM over seeds with its 95% bootstrap CI per scenario and over all scenarios
+    (stratified); **bold**: lowest IQM per row. Returns (markdown, {(scenario or 'all',
+    controller): (iqm, low, high)})."""
+    cells = _by_cell(rows, metric)
+    present = [c for c in controllers if all(_runs(cells, sc, c) for sc in scenarios)]
+    data: dict[tuple[str, str], tuple[float, float, float]] = {}
+    lines = ["| scenario | " + " | ".join(LABEL[c] for c in present) + " |",
+             "|---|" + "---|" * len(present)]
+    for sc in [*scenarios, "all"]:
+        tasks = scenarios if sc == "all" else [sc]
+        for c in present:
+            data[(sc, c)] = iqm_ci([_runs(cells, t, c) for t in tasks])
+        best = min(present, key=lambda c: data[(sc, c)][0])
+        parts = [(f"**{_interval(*data[(sc, c)])}**" if c == best
+                  else _interval(*data[(sc, c)])) for c in present]
+        name = f"all {len(scenarios)} (stratified)" if sc == "all" else sc
+        lines.append(f"| {name} | " + " | ".join(parts) + " |")
+    return "\n".join(lines), data
+
+
+def improvement_table(rows: list[dict], metric: str, ours: str, others: list[str],
+                      scenarios: list[str]) -> tuple[str, dict]:
+    """For each other controller X: IQM(ours) - IQM(X) with its 95% CI and the probability
+    of improvement P(ours < X) with its CI, per scenario and over all scenarios. Returns
+    (markdown, {(scenario or 'all', X): {'difference': (d, lo, hi), 'probability': (p, lo,
+    hi)}})."""
+    cells = _by_cell(rows, metric)
+    others = [x for x in others if all(_runs(cells, sc, x) for sc in scenarios)]
+    head = " | ".join(f"{LABEL[ours]} − {LABEL[x]} | P({LABEL[ours]} < {LABEL[x]})"
+                      for x in others)
+    lines = [f"| scenario | {head} |", "|---|" + "---|---|" * len(others)]
+    data: dict[tuple[str, str], dict] = {}
+    for sc in [*scenarios, "all"]:
+        tasks = scenarios if sc == "all" else [sc]
+        mine = [_runs(cells, t, ours) for t in tasks]
+        parts = []
+        for x in others:
+            theirs = [_runs(cells, t, x) for t in tasks]
+            d = iqm_difference_ci(mine, theirs)
+            pr = probability_of_improvement(mine, theirs)
+            data[(sc, x)] = {"difference": d, "probability": pr}
+            parts += [f"{d[0]:+.3f} [{d[1]:+.3f}, {d[2]:+.3f}]", _interval(*pr, digits=2)]
+        name = f"all {len(scenarios)}" if sc == "all" else sc
+        lines.append(f"| {name} | " + " | ".join(parts) + " |")
+    return "\n".join(lines), data
 
 
 def significance(rows: list[dict], scenarios: list[str]) -> tuple[str, list[dict]]:

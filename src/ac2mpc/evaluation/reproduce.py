@@ -1,22 +1,24 @@
 """``ac2mpc reproduce``: the paper's study with seeds, and ``ac2mpc evaluate``.
 
-Reproduction: the motivating cases C1-C3; AC and AC2MPC trained for K seeds on terrain-1
-with constant references (keeping the 2,000-step checkpoints); MPC, PID, AC, AC2MPC, u-AC and
-u-AC2MPC evaluated on scenarios 1A-3B (every seed's policies); ``results.csv``,
-``summary.md`` and figures. Each job writes its own files atomically and is skipped when
-they exist: re-running resumes. MPC and PID are deterministic, so they run once per scenario
-and their row is repeated for every seed.
+Reproduction: the motivating cases C1-C3; AC and AC2MPC trained with one recipe for K seeds
+(``first_seed`` onwards) on terrain-1 with constant references (keeping the 2,000-step
+checkpoints); MPC, PID, AC, AC2MPC, u-AC and u-AC2MPC evaluated on scenarios 1A-3B (every
+seed's policies); ``results.csv``, ``summary.md`` and figures. Each job writes its own files
+atomically and is skipped when they exist: re-running resumes. MPC and PID are
+deterministic, so they run once per scenario and their row is repeated for every seed.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from ac2mpc.errors import ParameterError
 from ac2mpc.evaluation.files import write_atomic, write_json
+from ac2mpc.evaluation.report import LABEL
 from ac2mpc.evaluation.runs import (
     CONTROLLER_POLICY,
     CONTROLLERS,
@@ -24,6 +26,7 @@ from ac2mpc.evaluation.runs import (
     eval_job,
     motivating_job,
     train_job,
+    yardstick_job,
 )
 
 SUMMARY_CONTROLLERS = ["mpc", "pid", "ac", "ac2mpc", "u-ac", "u-ac2mpc"]
@@ -31,7 +34,9 @@ SUMMARY_CONTROLLERS = ["mpc", "pid", "ac", "ac2mpc", "u-ac", "u-ac2mpc"]
 
 @dataclass(frozen=True)
 class ReproduceConfig:
-    seeds: int = 5
+    seeds: int = 10
+    first_seed: int = 0
+    recipe: str = "robust"
     train_steps: int = 20000
     eval_seconds: float = 30.0
     path: str = "s-curve"
@@ -46,9 +51,21 @@ class ReproduceConfig:
         return cls(**base)
 
     def __post_init__(self) -> None:
+        from ac2mpc.agents.training import RECIPES
+
         if self.seeds < 1 or self.train_steps < 2000 or self.workers < 1:
             raise ParameterError(f"seeds = {self.seeds} >= 1, train_steps = "
                                  f"{self.train_steps} >= 2000, workers = {self.workers} >= 1")
+        if not 0 <= self.first_seed < 2**31 - self.seeds:
+            raise ParameterError(f"first_seed = {self.first_seed} is outside the allowed "
+                                 f"range [0, {2**31 - self.seeds})")
+        if self.recipe not in RECIPES:
+            raise ParameterError(f"recipe = {self.recipe!r}; choose one of "
+                                 f"{', '.join(RECIPES)}")
+
+    @property
+    def seed_list(self) -> list[int]:
+        return list(range(self.first_seed, self.first_seed + self.seeds))
 
 
 def _progress(total: int, desc: str):
@@ -91,8 +108,10 @@ def reproduce(cfg: ReproduceConfig, out: str | Path) -> dict:
     profiles = {"constant": "constant", "varying": "varying"}
     executor = make_executor(cfg.executor, cfg.workers)
     try:
-        phase1 = [(train_job, (a, s, cfg.train_steps, str(train_dir / f"{a}_seed{s}")))
-                  for s in range(cfg.seeds) for a in ("ac2mpc", "ac")]
+        phase1 = [(train_job, (a, s, cfg.train_steps, str(train_dir / f"{a}_seed{s}"),
+                               "terrain-1", cfg.recipe))
+                  for s in cfg.seed_list for a in ("ac2mpc", "ac")]
+        phase1.append((yardstick_job, (str(out / "mpc_training_error.json"),)))
         phase1 += [(motivating_job, (c, cfg.eval_seconds, str(run_dir / "motivating" /
                                                                 f"{c}.json")))
                    for c in ("C1", "C2", "C3")]
@@ -105,7 +124,7 @@ def reproduce(cfg: ReproduceConfig, out: str | Path) -> dict:
                               str(train_dir / f"{c.removeprefix('u-')}_seed{s}" /
                                   CONTROLLER_POLICY[c]),
                               str(run_dir / sc.name / f"{c}_seed{s}.json")))
-                  for sc in SCENARIOS.values() for c in LEARNED for s in range(cfg.seeds)]
+                  for sc in SCENARIOS.values() for c in LEARNED for s in cfg.seed_list]
         res2 = _run_all(executor, phase2, "evaluate agents")
     finally:
         executor.close()
@@ -113,48 +132,68 @@ def reproduce(cfg: ReproduceConfig, out: str | Path) -> dict:
     # deterministic baselines: one run, a row per seed
     rows = [r for r in rows if r["controller"] in LEARNED] + [
         {**r, "seed": s} for r in rows if r["controller"] not in LEARNED
-        for s in range(cfg.seeds)]
+        for s in cfg.seed_list]
     write_results(rows, out / "results.csv")
     motivating = {r["case"]: r for r in res1 if isinstance(r, dict) and "case" in r}
     training = [r for r in res1 if isinstance(r, dict) and "agent" in r]
     wall = time.perf_counter() - t0
-    write_summary(out, rows, motivating, training, cfg, wall)
+    mpc_error = next(r["mpc_training_error_mps"] for r in res1
+                     if isinstance(r, dict) and "mpc_training_error_mps" in r)
+    write_summary(out, rows, motivating, training, cfg, wall, mpc_error)
     write_json(stored, {"config": asdict(cfg), "finished": True, "wall_seconds": wall})
     return {"rows": rows, "wall_seconds": wall, "motivating": motivating}
 
 
-def training_efficiency(train_dir: Path) -> list[tuple[str, int, float, float, float]]:
-    """(agent, seed, steps to 90% of the final reward, final reward, best 5-episode mean
-    reward) of each training run."""
-    from ac2mpc.agents.training import _read_curve, best_reward, steps_to_fraction
+def training_efficiency(train_dir: Path, mpc_error: float) -> list[dict]:
+    """Per training run: agent, seed, steps to 90% of its own final reward (and that final
+    reward, the mean of the last 20% of episodes), steps until its training speed error
+    falls below ``mpc_error`` (the MPC's on the training references: a yardstick common to
+    both agents), and :func:`~ac2mpc.agents.training.curve_health`."""
+    from ac2mpc.agents.training import _read_curve, curve_health, steps_below, steps_to_fraction
 
     out = []
-    for d in sorted(train_dir.glob("*_seed*")):
+    for d in sorted(train_dir.glob("*_seed*"), key=lambda d: (d.name.rsplit("_seed", 1)[0],
+                                                              int(d.name.rsplit("_seed", 1)[1]))):
         agent, seed = d.name.rsplit("_seed", 1)
         curve = _read_curve(d / "training_curve.csv")
         s90, final = steps_to_fraction(curve)
-        out.append((agent, int(seed), s90, final, best_reward(curve)))
+        out.append({"agent": agent, "seed": int(seed), "steps_to_90": s90,
+                    "final_reward_20pct": final, "steps_to_mpc": steps_below(curve, mpc_error),
+                    **curve_health(curve)})
     return out
 
 
-COLLAPSE_FRACTION = 0.5
-"""A run whose final reward is below this fraction of its best 5-episode mean collapsed
-late in training (PPO at the paper's learning rate can fall into a policy whose mean lies far
-outside the action bounds; see benchmarks/policy_saturation.py)."""
+def health_counts(eff: list[dict], agent: str) -> str:
+    """'collapsed k of n (seeds ...), degraded m of n (seeds ...)' for one agent."""
+    runs = [e for e in eff if e["agent"] == agent]
+
+    def count(flag: str) -> str:
+        bad = [str(e["seed"]) for e in runs if e[flag]]
+        seeds = f" (seed{'s' if len(bad) > 1 else ''} {', '.join(bad)})" if bad else ""
+        return f"{flag} {len(bad)} of {len(runs)}{seeds}"
+
+    return f"{count('collapsed')}, {count('degraded')}"
 
 
-def _collapsed(eff: list[tuple[str, int, float, float, float]], agent: str) -> str:
-    runs = [(s, f, b) for a, s, _, f, b in eff if a == agent]
-    bad = [s for s, f, b in runs if f < COLLAPSE_FRACTION * b]
-    seeds = f" (seed{'s' if len(bad) > 1 else ''} {', '.join(map(str, bad))})" if bad else ""
-    return f"{len(bad)} of {len(runs)}{seeds}"
+def _num(x: float | None, digits: int = 0) -> str:
+    return "—" if x is None or math.isnan(x) else f"{x:.{digits}f}"
+
+
+def _efficiency_row(e: dict) -> str:
+    flag = "collapsed" if e["collapsed"] else "degraded" if e["degraded"] else "healthy"
+    return (f"| {LABEL[e['agent']]} | {e['seed']} | {_num(e['steps_to_90'])} | "
+            f"{_num(e['steps_to_mpc'])} | {_num(e['best_reward'], 1)} | "
+            f"{_num(e['final_reward'], 1)} | {flag} |")
 
 
 def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[dict],
-                  cfg: ReproduceConfig, wall: float) -> None:
+                  cfg: ReproduceConfig, wall: float, mpc_error: float) -> None:
+    from ac2mpc.agents.training import COLLAPSE_FRACTION, DEGRADED_FRACTION, HEALTH_WINDOW
     from ac2mpc.evaluation.report import (
         claims_text,
         findings_text,
+        improvement_table,
+        iqm_table,
         metric_table,
         plot_motivating,
         plot_scenarios,
@@ -174,48 +213,89 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
     plot_undertrained(rows, figures)
     plot_motivating(out / "runs" / "motivating", figures)
     sig, tests = significance(rows, scenarios)
-    eff = training_efficiency(out / "train")
+    eff = training_efficiency(out / "train", mpc_error)
+    iqm_v, iqm_v_data = iqm_table(rows, "v_rms_error_mps", SUMMARY_CONTROLLERS, scenarios)
+    iqm_j, iqm_j_data = iqm_table(rows, "jerk_rms_mps3", SUMMARY_CONTROLLERS, scenarios)
+    imp_v, imp_v_data = improvement_table(rows, "v_rms_error_mps", "ac2mpc",
+                                          ["mpc", "pid", "ac"], scenarios)
+    imp_j, imp_j_data = improvement_table(rows, "jerk_rms_mps3", "ac2mpc", ["mpc", "pid", "ac"],
+                                          scenarios)
+    seeds = f"seeds {cfg.first_seed}-{cfg.first_seed + cfg.seeds - 1}"
     lines = [
         "# AC²MPC reproduction",
         "",
-        f"{cfg.seeds} seeds; {cfg.train_steps} training steps per agent on terrain-1 with "
-        f"constant references; {cfg.eval_seconds:g} s evaluation runs from rest on the "
-        f"{cfg.path} path; wall time {wall / 60:.1f} min with {cfg.workers} workers "
-        f"({cfg.executor}). Cells: mean ± 95% confidence interval over seeds (Student t); "
-        "**bold**: lowest mean per scenario. MPC and PID are deterministic (one value). "
+        f"Recipe **{cfg.recipe}**; {cfg.seeds} {seeds}; {cfg.train_steps} training steps per "
+        f"agent on terrain-1 with constant references; {cfg.eval_seconds:g} s evaluation runs "
+        f"from rest on the {cfg.path} path; wall time {wall / 60:.1f} min with {cfg.workers} "
+        f"workers ({cfg.executor}). MPC and PID are deterministic (one value per scenario). "
         "Paper: its single runs in its own simulator, with faster references (see "
         "`ac2mpc.scenarios` for ours: 3.0 m/s constant, 1.5-3.5 m/s varying).",
         "",
-        "## Speed tracking error δV_rms [m/s]",
+        "## The paper's claims against these results",
         "",
-        metric_table(rows, "v_rms_error_mps", SUMMARY_CONTROLLERS, scenarios, 0),
+        *[f"- {s}" for s in claims_text(scenarios, iqm_v_data, imp_v_data, iqm_j_data,
+                                        imp_j_data, eff)],
         "",
-        "## RMS jerk [m/s³]",
+        "## Across seeds (Agarwal et al. 2021)",
+        "",
+        "Interquartile mean (IQM, the mean of the middle 50% of the seeds) with its 95% "
+        "percentile bootstrap confidence interval; over all scenarios the bootstrap is "
+        "stratified (seeds resampled within each scenario). **Bold**: lowest IQM per row.",
+        "",
+        "### Speed tracking error δV_rms [m/s], IQM [95% CI]",
+        "",
+        iqm_v,
+        "",
+        "### AC²MPC against the others on δV_rms: IQM difference [95% CI] and probability "
+        "of improvement P(AC²MPC < X) [95% CI]",
+        "",
+        imp_v,
+        "",
+        "### RMS jerk [m/s³], IQM [95% CI]",
         "",
         "Jerk: first difference of the per-control-step mean acceleration (10 Hz), no filter.",
         "",
+        iqm_j,
+        "",
+        "### AC²MPC against the others on jerk",
+        "",
+        imp_j,
+        "",
+        "## Means (Student t)",
+        "",
+        "Cells: mean ± 95% confidence interval over seeds; **bold**: lowest mean per scenario.",
+        "",
+        "### Speed tracking error δV_rms [m/s]",
+        "",
+        metric_table(rows, "v_rms_error_mps", SUMMARY_CONTROLLERS, scenarios, 0),
+        "",
+        "### RMS jerk [m/s³]",
+        "",
         metric_table(rows, "jerk_rms_mps3", SUMMARY_CONTROLLERS, scenarios, 1),
         "",
-        "## Significance (paired by seed, two-sided t-test on δV_rms)",
+        "### Significance (paired by seed, two-sided t-test on δV_rms)",
         "",
         sig,
         "",
-        "## The paper's claims against these results",
-        "",
-        *[f"- {s}" for s in claims_text(rows, scenarios, tests, eff)],
-        "",
-        "## What the tables show, per scenario",
+        "### What the means show, per scenario",
         "",
         *[f"- {s}" for s in findings_text(rows, scenarios, tests)],
         "",
-        "## Data efficiency (training steps to 90% of each run's final episode reward)",
+        "## Training runs",
         "",
-        "| agent | seed | steps to 90% | final episode reward | best (5-episode mean) |",
-        "|---|---|---|---|---|",
-        *[f"| {a} | {s} | {s90:.0f} | {f:.1f} | {b:.1f} |" for a, s, s90, f, b in eff],
+        f"Steps to 90%: until the {HEALTH_WINDOW}-episode mean reward first reaches 90% of "
+        "the run's own final reward (mean of the last 20% of episodes). Steps to MPC: until "
+        f"the {HEALTH_WINDOW}-episode mean training speed error first falls below the MPC's "
+        f"own on the training references, {mpc_error:.3f} m/s (the same yardstick for both "
+        f"agents; — never). Best and final: {HEALTH_WINDOW}-episode mean reward, best over "
+        f"the run and at its end; collapsed: final < {COLLAPSE_FRACTION:.0%} of best, "
+        f"degraded: < {DEGRADED_FRACTION:.0%}.",
         "",
-        f"Collapsed late in training (final reward below {COLLAPSE_FRACTION:.0%} of the best "
-        f"5-episode mean): AC²MPC {_collapsed(eff, 'ac2mpc')}; AC {_collapsed(eff, 'ac')}.",
+        "| agent | seed | steps to 90% | steps to MPC | best | final | health |",
+        "|---|---|---|---|---|---|---|",
+        *[_efficiency_row(e) for e in eff],
+        "",
+        f"AC²MPC: {health_counts(eff, 'ac2mpc')}. AC: {health_counts(eff, 'ac')}.",
         "",
         "## Motivating cases (MPC, constant 3.0 m/s, straight path)",
         "",
@@ -225,8 +305,9 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
           f"{m['jerk_rms_mps3']:.3f} |" for c, m in sorted(motivating.items())],
         "",
         "Figures: `figures/fig3_motivating.png`, `figures/fig4..6_terrain-*.png` (speed "
-        "tracking and control effort), `figures/fig7a_training.png`, "
-        "`figures/fig7b_undertrained.png`. Per-run traces: `runs/<scenario>/*.csv`.",
+        "tracking and control effort, each controller against its own reference), "
+        "`figures/fig7a_training.png`, `figures/fig7b_undertrained.png`. Per-run traces: "
+        "`runs/<scenario>/*.csv`.",
         "",
     ]
     write_atomic(out / "summary.md", lambda fh: fh.write("\n".join(lines)))

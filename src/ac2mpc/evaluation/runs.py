@@ -30,12 +30,19 @@ def train_job(agent: str, seed: int, steps: int, out: str, terrain: str = "terra
             "episodes": r.episodes, "wall_seconds": r.wall_seconds, **r.health}
 
 
-def mpc_reference_job(terrain: str = "terrain-1") -> dict:
-    """The MPC's speed RMS error on the training references (the data-efficiency yardstick)."""
+def yardstick_job(out_json: str, terrain: str = "terrain-1") -> dict:
+    """The MPC's speed RMS error on the training references (the data-efficiency yardstick
+    of :func:`ac2mpc.agents.training.steps_below`), written to ``out_json``."""
+    out = Path(out_json)
+    if out.exists():
+        return json.loads(out.read_text())
     from ac2mpc.agents.training import TrainConfig, mpc_reference_error
+    from ac2mpc.evaluation.files import write_json
 
-    return {"mpc_training_error_mps": mpc_reference_error(TrainConfig("ac2mpc", 1,
-                                                                       terrain=terrain))}
+    record = {"mpc_training_error_mps": mpc_reference_error(TrainConfig("ac2mpc", 1,
+                                                                        terrain=terrain))}
+    write_json(out, record)
+    return record
 
 
 def eval_job(scenario: str, controller: str, seed: int, terrain: str, profile: str,

@@ -1,7 +1,22 @@
-"""Means, 95% confidence intervals and t-tests over seeds (no SciPy needed).
+"""Statistics over training seeds.
 
-Student's t distribution through the regularised incomplete beta function (Lentz's
-continued fraction), accurate to ~1e-12, which is what a p-value needs.
+Two kinds, both reported:
+
+* the classical ones: mean with a Student-t 95% confidence interval, paired t-test by seed;
+* those of Agarwal et al. (2021), "Deep reinforcement learning at the edge of the
+  statistical precipice" (NeurIPS), which hold up with few, unevenly behaving runs: the
+  interquartile mean (IQM: the mean of the middle 50% of the runs, scipy's ``trim_mean``
+  with 25% cut at each end, as in their ``rliable``), the probability of improvement, and
+  percentile confidence intervals from a *stratified* bootstrap: runs are resampled with
+  replacement within each scenario (task), never across.
+
+Why not ``rliable`` itself: it needs ``arch`` (and through it ``statsmodels``), ``pandas``,
+``seaborn`` and ``absl-py`` for what is here a few lines over ``scipy.stats.bootstrap``
+(which resamples several samples independently: the stratified bootstrap).
+
+Lower is better for every metric this project reports (errors, jerk), so the probability
+of improvement is ``P(X < Y)``: the chance that a run of X, drawn at random, has a lower
+value than a run of Y on the same scenario, ties counting one half; averaged over scenarios.
 """
 
 from __future__ import annotations
@@ -10,69 +25,17 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+from scipy import stats
 
+BOOTSTRAP_RESAMPLES = 5000
+BOOTSTRAP_SEED = 0
+"""Fixed, so that a report is the same every time it is written from the same results."""
 
-def _betacf(a: float, b: float, x: float) -> float:
-    tiny = 1e-300
-    qab, qap, qam = a + b, a + 1.0, a - 1.0
-    c, d = 1.0, 1.0 - qab * x / qap
-    d = 1.0 / (d if abs(d) > tiny else tiny)
-    h = d
-    for m in range(1, 300):
-        m2 = 2 * m
-        aa = m * (b - m) * x / ((qam + m2) * (a + m2))
-        d = 1.0 + aa * d
-        d = 1.0 / (d if abs(d) > tiny else tiny)
-        c = 1.0 + aa / c
-        c = c if abs(c) > tiny else tiny
-        h *= d * c
-        aa = -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2))
-        d = 1.0 + aa * d
-        d = 1.0 / (d if abs(d) > tiny else tiny)
-        c = 1.0 + aa / c
-        c = c if abs(c) > tiny else tiny
-        delta = d * c
-        h *= delta
-        if abs(delta - 1.0) < 1e-15:
-            break
-    return h
-
-
-def incomplete_beta(a: float, b: float, x: float) -> float:
-    """Regularised incomplete beta I_x(a, b)."""
-    if x <= 0.0:
-        return 0.0
-    if x >= 1.0:
-        return 1.0
-    ln = math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log1p(-x)
-    front = math.exp(ln)
-    if x < (a + 1.0) / (a + b + 2.0):
-        return front * _betacf(a, b, x) / a
-    return 1.0 - front * _betacf(b, a, 1.0 - x) / b
-
-
-def t_sf_two_sided(t: float, df: float) -> float:
-    """P(|T| >= |t|) for Student's t with ``df`` degrees of freedom."""
-    if not math.isfinite(t):
-        return 0.0
-    return incomplete_beta(df / 2.0, 0.5, df / (df + t * t))
-
-
-def t_quantile(p: float, df: float) -> float:
-    """The t value with P(T <= t) = p (bisection on the CDF)."""
-    lo, hi = 0.0, 1e3
-    target = 2.0 * (1.0 - p)  # two-sided tail mass at t
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        if t_sf_two_sided(mid, df) > target:
-            lo = mid
-        else:
-            hi = mid
-    return 0.5 * (lo + hi)
+Tasks = Sequence[Sequence[float]]
 
 
 def mean_ci(values: Sequence[float], level: float = 0.95) -> tuple[float, float]:
-    """(mean, half-width of the two-sided ``level`` confidence interval of the mean)."""
+    """(mean, half-width of the two-sided ``level`` Student-t confidence interval)."""
     x = np.asarray(values, dtype=float)
     n = len(x)
     if n == 0:
@@ -81,7 +44,7 @@ def mean_ci(values: Sequence[float], level: float = 0.95) -> tuple[float, float]
     if n == 1:
         return m, math.nan
     sd = float(x.std(ddof=1))
-    return m, t_quantile(0.5 + level / 2.0, n - 1) * sd / math.sqrt(n)
+    return m, float(stats.t.ppf(0.5 + level / 2.0, n - 1)) * sd / math.sqrt(n)
 
 
 def paired_t_test(a: Sequence[float], b: Sequence[float]) -> tuple[float, float]:
@@ -90,8 +53,74 @@ def paired_t_test(a: Sequence[float], b: Sequence[float]) -> tuple[float, float]
     n = len(d)
     if n < 2:
         return float(d.mean()) if n else math.nan, math.nan
-    sd = float(d.std(ddof=1))
-    if sd == 0.0:
+    if float(d.std(ddof=1)) == 0.0:
         return float(d.mean()), (0.0 if d.mean() != 0.0 else 1.0)
-    t = float(d.mean()) / (sd / math.sqrt(n))
-    return float(d.mean()), t_sf_two_sided(t, n - 1)
+    return float(d.mean()), float(stats.ttest_rel(a, b).pvalue)
+
+
+def iqm(values, axis: int | None = -1):
+    """Interquartile mean: the mean after cutting 25% of the values at each end."""
+    return stats.trim_mean(values, 0.25, axis=axis)
+
+
+def _bootstrap(samples: list[np.ndarray], statistic, level: float) -> tuple[float, float, float]:
+    """(statistic, low, high): percentile CI of a stratified bootstrap over ``samples``."""
+    point = float(statistic(*samples, axis=-1))
+    if all(len(s) < 2 for s in samples):
+        return point, math.nan, math.nan
+    res = stats.bootstrap(samples, statistic, n_resamples=BOOTSTRAP_RESAMPLES,
+                          paired=False, vectorized=True, confidence_level=level,
+                          method="percentile", rng=np.random.default_rng(BOOTSTRAP_SEED))
+    return point, float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def _tasks(tasks: Tasks) -> list[np.ndarray]:
+    out = [np.asarray(t, dtype=float) for t in tasks]
+    if not out or any(len(t) == 0 for t in out):
+        raise ValueError("every task needs at least one run")
+    return out
+
+
+def iqm_ci(tasks: Tasks, level: float = 0.95) -> tuple[float, float, float]:
+    """(IQM over all runs of all tasks, CI low, CI high); one task is one scenario."""
+    x = _tasks(tasks)
+    return _bootstrap(x, lambda *s, axis: iqm(np.concatenate(s, axis=axis), axis), level)
+
+
+def iqm_difference_ci(a: Tasks, b: Tasks, level: float = 0.95) -> tuple[float, float, float]:
+    """IQM(a) - IQM(b) with its CI; a and b resampled independently (different trainings),
+    each within its tasks."""
+    xa, xb = _tasks(a), _tasks(b)
+    if len(xa) != len(xb):
+        raise ValueError("a and b need the same tasks")
+    k = len(xa)
+
+    def diff(*s, axis):
+        return (iqm(np.concatenate(s[:k], axis=axis), axis)
+                - iqm(np.concatenate(s[k:], axis=axis), axis))
+
+    return _bootstrap(xa + xb, diff, level)
+
+
+def _p_lower(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """P(a run of x < a run of y), ties one half, over the last axis (broadcasting)."""
+    d = x[..., :, None] - y[..., None, :]
+    return np.mean((d < 0) + 0.5 * (d == 0), axis=(-2, -1))
+
+
+def probability_of_improvement(a: Tasks, b: Tasks,
+                               level: float = 0.95) -> tuple[float, float, float]:
+    """P(a < b) averaged over the tasks, with its stratified-bootstrap CI."""
+    xa, xb = _tasks(a), _tasks(b)
+    if len(xa) != len(xb):
+        raise ValueError("a and b need the same tasks")
+    k = len(xa)
+
+    def prob(*s, axis):
+        return np.mean([_p_lower(s[i], s[k + i]) for i in range(k)], axis=0)
+
+    return _bootstrap(xa + xb, prob, level)
+
+
+__all__ = ["iqm", "iqm_ci", "iqm_difference_ci", "mean_ci", "paired_t_test",
+           "probability_of_improvement"]
