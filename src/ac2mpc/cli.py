@@ -8,6 +8,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from ac2mpc.agents.recipes import RECIPES
 from ac2mpc.errors import DivergenceError, ParameterError, check_range
 
 
@@ -90,7 +91,7 @@ def cmd_wheel_test(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from ac2mpc.agents.training import TrainConfig, steps_to_fraction, train
+    from ac2mpc.agents.training import TrainConfig, health_text, steps_to_fraction, train
     from ac2mpc.soil.params import resolve_terrain
 
     resolve_terrain(args.terrain)  # fail early on a bad terrain
@@ -100,17 +101,19 @@ def cmd_train(args: argparse.Namespace) -> int:
                                    ("rollout_steps", args.rollout_steps),
                                    ("n_epochs", args.epochs),
                                    ("log_std_init", args.log_std_init)) if v is not None}
-    cfg = TrainConfig(args.controller, args.steps, seed=args.seed, terrain=args.terrain,
-                      envs=args.envs, tensorboard=args.tensorboard,
+    cfg = TrainConfig(args.controller, args.steps, seed=args.seed, recipe=args.recipe,
+                      terrain=args.terrain, envs=args.envs, tensorboard=args.tensorboard,
                       progress_bar=not args.no_progress, **overrides)
     r = train(cfg, args.out)
-    s90, final = steps_to_fraction(r.curve)
+    s90, _ = steps_to_fraction(r.curve)
     what = f"resumed from step {r.resumed_from}" if r.resumed_from else "trained"
-    print(f"{args.controller}: {what} to {r.steps} steps, {r.episodes} episodes in "
-          f"{r.wall_seconds:.1f} s; final episode reward {final:.1f}, 90% of it at step "
-          f"{s90:.0f}")
-    print(f"wrote {Path(args.out) / 'policy_2000.zip'}, {Path(args.out) / 'policy_final.zip'}, "
-          f"{Path(args.out) / 'training_curve.csv'}, {Path(args.out) / 'training_curve.png'}")
+    out = Path(args.out)
+    print(f"{args.controller} (recipe {cfg.recipe}): {what} to {r.steps} steps, {r.episodes} "
+          f"episodes in {r.wall_seconds:.1f} s; 90% of the final reward at step {s90:.0f}")
+    print(f"wrote {out / 'policy_2000.zip'}, {out / 'policy_final.zip'}, "
+          f"{out / 'training_curve.csv'}, {out / 'training_summary.json'}, "
+          f"{out / 'training_curve.png'}")
+    print(f"training {health_text(r.health)}")
     return 0
 
 
@@ -118,7 +121,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from ac2mpc.evaluation.reproduce import ReproduceConfig, reproduce
 
     kw = {k: v for k, v in (("seeds", args.seeds), ("workers", args.workers),
-                            ("executor", args.executor)) if v is not None}
+                            ("executor", args.executor), ("recipe", args.recipe),
+                            ("first_seed", args.first_seed)) if v is not None}
     cfg = ReproduceConfig.quick(**kw) if args.quick else ReproduceConfig(**kw)
     result = reproduce(cfg, args.out)
     out = Path(args.out)
@@ -139,15 +143,17 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _count(name: str):
+def _count(name: str, low: int = 1, high: int = 2**31 - 1):
+    """An argparse type: an integer in [low, high], else a one-line error."""
+
     def parse(text: str) -> int:
         try:
             v = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} = {text!r} is not an integer") from None
-        if v < 1:
+        if not low <= v <= high:
             raise argparse.ArgumentTypeError(f"{name} = {v} is outside the allowed range "
-                                             "[1, inf)")
+                                             f"[{low}, {high}]")
         return v
 
     return parse
@@ -182,7 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="terrain-1|terrain-2|terrain-3|rigid|FILE.toml")
     sim.add_argument("--duration", type=_finite("--duration", 0.0, 86400.0, low_open=True,
                                                 unit="s"), required=True)
-    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--seed", type=_count("--seed", 0), default=0)
     sim.add_argument("--out", required=True, help="output folder")
     sim.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     sim.set_defaults(func=cmd_simulate)
@@ -190,11 +196,14 @@ def build_parser() -> argparse.ArgumentParser:
     tr = sub.add_parser("train", help="train the AC or AC2MPC agent with PPO (resumable)")
     tr.add_argument("--controller", choices=["ac", "ac2mpc"], required=True)
     tr.add_argument("--steps", type=_count("--steps"), required=True)
-    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--seed", type=_count("--seed", 0), default=0)
+    tr.add_argument("--recipe", choices=list(RECIPES), default="robust",
+                    help="training recipe: robust (default) or the paper's exact settings")
     tr.add_argument("--out", required=True, help="output folder (re-use it to resume)")
     tr.add_argument("--terrain", default="terrain-1")
-    tr.add_argument("--envs", type=_count("--envs"), default=1,
-                    help="environments in subprocesses (rollout steps are shared among them)")
+    tr.add_argument("--envs", type=_count("--envs"),
+                    help="environments stepped together (the 300 rollout steps are shared "
+                         "among them); default: the recipe's")
     tr.add_argument("--learning-rate", type=_finite("--learning-rate", 0.0, 1.0,
                                                     low_open=True))
     tr.add_argument("--clip-range", type=_finite("--clip-range", 0.0, 1.0, low_open=True))
@@ -209,7 +218,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     rp = sub.add_parser("reproduce", help="the paper's study over seeds: train, evaluate, "
                                           "report")
-    rp.add_argument("--seeds", type=_count("--seeds"))
+    rp.add_argument("--seeds", type=_count("--seeds"), help="training seeds [default 10]")
+    rp.add_argument("--first-seed", type=_count("--first-seed", 0),
+                    help="seeds first-seed .. first-seed + seeds - 1 [default 0]")
+    rp.add_argument("--recipe", choices=list(RECIPES), help="training recipe [default robust]")
     rp.add_argument("--quick", action="store_true",
                     help="2 seeds, 5,000 training steps, 20 s runs: every output in minutes")
     rp.add_argument("--workers", type=_count("--workers"))

@@ -6,7 +6,8 @@ import pytest
 
 from ac2mpc.agents.controllers import AC2MPCController, ACController
 from ac2mpc.agents.policy import load_policy, read_metadata
-from ac2mpc.agents.training import TrainConfig, train
+from ac2mpc.agents.recipes import RECIPES
+from ac2mpc.agents.training import TrainConfig, curve_health, train
 from ac2mpc.control.reference import Path, SpeedProfile
 from ac2mpc.errors import ParameterError
 from ac2mpc.soil.params import PRESETS
@@ -118,3 +119,121 @@ def test_interrupted_training_resumes_from_its_last_checkpoint(tmp_path, monkeyp
     assert train(cfg, tmp_path).wall_seconds == 0.0
     with pytest.raises(ParameterError, match="other settings.*learning_rate"):
         train(TrainConfig("ac", 900, seed=1, learning_rate=0.001, **SMALL), tmp_path)
+
+
+@pytest.mark.parametrize("recipe", list(RECIPES))
+def test_recipe_round_trips_into_policy_metadata(tmp_path, recipe, capsys):
+    from ac2mpc.cli import main
+
+    assert main(["train", "--controller", "ac2mpc", "--steps", "300", "--seed", "2",
+                 "--recipe", recipe, "--out", str(tmp_path), "--no-progress"]) == 0
+    closing = capsys.readouterr().out.splitlines()
+    assert f"recipe {recipe}" in closing[0] and closing[-1].startswith("training ")
+    want = RECIPES[recipe]
+    for name in ("policy_final.zip", "policy_2000.zip"):
+        meta = read_metadata(tmp_path / name)
+        assert meta["recipe"] == recipe and meta["envs"] == want.envs
+        assert meta["lr_schedule"] == want.lr_schedule
+        assert meta["bounded_mean"] == want.bounded_mean
+    summary = json.loads((tmp_path / "training_summary.json").read_text())
+    assert summary["recipe"] == recipe and summary["steps"] == 300
+    model, _ = load_policy(tmp_path / "policy_final.zip", "ac2mpc")
+    # whatever the observation, a bounded policy's Gaussian mean lies inside the action
+    # bounds (tanh), an unbounded one need not
+    import torch
+
+    obs = torch.as_tensor(np.random.default_rng(0).uniform(-5, 5, (500, 32)),
+                          dtype=torch.float32)
+    with torch.no_grad():
+        mean = model.policy.get_distribution(obs).distribution.mean.numpy()
+    if want.bounded_mean:
+        assert np.all(np.abs(mean) < 1.0)
+
+
+def test_unknown_recipe_is_a_clear_error():
+    with pytest.raises(ParameterError, match="recipe = 'fast'; choose one of paper, robust"):
+        TrainConfig("ac", 100, recipe="fast")
+
+
+def test_collapse_and_degradation_are_flagged():
+    def curve(rewards):
+        return [[k + 1, 202 * (k + 1), r, 0.5, 3.0] for k, r in enumerate(rewards)]
+
+    steady = [100.0 + 0.8 * k for k in range(100)]  # learns, ends at its best
+    healthy = curve_health(curve(steady))
+    assert healthy["best_reward"] == pytest.approx(np.mean(steady[-5:]))
+    assert healthy["final_over_best"] == pytest.approx(1.0)
+    assert not healthy["collapsed"] and not healthy["degraded"]
+    # learns to ~164 (episodes 76-80), then falls to 50: 50/164 = 30%
+    collapse = curve_health(curve(steady[:80] + [50.0] * 20))
+    assert collapse["best_reward"] == pytest.approx(100.0 + 0.8 * 77)
+    assert collapse["final_reward"] == pytest.approx(50.0)
+    assert collapse["collapsed"] and collapse["degraded"]
+    # loses 15% of its best: degraded, not collapsed
+    sag = curve_health(curve(steady[:80] + [0.85 * (100.0 + 0.8 * 77)] * 20))
+    assert sag["degraded"] and not sag["collapsed"]
+    assert sag["final_over_best"] == pytest.approx(0.85)
+    # too short to judge: no flag
+    assert not curve_health(curve([1.0, 2.0]))["collapsed"]
+
+
+def test_collapse_is_flagged_in_the_training_summary(tmp_path, monkeypatch):
+    """A run whose rewards fall late in training says so in training_summary.json, in the
+    policy's metadata and in the phrase the CLI closes with."""
+    from ac2mpc.agents.training import health_text
+    from ac2mpc.envs import speed_tracking
+
+    calls = {"n": 0}
+
+    def falling(*args):
+        calls["n"] += 1  # 1 per step for 150 steps (5 episodes of 30 steps), then 0.1
+        return {"tracking": 1.0 if calls["n"] <= 150 else 0.1}
+
+    monkeypatch.setattr(speed_tracking, "reward_terms", falling)
+    r = train(TrainConfig("ac", 300, envs=1, **SMALL), tmp_path)
+    summary = json.loads((tmp_path / "training_summary.json").read_text())
+    # best 5-episode mean 30, final 3
+    assert summary["best_reward"] == pytest.approx(30.0)
+    assert summary["final_reward"] == pytest.approx(3.0)
+    assert summary["collapsed"] and summary["degraded"]
+    assert read_metadata(tmp_path / "policy_final.zip")["health"]["collapsed"]
+    assert health_text(r.health) == "COLLAPSED: final 5-episode mean reward 3.0, best 30.0 (10%)"
+
+
+def test_resume_keeps_the_recipe_and_its_learning_rate_schedule(tmp_path, monkeypatch):
+    from stable_baselines3 import PPO
+
+    from ac2mpc.envs import speed_tracking
+
+    cfg = TrainConfig("ac2mpc", 1200, seed=4, recipe="robust", **SMALL)
+    used = []
+    real_train = PPO.train
+
+    def recording(self):
+        real_train(self)  # updates the learning rate from the schedule first
+        used.append((self.num_timesteps, self.policy.optimizer.param_groups[0]["lr"]))
+
+    monkeypatch.setattr(PPO, "train", recording)
+    real_step = speed_tracking.SpeedTrackingEnv.step
+    calls = {"n": 0}
+
+    def flaky(self, action):
+        calls["n"] += 1
+        if calls["n"] == 700:
+            raise KeyboardInterrupt
+        return real_step(self, action)
+
+    monkeypatch.setattr(speed_tracking.SpeedTrackingEnv, "step", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, tmp_path)
+    monkeypatch.setattr(speed_tracking.SpeedTrackingEnv, "step", real_step)
+    used.clear()
+    r = train(cfg, tmp_path)
+    assert r.resumed_from == 600 and r.steps == 1200
+    # the linear schedule continues from the checkpoint's step: 0.01 * (1 - steps / 1200)
+    # at the updates after 900 and 1200 steps (a schedule restarted at the resumed step
+    # would give 0.01 * (1 - 300 / 600) = 0.005 at the first)
+    assert used == [(900, pytest.approx(0.0025)), (1200, pytest.approx(0.0))]
+    assert read_metadata(tmp_path / "policy_final.zip")["recipe"] == "robust"
+    with pytest.raises(ParameterError, match="other settings.*recipe"):
+        train(TrainConfig("ac2mpc", 1200, seed=4, recipe="paper", **SMALL), tmp_path)

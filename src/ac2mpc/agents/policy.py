@@ -52,6 +52,10 @@ def read_metadata(path: str | Path) -> dict[str, Any]:
     return meta
 
 
+def _zero(_progress: float) -> float:
+    return 0.0
+
+
 def load_policy(path: str | Path, mode: str):
     """Load a PPO policy for ``mode`` ('ac' or 'ac2mpc'), refusing a mismatched one."""
     check_mode(mode)
@@ -67,7 +71,11 @@ def load_policy(path: str | Path, mode: str):
     from stable_baselines3 import PPO
 
     try:
-        model = PPO.load(str(path), device="cpu")
+        # a policy is only run here, never trained on: its training schedules are not needed
+        # (and a schedule pickled by another version of the code might not load)
+        model = PPO.load(str(path), device="cpu",
+                         custom_objects={"learning_rate": 0.0, "lr_schedule": _zero,
+                                         "clip_range": _zero})
     except Exception as exc:  # SB3 raises many kinds on a damaged archive
         raise ParameterError(f"policy {str(path)!r} could not be loaded: {exc}") from None
     shape = tuple(model.observation_space.shape)

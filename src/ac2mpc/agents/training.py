@@ -33,52 +33,18 @@ import numpy as np
 
 from ac2mpc.agents.observations import ObservationBuilder, check_mode
 from ac2mpc.agents.policy import save_policy
+from ac2mpc.agents.recipes import LR_SCHEDULES, RECIPES
 from ac2mpc.agents.rewards import RewardWeights
 from ac2mpc.errors import ParameterError, check_range
 from ac2mpc.evaluation.files import write_atomic, write_json
 
 CURVE_COLUMNS = ["episode", "steps", "episode_reward", "episode_v_rms_mps", "reference_speed_mps"]
-LR_SCHEDULES = ("constant", "linear")
 HEALTH_WINDOW = 5
 """Episodes in the moving average of the training reward that collapse is judged on."""
 COLLAPSE_FRACTION = 0.8
 """A run whose final moving-average reward is below this fraction of its best collapsed."""
 DEGRADED_FRACTION = 0.9
 """... and below this fraction, degraded."""
-
-
-@dataclass(frozen=True)
-class Recipe:
-    """The training settings a recipe fixes (everything else is common to all recipes)."""
-
-    lr_schedule: str
-    """``constant``: the learning rate throughout; ``linear``: from the learning rate at
-    step 0 down to 0 at the last step (SB3's progress-remaining schedule)."""
-    envs: int
-    """Environments stepped together in this process: each rollout (300 steps in all) is
-    ``300 / envs`` steps from each, with one policy call per step for all of them."""
-    bounded_mean: bool
-    """The policy's Gaussian mean squashed into the action bounds by tanh
-    (:class:`~ac2mpc.agents.networks.BoundedMeanPolicy`), instead of SB3's unbounded mean."""
-
-
-RECIPES: dict[str, Recipe] = {
-    "paper": Recipe(lr_schedule="constant", envs=1, bounded_mean=False),
-    "robust": Recipe(lr_schedule="linear", envs=4, bounded_mean=True),
-}
-"""``robust`` departs from ``paper`` in two settings, chosen by experiment
-(``python benchmarks/collapse_rate.py``, 20 seeds of both agents, 20,000 steps, terrain-1;
-the tables are in the README):
-
-* the learning rate decays linearly from 0.01 to 0. At a constant 0.01 a run can learn well
-  and then, within one update, move the Gaussian mean of its policy far outside the action
-  bounds, where the clipped action no longer depends on it and no gradient brings it back
-  (``benchmarks/policy_saturation.py``); the decay makes the late updates, where this
-  happened, small.
-* 4 environments per rollout instead of 1: every update sees 4 episodes (4 reference
-  speeds) instead of 1-2, and 20,000 steps train in about half the time (one policy call per
-  step for all environments).
-"""
 
 
 class LinearSchedule:
@@ -445,16 +411,9 @@ def mpc_reference_error(cfg: TrainConfig, speeds: int = 11) -> float:
     return float(np.mean(errors))
 
 
-def best_reward(rows: list[list[float]], window: int = 5) -> float:
-    """The best moving-average (``window`` episodes) episode reward of a training curve."""
-    if len(rows) < window:
-        return math.nan
-    return float(_moving_average(np.array(rows)[:, 2], window).max())
-
-
 def _moving_average(r: np.ndarray, window: int) -> np.ndarray:
     return np.convolve(r, np.ones(window) / window, mode="valid")
 
 
-__all__ = ["RECIPES", "Recipe", "TrainConfig", "TrainResult", "best_reward", "curve_health",
+__all__ = ["TrainConfig", "TrainResult", "curve_health", "health_text",
            "mpc_reference_error", "steps_below", "steps_to_fraction", "train"]

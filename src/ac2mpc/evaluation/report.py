@@ -195,60 +195,71 @@ def findings_text(rows: list[dict], scenarios: list[str], tests: list[dict]) -> 
     return out
 
 
-def _mean(cells, sc: str, c: str) -> float:
-    v = list(cells.get((sc, c), {}).values())
-    return float(np.mean(v)) if v else math.nan
+#: The paper's AC2MPC against its MPC, per scenario (method.md section 6): -3% (3B) to -28%.
+PAPER_CHANGE = {sc: 100 * (v["ac2mpc"][0] / v["mpc"][0] - 1) for sc, v in PAPER.items()}
 
 
-def _median(cells, sc: str, c: str) -> float:
-    v = list(cells.get((sc, c), {}).values())
-    return float(np.median(v)) if v else math.nan
-
-
-def claims_text(rows: list[dict], scenarios: list[str], tests: list[dict],
-                efficiency: list[tuple[str, int, float, float, float]]) -> list[str]:
-    """The paper's claims (method.md section 6), each checked against these results."""
-    cv = _by_cell(rows, "v_rms_error_mps")
-    cj = _by_cell(rows, "jerk_rms_mps3")
+def claims_text(scenarios: list[str], iqm_v: dict, imp_v: dict, iqm_j: dict, imp_j: dict,
+                efficiency: list[dict]) -> list[str]:
+    """The paper's claims (method.md section 6), each checked against these results on the
+    statistics of :func:`iqm_table` and :func:`improvement_table` (whatever they show)."""
     n = len(scenarios)
-    best_of_three = sum(
-        1 for sc in scenarios
-        if _mean(cv, sc, "ac2mpc") <= min(_mean(cv, sc, "mpc"), _mean(cv, sc, "ac")))
-    change = [100 * (_mean(cv, sc, "ac2mpc") / _mean(cv, sc, "mpc") - 1) for sc in scenarios]
-    median_mpc = sum(1 for sc in scenarios
-                     if _median(cv, sc, "ac2mpc") < _median(cv, sc, "mpc"))
-    median_ac = sum(1 for sc in scenarios if _median(cv, sc, "ac2mpc") < _median(cv, sc, "ac"))
-    sig_mpc = sum(1 for t in tests if t["mpc"][1] < 0.05 and t["mpc"][0] < 0)
-    sig_ac = sum(1 for t in tests if t["ac"][1] < 0.05 and t["ac"][0] < 0)
-    jerk = [_mean(cj, sc, "ac2mpc") / _mean(cj, sc, "ac") for sc in scenarios]
-    under = sum(1 for sc in scenarios if _mean(cv, sc, "u-ac2mpc") < _mean(cv, sc, "mpc"))
-    pid = sum(1 for sc in scenarios
-              if _mean(cv, sc, "pid") < min(_mean(cv, sc, c) for c in ("mpc", "ac", "ac2mpc")))
-    s90 = {a: [x for ag, _, x, _, _ in efficiency if ag == a and not math.isnan(x)]
-           for a in ("ac", "ac2mpc")}
-    fin = {a: [f for ag, _, _, f, _ in efficiency if ag == a] for a in ("ac", "ac2mpc")}
+
+    def below(imp: dict, other: str) -> int:
+        """Scenarios where the CI of IQM(AC2MPC) - IQM(other) lies wholly below 0."""
+        return sum(1 for sc in scenarios if (sc, other) in imp
+                   and imp[(sc, other)]["difference"][2] < 0)
+
+    def p_all(imp: dict, other: str) -> str:
+        return (_interval(*imp[("all", other)]["probability"], digits=2)
+                if ("all", other) in imp else "—")
+
+    def lowest(data: dict, among: tuple[str, ...], who: str) -> int:
+        return sum(1 for sc in scenarios
+                   if all((sc, c) in data for c in among)
+                   and min(among, key=lambda c: data[(sc, c)][0]) == who)
+
+    change = [100 * (iqm_v[(sc, "ac2mpc")][0] / iqm_v[(sc, "mpc")][0] - 1) for sc in scenarios]
+    paper = [PAPER_CHANGE[sc] for sc in scenarios if sc in PAPER_CHANGE]
     out = [
-        f"Lowest tracking error of MPC, AC and AC²MPC: AC²MPC in {best_of_three} of {n} "
-        "scenarios (paper: almost all).",
-        f"AC²MPC's error against MPC's: {min(change):+.0f}% to {max(change):+.0f}% (paper: "
-        f"-13% to -28%); significantly lower (p < 0.05) in {sig_mpc} of {n}; significantly "
-        f"below AC in {sig_ac} of {n}.",
-        f"Median over seeds instead of the mean (robust to a collapsed training run): "
-        f"AC²MPC below MPC in {median_mpc} of {n} scenarios, below AC in {median_ac} of {n}.",
-        f"AC²MPC's jerk is {min(jerk):.2f} to {max(jerk):.2f} times AC's (paper: about half "
-        "or less).",
-        f"Under-trained (2,000 steps) AC²MPC below MPC in {under} of {n} scenarios (paper: "
-        "it beats MPC even under-trained).",
+        f"Lowest IQM tracking error of MPC, AC and AC²MPC: AC²MPC in "
+        f"{lowest(iqm_v, ('mpc', 'ac', 'ac2mpc'), 'ac2mpc')} of {n} scenarios (paper: almost "
+        "all).",
+        f"AC²MPC's IQM error against MPC's: {min(change):+.0f}% to {max(change):+.0f}% "
+        f"(paper: {max(paper):+.0f}% to {min(paper):+.0f}%); the 95% CI of the difference "
+        f"lies below 0 in {below(imp_v, 'mpc')} of {n}; over all scenarios P(AC²MPC < MPC) = "
+        f"{p_all(imp_v, 'mpc')}.",
+        f"Against AC: CI below 0 in {below(imp_v, 'ac')} of {n}, P(AC²MPC < AC) = "
+        f"{p_all(imp_v, 'ac')}. Against PID (not in the paper): CI below 0 in "
+        f"{below(imp_v, 'pid')} of {n}, P(AC²MPC < PID) = {p_all(imp_v, 'pid')}.",
+        f"Jerk: AC²MPC's IQM below MPC's in "
+        f"{sum(1 for sc in scenarios if iqm_j[(sc, 'ac2mpc')][0] < iqm_j[(sc, 'mpc')][0])} of "
+        f"{n} scenarios (CI below 0 in {below(imp_j, 'mpc')}) and below AC's in "
+        f"{sum(1 for sc in scenarios if iqm_j[(sc, 'ac2mpc')][0] < iqm_j[(sc, 'ac')][0])} of "
+        f"{n} (CI below 0 in {below(imp_j, 'ac')}); paper: about half of AC's or less.",
     ]
-    if s90["ac"] and s90["ac2mpc"]:
-        m_ac, m_c = float(np.median(s90["ac"])), float(np.median(s90["ac2mpc"]))
+    if all((sc, "u-ac2mpc") in iqm_v for sc in scenarios):
+        under = sum(1 for sc in scenarios
+                    if iqm_v[(sc, "u-ac2mpc")][0] < iqm_v[(sc, "mpc")][0])
+        out.append(f"Under-trained (2,000 steps) AC²MPC: IQM below MPC's in {under} of {n} "
+                   "scenarios (paper: it beats MPC even under-trained).")
+    eff = {a: [e for e in efficiency if e["agent"] == a] for a in ("ac", "ac2mpc")}
+    if eff["ac"] and eff["ac2mpc"]:
+        def median(a: str, key: str) -> tuple[float, int]:
+            v = [e[key] for e in eff[a] if not math.isnan(e[key])]
+            return (float(np.median(v)) if v else math.nan), len(v)
+
+        (c90, _), (a90, _) = median("ac2mpc", "steps_to_90"), median("ac", "steps_to_90")
+        (cm, kc), (am, ka) = median("ac2mpc", "steps_to_mpc"), median("ac", "steps_to_mpc")
         out.append(
-            f"Steps to 90% of the final training reward, median over seeds: AC²MPC {m_c:.0f}, "
-            f"AC {m_ac:.0f}, ratio {m_ac / m_c:.2f} (paper: under 5,000 against about 20,000). "
-            f"Final episode reward: AC²MPC {np.mean(fin['ac2mpc']):.1f}, AC "
-            f"{np.mean(fin['ac']):.1f}.")
-    out.append(f"PID, which the paper does not include, has the lowest tracking error in "
-               f"{pid} of {n} scenarios.")
+            f"Data efficiency, median over seeds: steps until the training speed error falls "
+            f"below the MPC's on the training references: AC²MPC {cm:.0f} (reached in {kc} of "
+            f"{len(eff['ac2mpc'])} runs), AC {am:.0f} ({ka} of {len(eff['ac'])}); steps to 90% "
+            f"of each run's own final reward: AC²MPC {c90:.0f}, AC {a90:.0f} (paper: under "
+            "5,000 against about 20,000).")
+    pid = lowest(iqm_v, ("mpc", "pid", "ac", "ac2mpc"), "pid")
+    out.append(f"PID, which the paper does not include, has the lowest IQM tracking error "
+               f"in {pid} of {n} scenarios.")
     return out
 
 
@@ -258,9 +269,28 @@ def _grid(traces: list[dict[str, np.ndarray]], column: str):
     return t, values
 
 
+def scenario_series(run_dir: Path, scenario: str,
+                    controllers: list[str]) -> dict[str, dict[str, np.ndarray]]:
+    """What :func:`plot_scenarios` draws for one scenario: per controller, on the time grid
+    of its first seed's trace, its speed, command and *its own* reference speed (seeds x
+    time). The speed profiles are position-based, so each controller (and each seed) was
+    asked for the speed at the distance it had reached: one reference drawn for all would be
+    wrong for every controller but one."""
+    out = {}
+    for c in controllers:
+        traces = [read_trace_csv(p) for p in sorted((run_dir / scenario).glob(f"{c}_seed*.csv"))]
+        if not traces:
+            continue
+        t, speed = _grid(traces, "speed_mps")
+        out[c] = {"t": t, "speed": speed, "command": _grid(traces, "command")[1],
+                  "reference": _grid(traces, "v_ref_mps")[1]}
+    return out
+
+
 def plot_scenarios(run_dir: Path, scenarios: list[str], controllers: list[str],
                    out: Path, name: str, title: str) -> Path:
-    """Speed tracking (top) and control effort (bottom) per scenario; seeds as bands."""
+    """Speed tracking (top, each controller against its own reference, dashed) and control
+    effort (bottom) per scenario; lines are means over seeds, bands min-max."""
     from ac2mpc.evaluation.figures import plt, save_figure
 
     colours = {"mpc": "tab:blue", "pid": "tab:gray", "ac": "tab:orange", "ac2mpc": "tab:green",
@@ -268,17 +298,11 @@ def plot_scenarios(run_dir: Path, scenarios: list[str], controllers: list[str],
     fig, axes = plt.subplots(2, len(scenarios), figsize=(6 * len(scenarios), 7), sharex=True,
                              squeeze=False)
     for j, sc in enumerate(scenarios):
-        ref_drawn = False
-        for c in controllers:
-            traces = [read_trace_csv(p) for p in sorted((run_dir / sc).glob(f"{c}_seed*.csv"))]
-            if not traces:
-                continue
-            t, speed = _grid(traces, "speed_mps")
-            _, cmd = _grid(traces, "command")
-            if not ref_drawn:
-                axes[0, j].plot(t, traces[0]["v_ref_mps"], "k--", lw=1, label="reference")
-                ref_drawn = True
-            for row, values in ((0, speed), (1, cmd)):
+        for c, series in scenario_series(run_dir, sc, controllers).items():
+            t = series["t"]
+            axes[0, j].plot(t, series["reference"].mean(axis=0), "--", color=colours[c], lw=1,
+                            label=f"{LABEL[c]} reference")
+            for row, values in ((0, series["speed"]), (1, series["command"])):
                 ax = axes[row, j]
                 ax.plot(t, values.mean(axis=0), color=colours[c], lw=1.2, label=LABEL[c])
                 if len(values) > 1:
@@ -290,8 +314,9 @@ def plot_scenarios(run_dir: Path, scenarios: list[str], controllers: list[str],
         axes[1, j].set_xlabel("time [s]")
         for ax in axes[:, j]:
             ax.grid(alpha=0.3)
-        axes[0, j].legend(loc="lower right", fontsize=8)
-    fig.suptitle(title + " (lines: mean over seeds; bands: min-max)")
+        axes[0, j].legend(loc="lower right", fontsize=7, ncol=2)
+    fig.suptitle(title + " (lines: mean over seeds; bands: min-max; dashed: each "
+                 "controller's own position-based reference)")
     fig.tight_layout()
     return save_figure(fig, out / f"{name}.png")
 
