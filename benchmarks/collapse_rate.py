@@ -2,12 +2,20 @@
 terrain-1, two trainings at a time (one core each). Resumable: re-run with the same --out.
 
     python benchmarks/collapse_rate.py --recipe paper|robust --seeds 20 [--first-seed 0]
-        [--steps 20000] [--workers 2] [--out out/collapse]
+        [--steps 20000] [--workers 2] [--out out/collapse] [--agents ac2mpc,ac]
+        [--set FIELD=JSON ...]
 
-Prints, per agent: collapsed (final 5-episode mean reward < 80% of the best 5-episode
-mean), degraded (< 90%), median and minimum final reward, median steps until the
-5-episode mean training speed error falls below the MPC's own on the training references
-(the data-efficiency yardstick; "never" counts as not reached), median wall time per run.
+``--set`` changes a field of the recipe's TrainConfig (an experiment, e.g. ``--set
+target_kl=0.05`` or ``--set keep_best=false``); its runs go to a folder named after it.
+
+Prints, per agent: collapsed (final 5-episode mean training reward < 80% of the best
+5-episode mean), degraded (< 90%), median and minimum final reward; from the deterministic
+validations (every 2,500 steps, four constant speeds on the straight path): runs whose last
+policy scores < 90% of their best validation ("last < 90%"), and the speed error of the
+policy each run delivers as policy_final.zip (the best-validated one for a recipe that keeps
+it, else the last), median and worst; median steps until the 5-episode mean training speed
+error falls below the MPC's own on the training references (the data-efficiency yardstick;
+runs that never get there are counted apart); median wall time per run.
 """
 
 from __future__ import annotations
@@ -23,7 +31,8 @@ from pathlib import Path
 for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
     os.environ.setdefault(var, "1")
 
-from ac2mpc.agents.training import RECIPES, _read_curve, steps_below  # noqa: E402
+from ac2mpc.agents.recipes import RECIPES  # noqa: E402
+from ac2mpc.agents.training import DEGRADED_FRACTION, _read_curve, steps_below  # noqa: E402
 from ac2mpc.evaluation.executors import make_executor  # noqa: E402
 from ac2mpc.evaluation.runs import train_job, yardstick_job  # noqa: E402
 
@@ -38,11 +47,16 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default="out/collapse")
+    ap.add_argument("--agents", default=",".join(AGENTS))
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=JSON")
     args = ap.parse_args()
-    root = Path(args.out) / args.recipe
+    overrides = {k: json.loads(v) for k, v in (item.split("=", 1) for item in args.set)}
+    agents = args.agents.split(",")
+    name = args.recipe + "".join(f"_{k}={v}" for k, v in sorted(overrides.items()))
+    root = Path(args.out) / name
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     jobs = [(train_job, (a, s, args.steps, str(root / f"{a}_seed{s}"), "terrain-1",
-                         args.recipe)) for s in seeds for a in AGENTS]
+                         args.recipe, overrides)) for s in seeds for a in agents]
     yardstick = root / "mpc_training_error.json"
     jobs.append((yardstick_job, (str(yardstick),)))
     executor = make_executor("process", args.workers)
@@ -55,12 +69,14 @@ def main() -> None:
     finally:
         executor.close()
     mpc_error = json.loads(yardstick.read_text())["mpc_training_error_mps"]
-    print(f"recipe {args.recipe}, seeds {seeds.start}-{seeds.stop - 1}, {args.steps} steps; "
+    print(f"recipe {name}, seeds {seeds.start}-{seeds.stop - 1}, {args.steps} steps; "
           f"MPC alone on the training references: {mpc_error:.3f} m/s")
     print("| agent | collapsed (<80%) | degraded (<90%) | final reward median / min | "
-          "steps to MPC's error, median (reached) | wall per run [s], median |")
-    print("|---|---|---|---|---|---|")
-    for a in AGENTS:
+          "validation: last < 90% of best | delivered policy's validation error [m/s] "
+          "median / worst | steps to MPC's error, median (reached) | wall per run [s], "
+          "median |")
+    print("|---|---|---|---|---|---|---|---|")
+    for a in agents:
         runs = [json.loads((root / f"{a}_seed{s}" / "training_summary.json").read_text())
                 for s in seeds]
         collapsed = [r["seed"] for r in runs if r["collapsed"]]
@@ -70,8 +86,14 @@ def main() -> None:
                              mpc_error) for s in seeds]
         hit = [x for x in reach if not math.isnan(x)]
         walls = [r["wall_seconds"] for r in runs if not r["resumed_from"]]
+        last_bad = [r["seed"] for r in runs
+                    if r["validation_last"] < DEGRADED_FRACTION * r["validation_best"]]
+        delivered = [next(v[2] for v in r["validation"] if v[0] == r["final_policy_steps"])
+                     for r in runs]
         print(f"| {a} | {len(collapsed)} {collapsed or ''} | {len(degraded)} {degraded or ''} | "
               f"{statistics.median(finals):.1f} / {min(finals):.1f} | "
+              f"{len(last_bad)} {last_bad or ''} | "
+              f"{statistics.median(delivered):.3f} / {max(delivered):.3f} | "
               f"{statistics.median(hit) if hit else math.nan:.0f} ({len(hit)}/{len(reach)}) | "
               f"{statistics.median(walls) if walls else math.nan:.1f} |")
 

@@ -3,6 +3,7 @@
 import csv
 import time
 
+import numpy as np
 import pytest
 
 from ac2mpc.evaluation.executors import make_executor
@@ -36,9 +37,11 @@ def test_results_summary_and_figures(tiny_run):
     for r in rows:
         assert float(r["v_rms_error_mps"]) > 0.0 and float(r["jerk_rms_mps3"]) > 0.0
     summary = (out / "summary.md").read_text()
-    for part in ("Speed tracking error", "RMS jerk", "Significance", "What the tables show",
-                 "paper MPC / AC / AC²MPC", "Data efficiency", "Motivating cases", "**"):
-        assert part in summary
+    for part in ("Recipe **robust**", "seeds 0-0", "Speed tracking error", "RMS jerk",
+                 "IQM [95% CI]", "P(AC²MPC < MPC)", "all 6 (stratified)", "Significance",
+                 "What the means show", "paper MPC / AC / AC²MPC", "Training runs",
+                 "steps to MPC", "Motivating cases", "**"):
+        assert part in summary, part
     for fig in ("fig3_motivating", "fig4_terrain-1", "fig5_terrain-2", "fig6_terrain-3",
                 "fig7a_training", "fig7b_undertrained"):
         assert (out / "figures" / f"{fig}.png").stat().st_size > 10_000
@@ -95,18 +98,46 @@ def test_ray_executor_runs_jobs_on_a_local_instance(tmp_path):
 
 def test_late_collapse_of_a_training_run_is_reported(tmp_path):
     from ac2mpc.agents.training import write_curve
-    from ac2mpc.evaluation.reproduce import _collapsed, training_efficiency
+    from ac2mpc.evaluation.reproduce import health_counts, training_efficiency
 
-    # episode, steps, reward, v_rms, reference speed; rewards of 100 episodes
+    # episode, steps, reward, v_rms, reference speed; 100 episodes whose error falls from
+    # 1.0 to 0.01 m/s
     steady = [100.0 + 0.8 * k for k in range(100)]  # learns, ends at its best
     collapse = steady[:80] + [50.0] * 20  # learns to ~164, then falls to 50
     for name, rewards in (("ac2mpc_seed0", collapse), ("ac2mpc_seed1", steady)):
         (tmp_path / name).mkdir()
-        write_curve([[k + 1, 202 * (k + 1), r, 1.0, 3.0] for k, r in enumerate(rewards)],
-                    tmp_path / name / "training_curve.csv")
-    eff = training_efficiency(tmp_path)
-    best = {(a, s): b for a, s, _, _, b in eff}
+        write_curve([[k + 1, 202 * (k + 1), r, 1.0 - 0.01 * k, 3.0]
+                     for k, r in enumerate(rewards)], tmp_path / name / "training_curve.csv")
+    eff = training_efficiency(tmp_path, mpc_error=0.5)
+    by_seed = {e["seed"]: e for e in eff}
     # the best 5-episode mean: episodes 76-80 of the collapsing run, the last 5 of the other
-    assert best[("ac2mpc", 0)] == pytest.approx(100.0 + 0.8 * 77, rel=1e-5)
-    assert best[("ac2mpc", 1)] == pytest.approx(100.0 + 0.8 * 97, rel=1e-5)
-    assert _collapsed(eff, "ac2mpc") == "1 of 2 (seed 0)"
+    assert by_seed[0]["best_reward"] == pytest.approx(100.0 + 0.8 * 77, rel=1e-5)
+    assert by_seed[1]["best_reward"] == pytest.approx(100.0 + 0.8 * 97, rel=1e-5)
+    # the 5-episode mean error (1 - 0.01 (k - 2) for episodes k-4..k) first falls below
+    # 0.5 m/s at the episode index k = 53, which ended at step 202 * 54
+    assert by_seed[0]["steps_to_mpc"] == by_seed[1]["steps_to_mpc"] == 202 * 54
+    assert health_counts(eff, "ac2mpc") == ("collapsed 1 of 2 (seed 0), "
+                                           "degraded 1 of 2 (seed 0)")
+
+
+def test_figures_draw_each_controller_against_its_own_reference(tmp_path):
+    """Position-based profiles: the reference a controller was given depends on where it
+    was, so the figure data carry one reference per controller (mean over its seeds)."""
+    from ac2mpc.evaluation.report import scenario_series
+
+    t = np.arange(0.0, 3.0, 0.1)
+    (tmp_path / "1B").mkdir()
+    refs = {"mpc": [2.0 + 0.1 * t], "ac2mpc": [2.0 + 0.3 * t, 2.0 + 0.5 * t]}
+    for c, seeds in refs.items():
+        for k, ref in enumerate(seeds):
+            with (tmp_path / "1B" / f"{c}_seed{k}.csv").open("w") as fh:
+                fh.write("t_s,speed_mps,command,v_ref_mps\n")
+                for row in zip(t, ref - 0.1, np.full_like(t, 0.2), ref, strict=True):
+                    fh.write(",".join(f"{x:.6f}" for x in row) + "\n")
+    series = scenario_series(tmp_path, "1B", ["mpc", "ac", "ac2mpc"])
+    assert set(series) == {"mpc", "ac2mpc"}  # no traces of AC: nothing drawn for it
+    assert np.allclose(series["mpc"]["reference"], [2.0 + 0.1 * t], atol=1e-6)
+    assert series["ac2mpc"]["reference"].shape == (2, len(t))
+    assert np.allclose(series["ac2mpc"]["reference"].mean(axis=0), 2.0 + 0.4 * t, atol=1e-6)
+    assert np.allclose(series["ac2mpc"]["speed"], series["ac2mpc"]["reference"] - 0.1,
+                       atol=1e-6)

@@ -76,6 +76,9 @@ class TrainConfig:
     """Steps per rollout, over all environments together."""
     n_epochs: int = 10
     gamma: float = 0.99
+    target_kl: float | None = None
+    """SB3's early stop of an update's epochs once the approximate KL divergence exceeds
+    1.5 x this (None: no stop, as in the paper)."""
     net_arch: tuple[int, ...] = (8, 32, 16, 8)
     log_std_init: float = -0.5
     """Initial log standard deviation of the Gaussian policy: std 0.61. Not a paper setting;
@@ -86,6 +89,13 @@ class TrainConfig:
     speed_range: tuple[float, float] = (1.5, 4.0)
     undertrained_steps: int = 2000
     checkpoint_every: int = 3000
+    validate_every: int = 2500
+    """Training steps between two validations (and one at the end): the deterministic
+    policy drives one episode at each of ``validation_speeds`` constant speeds spread evenly
+    over ``speed_range`` on the straight path (not an evaluation scenario: those are 3.0 m/s
+    and a varying profile on the S-curve); its score is the mean episode reward."""
+    validation_speeds: int = 4
+    keep_best: bool | None = None
     reward_weights: RewardWeights = field(default_factory=RewardWeights)
     tensorboard: str | None = None
     progress_bar: bool = False
@@ -102,6 +112,8 @@ class TrainConfig:
             object.__setattr__(self, "lr_schedule", recipe.lr_schedule)
         if self.bounded_mean is None:
             object.__setattr__(self, "bounded_mean", recipe.bounded_mean)
+        if self.keep_best is None:
+            object.__setattr__(self, "keep_best", recipe.keep_best)
         if self.lr_schedule not in LR_SCHEDULES:
             raise ParameterError(f"lr_schedule = {self.lr_schedule!r}; choose one of "
                                  f"{', '.join(LR_SCHEDULES)}")
@@ -109,7 +121,8 @@ class TrainConfig:
                 0 <= self.seed < 2**31):
             raise ParameterError(f"seed = {self.seed!r} must be an integer in [0, 2^31)")
         for name in ("steps", "envs", "batch_size", "rollout_steps", "n_epochs",
-                     "undertrained_steps", "checkpoint_every"):
+                     "undertrained_steps", "checkpoint_every", "validate_every",
+                     "validation_speeds"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ParameterError(f"{name} = {v!r} must be an integer >= 1")
@@ -122,6 +135,8 @@ class TrainConfig:
         check_range("learning_rate", self.learning_rate, 0.0, 1.0, low_open=True)
         check_range("clip_range", self.clip_range, 0.0, 1.0, low_open=True)
         check_range("gamma", self.gamma, 0.0, 1.0, low_open=True)
+        if self.target_kl is not None:
+            check_range("target_kl", self.target_kl, 0.0, None, low_open=True)
 
     def learning_rate_schedule(self):
         if self.lr_schedule == "linear":
@@ -188,6 +203,54 @@ def plot_curve(rows: list[list[float]], path: Path, title: str) -> None:
     save_figure(fig, path)
 
 
+def _validation_env(cfg: TrainConfig):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from ac2mpc.control.reference import SpeedProfile
+
+    def make(v: float):
+        def build():
+            from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
+
+            return SpeedTrackingEnv(cfg.controller, cfg.terrain,
+                                    profile=SpeedProfile.constant(round(float(v), 6)),
+                                    episode_seconds=cfg.episode_seconds,
+                                    reward_weights=cfg.reward_weights)
+
+        return build
+
+    return DummyVecEnv([make(v) for v in np.linspace(*cfg.speed_range, cfg.validation_speeds)])
+
+
+def validate(model, env) -> tuple[float, float]:
+    """(mean episode reward, mean episode speed RMS error [m/s]) of the deterministic policy,
+    one episode in each environment of ``env`` (SB3's ``evaluate_policy``)."""
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    errors: list[float] = []
+
+    def record(local: dict, _globals: dict) -> None:
+        if local["done"]:
+            errors.append(float(local["info"]["episode_v_rms"]))
+
+    rewards, _ = evaluate_policy(model, env, n_eval_episodes=env.num_envs, deterministic=True,
+                                 return_episode_rewards=True, warn=False, callback=record)
+    return float(np.mean(rewards)), float(np.mean(errors))
+
+
+def validation_health(validation: list[list[float]], keep_best: bool) -> dict[str, Any]:
+    """From the validations ([steps, score, speed error] rows): the best and the last score,
+    and the score of the policy written as ``policy_final.zip`` (the best if ``keep_best``,
+    else the last)."""
+    if not validation:
+        return {"validation_best": None, "validation_last": None, "validation_final": None,
+                "final_policy_steps": None}
+    scores = [v[1] for v in validation]
+    k = int(np.argmax(scores)) if keep_best else len(validation) - 1
+    return {"validation_best": max(scores), "validation_last": scores[-1],
+            "validation_final": scores[k], "final_policy_steps": int(validation[k][0])}
+
+
 @dataclass
 class TrainResult:
     out: Path
@@ -197,6 +260,7 @@ class TrainResult:
     wall_seconds: float
     curve: list[list[float]]
     health: dict[str, Any]
+    validation: list[list[float]]
 
 
 def curve_health(rows: list[list[float]], window: int = HEALTH_WINDOW) -> dict[str, Any]:
@@ -264,7 +328,7 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
         if state.get("finished") and final.exists() and state["steps"] >= cfg.steps:
             rows = _read_curve(curve_file)
             return TrainResult(out, state["steps"], len(rows), state["steps"], 0.0, rows,
-                               curve_health(rows))
+                               curve_health(rows), state.get("validation", []))
     t_start = time.perf_counter()
     # In-process environments: one policy call per step for all of them (subprocesses cost
     # more in pickling than they gain on two cores).
@@ -274,8 +338,10 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
             "lr_schedule": cfg.lr_schedule, "envs": cfg.envs, "bounded_mean": cfg.bounded_mean,
             "reward_weights": cfg.reward_weights.to_dict()}
     rows = _read_curve(curve_file)
+    validation: list[list[float]] = []
     resumed_from = 0
     schedule = cfg.learning_rate_schedule()
+    best_file, last_file = out / "policy_best.zip", out / "policy_last.zip"
     if checkpoint.exists() and state_file.exists():
         try:
             model = PPO.load(str(checkpoint), env=vec, device="cpu",
@@ -285,6 +351,8 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
                                  "to start again") from None
         resumed_from = int(model.num_timesteps)
         rows = [r for r in rows if r[1] <= resumed_from]  # episodes after it are replayed
+        validation = [v for v in json.loads(state_file.read_text()).get("validation", [])
+                      if v[0] <= resumed_from]
     else:
         from ac2mpc.agents.networks import BoundedMeanPolicy
 
@@ -292,7 +360,8 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
             BoundedMeanPolicy if cfg.bounded_mean else "MlpPolicy", vec, learning_rate=schedule,
             n_steps=cfg.rollout_steps // cfg.envs,
             batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma,
-            clip_range=cfg.clip_range, seed=cfg.seed, device="cpu", verbose=0,
+            clip_range=cfg.clip_range, target_kl=cfg.target_kl, seed=cfg.seed, device="cpu",
+            verbose=0,
             tensorboard_log=cfg.tensorboard,
             policy_kwargs={"net_arch": {"pi": list(cfg.net_arch), "vf": list(cfg.net_arch)},
                            "activation_fn": torch.nn.ReLU, "log_std_init": cfg.log_std_init,
@@ -300,9 +369,18 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
                            "optimizer_kwargs": {"fused": True}})
         rows = []
 
+    val_env = _validation_env(cfg)
+
+    def run_validation(steps: int) -> None:
+        score, error = validate(model, val_env)
+        if cfg.keep_best and (not validation or score > max(v[1] for v in validation)):
+            save_policy(model, best_file, {**meta, "steps": steps, "validation_score": score})
+        validation.append([steps, score, error])
+
     def save_state(steps: int, finished: bool) -> None:
         write_curve(rows, curve_file)
-        write_json(state_file, {"config": config_dict, "steps": steps, "finished": finished})
+        write_json(state_file, {"config": config_dict, "steps": steps, "finished": finished,
+                                "validation": validation})
 
     class Recorder(BaseCallback):
         def __init__(self) -> None:
@@ -328,6 +406,9 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
                 save_policy(self.model, out / "policy_2000.zip",
                             {**meta, "steps": int(steps)})
                 self.undertrained_saved = True
+            if (steps % cfg.validate_every < cfg.envs and steps > resumed_from
+                    and steps < cfg.steps):
+                run_validation(int(steps))
             if steps % cfg.checkpoint_every < cfg.envs and steps > resumed_from:
                 save_policy(self.model, checkpoint, {**meta, "steps": int(steps)})
                 save_state(int(steps), False)
@@ -343,21 +424,34 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
     steps = int(model.num_timesteps)
     if not (out / "policy_2000.zip").exists():  # training shorter than 2,000 steps
         save_policy(model, out / "policy_2000.zip", {**meta, "steps": steps})
-    health = curve_health(rows)
-    save_policy(model, final, {**meta, "steps": steps, "health": health})
+    if not validation or validation[-1][0] < steps:
+        run_validation(steps)
+    health = {**curve_health(rows), **validation_health(validation, cfg.keep_best)}
+    if cfg.keep_best:
+        # the best-validated policy is the result; the last one is kept beside it
+        save_policy(model, last_file, {**meta, "steps": steps, "health": health})
+        from stable_baselines3 import PPO as _PPO
+
+        best = _PPO.load(str(best_file), device="cpu", custom_objects={"learning_rate": 0.0})
+        save_policy(best, final, {**meta, "steps": health["final_policy_steps"],
+                                  "trained_steps": steps, "health": health})
+    else:
+        save_policy(model, final, {**meta, "steps": steps, "health": health})
     save_policy(model, checkpoint, {**meta, "steps": steps})
     write_curve(rows, curve_file)
     wall = time.perf_counter() - t_start
     write_json(summary_file, {"controller": cfg.controller, "seed": cfg.seed,
                               "recipe": cfg.recipe, "steps": steps, "episodes": len(rows),
-                              "resumed_from": resumed_from, "wall_seconds": wall, **health})
+                              "resumed_from": resumed_from, "wall_seconds": wall, **health,
+                              "validation": validation})
     save_state(steps, True)
     plot_curve(rows, out / "training_curve.png",
                f"{cfg.controller.upper()} on {cfg.terrain}, seed {cfg.seed}, "
                f"recipe {cfg.recipe}")
     vec.close()
+    val_env.close()
     return TrainResult(out, steps, len(rows), resumed_from, time.perf_counter() - t_start, rows,
-                       health)
+                       health, validation)
 
 
 def steps_to_fraction(rows: list[list[float]], fraction: float = 0.9, window: int = 5,

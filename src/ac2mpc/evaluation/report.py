@@ -321,8 +321,10 @@ def plot_scenarios(run_dir: Path, scenarios: list[str], controllers: list[str],
     return save_figure(fig, out / f"{name}.png")
 
 
-def plot_training(train_dir: Path, out: Path, bin_steps: int = 500) -> Path:
-    """Episode reward against training steps, mean over seeds with a min-max band (7a)."""
+def plot_training(train_dir: Path, out: Path, bin_steps: int = 1000) -> Path:
+    """Episode reward against training steps, mean over seeds with a min-max band (7a);
+    bins of ``bin_steps`` that no seed finished an episode in are left out (with several
+    environments per rollout, episodes end in groups)."""
     from ac2mpc.agents.training import _read_curve
     from ac2mpc.evaluation.figures import plt, save_figure
 
@@ -342,6 +344,8 @@ def plot_training(train_dir: Path, out: Path, bin_steps: int = 500) -> Path:
                            for k in range(1, len(edges))])
         b = np.array(binned)
         mid = 0.5 * (edges[1:] + edges[:-1])
+        some = ~np.all(np.isnan(b), axis=0)
+        b, mid = b[:, some], mid[some]
         ax.plot(mid, np.nanmean(b, axis=0), color=colour, label=LABEL[agent])
         ax.fill_between(mid, np.nanmin(b, axis=0), np.nanmax(b, axis=0), color=colour,
                         alpha=0.2)

@@ -22,10 +22,12 @@ def base_controller(name: str) -> str:
 
 
 def train_job(agent: str, seed: int, steps: int, out: str, terrain: str = "terrain-1",
-              recipe: str = "robust") -> dict:
+              recipe: str = "robust", overrides: dict | None = None) -> dict:
+    """Train one agent; ``overrides`` are further :class:`TrainConfig` fields (experiments)."""
     from ac2mpc.agents.training import TrainConfig, train
 
-    r = train(TrainConfig(agent, steps, seed=seed, terrain=terrain, recipe=recipe), out)
+    r = train(TrainConfig(agent, steps, seed=seed, terrain=terrain, recipe=recipe,
+                          **(overrides or {})), out)
     return {"agent": agent, "seed": seed, "recipe": recipe, "steps": r.steps,
             "episodes": r.episodes, "wall_seconds": r.wall_seconds, **r.health}
 
