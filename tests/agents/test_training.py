@@ -237,3 +237,46 @@ def test_resume_keeps_the_recipe_and_its_learning_rate_schedule(tmp_path, monkey
     assert read_metadata(tmp_path / "policy_final.zip")["recipe"] == "robust"
     with pytest.raises(ParameterError, match="other settings.*recipe"):
         train(TrainConfig("ac2mpc", 1200, seed=4, recipe="paper", **SMALL), tmp_path)
+
+
+@pytest.mark.parametrize("recipe", ["robust", "paper"])
+def test_best_validated_policy_is_kept_where_the_recipe_says(tmp_path, monkeypatch, recipe):
+    from ac2mpc.agents import training
+
+    scores = iter([1.0, 5.0, 3.0])  # validations after 300, 600 and 900 steps: best at 600
+    monkeypatch.setattr(training, "validate", lambda model, env: (next(scores), 0.5))
+    cfg = TrainConfig("ac", 900, seed=5, recipe=recipe, validate_every=300, **SMALL)
+    r = train(cfg, tmp_path)
+    assert [v[:2] for v in r.validation] == [[300, 1.0], [600, 5.0], [900, 3.0]]
+    final = read_metadata(tmp_path / "policy_final.zip")
+    if recipe == "robust":
+        assert final["steps"] == 600 and final["trained_steps"] == 900
+        assert read_metadata(tmp_path / "policy_last.zip")["steps"] == 900
+        assert r.health["validation_final"] == 5.0 and r.health["validation_last"] == 3.0
+        # the delivered policy is the one saved at step 600, not the last one
+        best, _ = load_policy(tmp_path / "policy_best.zip", "ac")
+        kept, _ = load_policy(tmp_path / "policy_final.zip", "ac")
+        last, _ = load_policy(tmp_path / "policy_last.zip", "ac")
+        obs = np.random.default_rng(1).uniform(-1, 1, (20, 12)).astype(np.float32)
+        assert np.array_equal(kept.predict(obs, deterministic=True)[0],
+                              best.predict(obs, deterministic=True)[0])
+        assert not np.array_equal(kept.predict(obs, deterministic=True)[0],
+                                  last.predict(obs, deterministic=True)[0])
+    else:
+        assert final["steps"] == 900 and not (tmp_path / "policy_last.zip").exists()
+        assert r.health["validation_final"] == 3.0
+
+
+def test_validation_drives_the_deterministic_policy_on_fixed_speeds(trained):
+    """The real validation: one episode per speed, the same score every time."""
+    from ac2mpc.agents.training import _validation_env, validate
+
+    d, _ = trained["ac2mpc"]
+    model, _ = load_policy(d / "policy_final.zip", "ac2mpc")
+    env = _validation_env(TrainConfig("ac2mpc", 600, **SMALL))
+    speeds = [float(e.profile.v[0]) for e in env.envs]
+    assert speeds == pytest.approx([1.5, 1.5 + 2.5 / 3, 1.5 + 5 / 3, 4.0])
+    first, again = validate(model, env), validate(model, env)
+    assert first == again
+    # 30 steps per 3 s episode, each worth at most 1 (tracking) less the penalties
+    assert 0.0 < first[0] <= 30.0 and first[1] > 0.0

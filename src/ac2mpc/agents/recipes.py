@@ -25,6 +25,9 @@ class Recipe:
     bounded_mean: bool
     """The policy's Gaussian mean squashed into the action bounds by tanh
     (:class:`~ac2mpc.agents.networks.BoundedMeanPolicy`), instead of SB3's unbounded mean."""
+    target_kl: float | None
+    """Stop an update's epochs early once the policy has moved this far (SB3's approximate
+    KL divergence above 1.5 x target_kl); None: all epochs, whatever the step."""
     keep_best: bool
     """``policy_final.zip`` is the best-validated policy (the last is ``policy_last.zip``);
     else the last. Every recipe validates (``TrainConfig.validate_every``), so that runs of
@@ -32,8 +35,10 @@ class Recipe:
 
 
 RECIPES: dict[str, Recipe] = {
-    "paper": Recipe(lr_schedule="constant", envs=1, bounded_mean=False, keep_best=False),
-    "robust": Recipe(lr_schedule="linear", envs=4, bounded_mean=True, keep_best=True),
+    "paper": Recipe(lr_schedule="constant", envs=1, bounded_mean=False, target_kl=None,
+                    keep_best=False),
+    "robust": Recipe(lr_schedule="linear", envs=4, bounded_mean=True, target_kl=0.05,
+                     keep_best=True),
 }
 """``robust`` departs from ``paper`` in two settings, chosen by experiment
 (``python benchmarks/collapse_rate.py``, 20 seeds of both agents, 20,000 steps, terrain-1;

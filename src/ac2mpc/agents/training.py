@@ -76,9 +76,9 @@ class TrainConfig:
     """Steps per rollout, over all environments together."""
     n_epochs: int = 10
     gamma: float = 0.99
-    target_kl: float | None = None
+    target_kl: float | None | str = "recipe"
     """SB3's early stop of an update's epochs once the approximate KL divergence exceeds
-    1.5 x this (None: no stop, as in the paper)."""
+    1.5 x this (None: no stop, as in the paper); ``"recipe"``: the recipe's."""
     net_arch: tuple[int, ...] = (8, 32, 16, 8)
     log_std_init: float = -0.5
     """Initial log standard deviation of the Gaussian policy: std 0.61. Not a paper setting;
@@ -114,6 +114,8 @@ class TrainConfig:
             object.__setattr__(self, "bounded_mean", recipe.bounded_mean)
         if self.keep_best is None:
             object.__setattr__(self, "keep_best", recipe.keep_best)
+        if self.target_kl == "recipe":
+            object.__setattr__(self, "target_kl", recipe.target_kl)
         if self.lr_schedule not in LR_SCHEDULES:
             raise ParameterError(f"lr_schedule = {self.lr_schedule!r}; choose one of "
                                  f"{', '.join(LR_SCHEDULES)}")
@@ -336,6 +338,7 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
     meta = {"mode": cfg.controller, **ObservationBuilder(cfg.controller).metadata(),
             "terrain": cfg.terrain, "seed": cfg.seed, "recipe": cfg.recipe,
             "lr_schedule": cfg.lr_schedule, "envs": cfg.envs, "bounded_mean": cfg.bounded_mean,
+            "target_kl": cfg.target_kl, "keep_best": cfg.keep_best,
             "reward_weights": cfg.reward_weights.to_dict()}
     rows = _read_curve(curve_file)
     validation: list[list[float]] = []
