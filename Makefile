@@ -1,5 +1,6 @@
 # make run   - set up .venv and run the main job: a quick reproduction of the paper
-# make test  - set up .venv and run the test suite (fast set; `make test-all` adds slow ones)
+# make test  - set up .venv, check the import layers (import-linter, pyproject.toml) and run
+#              the test suite (fast set; `make test-all` adds slow ones)
 #              (the dev extra includes Ray, for the test of `--executor ray`)
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV ?= .venv
@@ -25,6 +26,7 @@ reproduce: install
 	$(VENV)/bin/ac2mpc reproduce --out $(OUT)/reproduce
 
 test: install
+	$(VENV)/bin/lint-imports --no-cache
 	$(PY) -m pytest -q
 
 test-all: install

@@ -18,7 +18,7 @@ import math
 import os
 import sys
 import time
-from pathlib import Path as FilePath
+from pathlib import Path
 
 for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
     os.environ.setdefault(var, "1")
@@ -26,13 +26,13 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA
 import numpy as np  # noqa: E402
 
 from ac2mpc.control.mpc import ConvergedReference, MPCConfig, MPCController  # noqa: E402
-from ac2mpc.control.reference import Path, SpeedProfile  # noqa: E402
+from ac2mpc.control.reference import ReferencePath, SpeedProfile  # noqa: E402
 from ac2mpc.vehicle.kinematic import KinematicPlant  # noqa: E402
 
-sys.path.insert(0, str(FilePath(__file__).resolve().parents[1] / "tests" / "control"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "control"))
 from conftest import turn_path  # noqa: E402
 
-CASES = {"easy": (lambda: Path.straight(), 8.0), "saturated": (lambda: turn_path(), 4.5)}
+CASES = {"easy": (lambda: ReferencePath.straight(), 8.0), "saturated": (lambda: turn_path(), 4.5)}
 
 
 def run_case(name: str, solver: str, steps: int) -> dict:

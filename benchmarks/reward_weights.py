@@ -29,9 +29,9 @@ CANDIDATES = [
 
 def run(job):
     mode, weights, steps, out = job
-    from ac2mpc.agents.rewards import RewardWeights
     from ac2mpc.agents.training import TrainConfig, steps_to_fraction, train
-    from ac2mpc.control.reference import Path as RefPath
+    from ac2mpc.control.reference import ReferencePath
+    from ac2mpc.envs.rewards import RewardWeights
     from ac2mpc.evaluation.simulation import (
         SimulationSetup,
         make_controller,
@@ -46,7 +46,7 @@ def run(job):
     r = train(TrainConfig(mode, steps, seed=0, reward_weights=RewardWeights(**weights)), folder)
     s90, final = steps_to_fraction(r.curve)
     setup = SimulationSetup(mode, "vehicle", PRESETS["terrain-1"], constant_profile(),
-                            RefPath.straight(), 30.0, policy=str(folder / "policy_final.zip"))
+                            ReferencePath.straight(), 30.0, policy=str(folder / "policy_final.zip"))
     plant = make_plant("vehicle", setup.terrain, 0)
     _, m = run_tracking(plant, make_controller(setup, plant.control_period), setup)
     return mode, weights, final, s90, m["v_rms_error_mps"], m["jerk_rms_mps3"]

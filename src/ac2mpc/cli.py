@@ -9,11 +9,30 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ac2mpc.agents.recipes import RECIPES
+from ac2mpc.agents.training import (
+    CURVE_FILE,
+    FINAL_POLICY,
+    SUMMARY_FILE,
+    UNDERTRAINED_POLICY,
+    TrainConfig,
+    health_text,
+    steps_to_fraction,
+    train,
+)
+from ac2mpc.control.mpc import MODES as MPC_MODES
+from ac2mpc.control.mpc import QP_SOLVERS
+from ac2mpc.envs.observations import MODES as AGENT_MODES
 from ac2mpc.errors import DivergenceError, ParameterError, check_range
+from ac2mpc.evaluation.executors import EXECUTORS
+from ac2mpc.evaluation.reproduce import ReproduceConfig, evaluate, reproduce
+from ac2mpc.evaluation.simulation import CONTROLLERS, PLANTS, SimulationSetup, simulate
+from ac2mpc.scenarios import resolve_path, resolve_profile
+from ac2mpc.soil.params import RigidGround, SoilParams, resolve_terrain
+from ac2mpc.soil.rig import wheel_test
+from ac2mpc.vehicle.params import STEERING
 
 
 def _terrain(spec: str):
-    from ac2mpc.soil.params import resolve_terrain
 
     return resolve_terrain(spec)
 
@@ -42,11 +61,15 @@ class _Parser(argparse.ArgumentParser):
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from ac2mpc.evaluation.simulation import SimulationSetup, simulate
-    from ac2mpc.scenarios import resolve_path, resolve_profile
 
+    if args.plant == "vehicle" and args.terrain is None:
+        raise ParameterError("--terrain is required with --plant vehicle")
+    if args.plant == "kinematic" and args.terrain is not None:
+        raise ParameterError("--terrain applies to --plant vehicle only: the kinematic plant "
+                             "(the MPC's own model) has no ground")
+    terrain = RigidGround() if args.terrain is None else _terrain(args.terrain)
     setup = SimulationSetup(
-        controller=args.controller, plant=args.plant, terrain=_terrain(args.terrain),
+        controller=args.controller, plant=args.plant, terrain=terrain,
         profile=resolve_profile(args.profile), path=resolve_path(args.path),
         duration=args.duration, seed=args.seed,
         open_loop={"throttle": args.throttle, "brake": args.brake, "steer": args.steer,
@@ -69,8 +92,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_wheel_test(args: argparse.Namespace) -> int:
-    from ac2mpc.soil.params import SoilParams
-    from ac2mpc.soil.rig import wheel_test
 
     terrain = _terrain(args.terrain)
     if not isinstance(terrain, SoilParams):
@@ -91,8 +112,6 @@ def cmd_wheel_test(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from ac2mpc.agents.training import TrainConfig, health_text, steps_to_fraction, train
-    from ac2mpc.soil.params import resolve_terrain
 
     resolve_terrain(args.terrain)  # fail early on a bad terrain
     overrides = {k: v for k, v in (("learning_rate", args.learning_rate),
@@ -110,15 +129,13 @@ def cmd_train(args: argparse.Namespace) -> int:
     out = Path(args.out)
     print(f"{args.controller} (recipe {cfg.recipe}): {what} to {r.steps} steps, {r.episodes} "
           f"episodes in {r.wall_seconds:.1f} s; 90% of the final reward at step {s90:.0f}")
-    print(f"wrote {out / 'policy_2000.zip'}, {out / 'policy_final.zip'}, "
-          f"{out / 'training_curve.csv'}, {out / 'training_summary.json'}, "
-          f"{out / 'training_curve.png'}")
+    print(f"wrote {out / UNDERTRAINED_POLICY}, {out / FINAL_POLICY}, {out / CURVE_FILE}, "
+          f"{out / SUMMARY_FILE}, {out / 'training_curve.png'}")
     print(f"training {health_text(r.health)}")
     return 0
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from ac2mpc.evaluation.reproduce import ReproduceConfig, reproduce
 
     kw = {k: v for k, v in (("seeds", args.seeds), ("workers", args.workers),
                             ("executor", args.executor), ("recipe", args.recipe),
@@ -132,7 +149,6 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from ac2mpc.evaluation.reproduce import evaluate
 
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     rows = evaluate(args.policies, args.terrain, args.profile, args.path, controllers,
@@ -166,26 +182,27 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     sim = sub.add_parser("simulate", help="run a controller on the plant, write trace and figure")
-    sim.add_argument("--controller", choices=["open-loop", "mpc", "pid", "ac", "ac2mpc"],
+    sim.add_argument("--controller", choices=CONTROLLERS,
                      default="open-loop")
     sim.add_argument("--policy", help="trained policy (.zip) for --controller ac|ac2mpc")
-    sim.add_argument("--plant", choices=["vehicle", "kinematic"], default="vehicle",
+    sim.add_argument("--plant", choices=PLANTS, default="vehicle",
                      help="the high-fidelity vehicle, or the MPC's own kinematic model (C1)")
     sim.add_argument("--profile", default="constant:3.0",
                      help="reference speed: constant:V | varying | FILE.csv (s_m,v_mps)")
     sim.add_argument("--path", default="straight",
                      help="straight | s-curve | FILE.csv (x_m,y_m)")
-    sim.add_argument("--mpc-mode", choices=["rti", "sqp"], default="rti")
-    sim.add_argument("--qp-solver", choices=["daqp", "qpoases", "osqp", "qrqp", "proxqp"],
+    sim.add_argument("--mpc-mode", choices=MPC_MODES, default="rti")
+    sim.add_argument("--qp-solver", choices=QP_SOLVERS,
                      default="daqp")
     sim.add_argument("--throttle", type=_finite("--throttle", 0.0, 1.0), default=0.0)
     sim.add_argument("--brake", type=_finite("--brake", 0.0, 1.0), default=0.0)
-    sim.add_argument("--steer", type=_finite("--steer", -0.57, 0.57, unit="rad"), default=0.0,
+    sim.add_argument("--steer", type=_finite("--steer", -STEERING.max_angle,
+                                             STEERING.max_angle, unit="rad"), default=0.0,
                      help="steering angle to drive to [rad]")
     sim.add_argument("--start", type=_finite("--start", 0.0, None, unit="s"), default=0.0,
                      help="time at which the pedal is applied [s] (Chrono's runs: 0.5)")
-    sim.add_argument("--terrain", required=True,
-                     help="terrain-1|terrain-2|terrain-3|rigid|FILE.toml")
+    sim.add_argument("--terrain", help="terrain-1|terrain-2|terrain-3|rigid|FILE.toml "
+                                       "(--plant vehicle only, where it is required)")
     sim.add_argument("--duration", type=_finite("--duration", 0.0, 86400.0, low_open=True,
                                                 unit="s"), required=True)
     sim.add_argument("--seed", type=_count("--seed", 0), default=0)
@@ -194,7 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.set_defaults(func=cmd_simulate)
 
     tr = sub.add_parser("train", help="train the AC or AC2MPC agent with PPO (resumable)")
-    tr.add_argument("--controller", choices=["ac", "ac2mpc"], required=True)
+    tr.add_argument("--controller", choices=AGENT_MODES, required=True)
     tr.add_argument("--steps", type=_count("--steps"), required=True)
     tr.add_argument("--seed", type=_count("--seed", 0), default=0)
     tr.add_argument("--recipe", choices=list(RECIPES), default="robust",
@@ -225,7 +242,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--quick", action="store_true",
                     help="2 seeds, 5,000 training steps, 20 s runs: every output in minutes")
     rp.add_argument("--workers", type=_count("--workers"))
-    rp.add_argument("--executor", choices=["process", "ray"])
+    rp.add_argument("--executor", choices=EXECUTORS)
     rp.add_argument("--out", required=True)
     rp.set_defaults(func=cmd_reproduce)
 

@@ -8,7 +8,8 @@ from ac2mpc.agents.controllers import AC2MPCController, ACController
 from ac2mpc.agents.policy import load_policy, read_metadata
 from ac2mpc.agents.recipes import RECIPES
 from ac2mpc.agents.training import TrainConfig, curve_health, train
-from ac2mpc.control.reference import Path, SpeedProfile
+from ac2mpc.control.reference import ReferencePath, SpeedProfile
+from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
 from ac2mpc.errors import ParameterError
 from ac2mpc.soil.params import PRESETS
 from ac2mpc.vehicle.plant import Plant
@@ -30,11 +31,12 @@ def trained(tmp_path_factory):
 def test_training_writes_policies_and_curve(trained, mode):
     d, r = trained[mode]
     assert r.steps == 600 and r.episodes == 20  # 3 s episodes are 30 control steps
-    for f in ("policy_2000.zip", "policy_final.zip", "training_curve.csv", "training_curve.png"):
+    for f in ("policy_undertrained.zip", "policy_final.zip", "training_curve.csv",
+              "training_curve.png"):
         assert (d / f).exists()
     header = (d / "training_curve.csv").read_text().splitlines()[0]
     assert header == "episode,steps,episode_reward,episode_v_rms_mps,reference_speed_mps"
-    assert read_metadata(d / "policy_2000.zip")["steps"] == 300
+    assert read_metadata(d / "policy_undertrained.zip")["steps"] == 300
     assert read_metadata(d / "policy_final.zip")["steps"] == 600
     rows = [list(map(float, line.split(","))) for line in
             (d / "training_curve.csv").read_text().splitlines()[1:]]
@@ -54,7 +56,7 @@ def test_save_load_round_trip_gives_identical_actions(trained):
         # and two controllers built from the file drive the plant identically
         runs = []
         for _ in range(2):
-            ctl = cls(d / "policy_final.zip", Path.straight(), SpeedProfile.constant(3.0))
+            ctl = cls(d / "policy_final.zip", ReferencePath.straight(), SpeedProfile.constant(3.0))
             plant = Plant(PRESETS["terrain-1"])
             m = plant.reset()
             ctl.reset()
@@ -65,6 +67,35 @@ def test_save_load_round_trip_gives_identical_actions(trained):
                 cmds.append(c)
             runs.append(cmds)
         assert runs[0] == runs[1]
+
+
+@pytest.mark.parametrize("mode", ["ac", "ac2mpc"])
+def test_env_and_deployed_controller_see_identical_observations(trained, mode):
+    """One compensation step for both: the policy driving the training environment and the
+    same policy as a controller on a fresh plant see bit-identical observations."""
+    d, _ = trained[mode]
+    policy = d / "policy_final.zip"
+    model, _ = load_policy(policy, mode)
+    path, profile = ReferencePath.straight(), SpeedProfile.constant(3.0)
+    env = SpeedTrackingEnv(mode, "terrain-1", profile=profile, path=path, episode_seconds=5.0)
+    obs, _ = env.reset(seed=0)
+    seen_env = [obs]
+    for _ in range(40):  # of the 50 steps of a 5 s episode
+        action, _ = model.predict(obs, deterministic=True)
+        obs, *_ = env.step(action)
+        seen_env.append(obs)
+    ctl = (AC2MPCController if mode == "ac2mpc" else ACController)(policy, path, profile)
+    plant = Plant(PRESETS["terrain-1"])
+    m = plant.reset()
+    ctl.reset()
+    seen_ctl = []
+    for _ in range(41):
+        c = ctl.act(m)
+        seen_ctl.append(ctl.compensation.last_observation.copy())
+        m = plant.step(c.pedal, c.steer_rate)
+    assert np.array_equal(np.array(seen_env), np.array(seen_ctl))
+    # the observations change from step to step (speed, actions): a real comparison
+    assert np.ptp(np.array(seen_env), axis=0).max() > 1e-2
 
 
 def test_mismatched_missing_and_corrupt_policies_are_clear_errors(trained, tmp_path):
@@ -130,7 +161,7 @@ def test_recipe_round_trips_into_policy_metadata(tmp_path, recipe, capsys):
     closing = capsys.readouterr().out.splitlines()
     assert f"recipe {recipe}" in closing[0] and closing[-1].startswith("training ")
     want = RECIPES[recipe]
-    for name in ("policy_final.zip", "policy_2000.zip"):
+    for name in ("policy_final.zip", "policy_undertrained.zip"):
         meta = read_metadata(tmp_path / name)
         assert meta["recipe"] == recipe and meta["envs"] == want.envs
         assert meta["lr_schedule"] == want.lr_schedule
@@ -280,3 +311,30 @@ def test_validation_drives_the_deterministic_policy_on_fixed_speeds(trained):
     assert first == again
     # 30 steps per 3 s episode, each worth at most 1 (tracking) less the penalties
     assert 0.0 < first[0] <= 30.0 and first[1] > 0.0
+
+
+def test_training_leaves_nothing_in_the_temp_folder(tmp_path, monkeypatch):
+    """SB3's default logger makes an empty SB3-<date> folder in the temp folder per run."""
+    import tempfile
+
+    temp = tmp_path / "temp"
+    temp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))
+    train(TrainConfig("ac", 300, envs=1, **SMALL), tmp_path / "run")
+    assert list(temp.iterdir()) == []
+
+
+def test_tensorboard_without_tensorboard_is_a_clear_error(tmp_path, monkeypatch):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_tensorboard(name, *args, **kwargs):
+        if name == "tensorboard":
+            raise ImportError("No module named 'tensorboard'")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_tensorboard)
+    with pytest.raises(ParameterError, match="--tensorboard needs TensorBoard"):
+        train(TrainConfig("ac", 300, envs=1, tensorboard=str(tmp_path / "tb"), **SMALL),
+              tmp_path / "run")

@@ -55,6 +55,13 @@ def test_wheel_test_json(capsys):
         (["simulate", "--throttle", "nan", "--terrain", "rigid", "--duration", "1"],
          "--throttle = nan"),
         (["simulate", "--terrain", "clay", "--duration", "1"], "terrain = 'clay'"),
+        (["simulate", "--duration", "1"], "--terrain is required with --plant vehicle"),
+        (["simulate", "--plant", "kinematic", "--terrain", "rigid", "--duration", "1"],
+         "--terrain applies to --plant vehicle only"),
+        (["train", "--controller", "ac", "--steps", "10", "--seed", "-1"],
+         "--seed = -1 is outside the allowed range [0, 2147483647]"),
+        (["train", "--controller", "ac", "--steps", "10", "--recipe", "fast"],
+         "invalid choice: 'fast'"),
         (["simulate", "--terrain", "rigid", "--duration", "0"], "--duration = 0 s"),
         (["simulate", "--throttle", "0.4", "--brake", "0.4", "--terrain", "rigid",
           "--duration", "1"], "one pedal"),
@@ -67,7 +74,8 @@ def test_wheel_test_json(capsys):
     ],
 )
 def test_bad_input_exits_2_with_one_line(tmp_path, args, expected):
-    res = run_cli(*args, *(["--out", str(tmp_path)] if args[0] == "simulate" else []))
+    res = run_cli(*args, *(["--out", str(tmp_path)] if args[0] in ("simulate", "train")
+                            else []))
     assert res.returncode == 2
     assert "Traceback" not in res.stderr
     lines = res.stderr.strip().splitlines()
@@ -87,7 +95,9 @@ def test_bad_soil_file_exits_2(tmp_path):
 @pytest.mark.parametrize("plant", ["kinematic", "vehicle"])
 def test_simulate_mpc_reports_tracking_and_solver_figures(tmp_path, capsys, plant):
     out = tmp_path / plant
-    assert main(["simulate", "--controller", "mpc", "--plant", plant, "--terrain", "terrain-2",
+    # the kinematic plant has no ground: no --terrain (and giving one is refused)
+    ground = ["--terrain", "terrain-2"] if plant == "vehicle" else []
+    assert main(["simulate", "--controller", "mpc", "--plant", plant, *ground,
                  "--profile", "varying", "--path", "s-curve", "--duration", "8",
                  "--out", str(out), "--json"]) == 0
     s = json.loads(capsys.readouterr().out)

@@ -5,14 +5,14 @@ import math
 import numpy as np
 import pytest
 
-from ac2mpc.control.bicycle import WHEELBASE
+from ac2mpc.bicycle import WHEELBASE
 from ac2mpc.control.mpc import QP_SOLVERS, ConvergedReference, MPCConfig, MPCController
-from ac2mpc.control.reference import Path, SpeedProfile
+from ac2mpc.control.reference import ReferencePath, SpeedProfile
 from ac2mpc.evaluation.simulation import SimulationSetup, make_plant, run_tracking
 from ac2mpc.scenarios import s_curve_path
+from ac2mpc.signals import Measurement
 from ac2mpc.soil.params import PRESETS, RigidGround
 from ac2mpc.vehicle.kinematic import KinematicPlant
-from ac2mpc.vehicle.plant import Measurement
 
 
 def drive(controller, plant, steps):
@@ -27,7 +27,7 @@ def drive(controller, plant, steps):
 
 
 def test_c1_constant_speed_from_rest_on_the_kinematic_plant():
-    ctl = MPCController(Path.straight(), SpeedProfile.constant(10.0))
+    ctl = MPCController(ReferencePath.straight(), SpeedProfile.constant(10.0))
     rows = drive(ctl, KinematicPlant(), 120)
     for m, _ in rows:
         if m.t >= 5.0:
@@ -77,7 +77,7 @@ def rti_deviation(path, speed, steps=200, warmup=5):
 
 
 def test_rti_matches_a_converged_ipopt_solve_in_an_easy_case():
-    dev, _ = rti_deviation(Path.straight(), 8.0, steps=80)
+    dev, _ = rti_deviation(ReferencePath.straight(), 8.0, steps=80)
     assert dev < 1e-3
 
 
@@ -116,7 +116,7 @@ def bad_measurement(**kw):
 
 @pytest.mark.parametrize("kw", [dict(speed=math.nan), dict(x=math.inf), dict(yaw=math.nan)])
 def test_non_finite_measurement_gives_a_counted_fallback(kw):
-    ctl = MPCController(Path.straight(), SpeedProfile.constant(5.0))
+    ctl = MPCController(ReferencePath.straight(), SpeedProfile.constant(5.0))
     ctl.act(bad_measurement())
     assert ctl.stats.fallbacks == 0
     cmd = ctl.act(bad_measurement(**kw))
@@ -138,7 +138,7 @@ def test_wildly_infeasible_state_falls_back_then_brakes():
 
 
 def test_an_exception_inside_the_solver_never_escapes(monkeypatch):
-    ctl = MPCController(Path.straight(), SpeedProfile.constant(5.0))
+    ctl = MPCController(ReferencePath.straight(), SpeedProfile.constant(5.0))
     ctl.act(bad_measurement())
 
     def boom(*a, **k):
@@ -151,7 +151,7 @@ def test_an_exception_inside_the_solver_never_escapes(monkeypatch):
 
 def delta_v(terrain, seconds=30.0):
     setup = SimulationSetup("mpc", "vehicle", terrain, SpeedProfile.constant(3.0),
-                            Path.straight(), seconds)
+                            ReferencePath.straight(), seconds)
     plant = make_plant("vehicle", terrain, 0)
     ctl = MPCController(setup.path, setup.profile, control_period=plant.control_period)
     _, metrics = run_tracking(plant, ctl, setup)

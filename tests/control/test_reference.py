@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from ac2mpc.control.reference import Path, ReferenceGenerator, SpeedProfile
+from ac2mpc.control.reference import ReferenceGenerator, ReferencePath, SpeedProfile
 from ac2mpc.errors import ParameterError
 from ac2mpc.scenarios import resolve_path, resolve_profile, s_curve_path, varying_profile
 
@@ -11,7 +11,7 @@ from ac2mpc.scenarios import resolve_path, resolve_profile, s_curve_path, varyin
 def test_arc_length_heading_and_curvature_of_a_circle():
     r = 25.0
     a = np.linspace(0, math.pi, 400)
-    path = Path(np.column_stack([r * np.sin(a), r - r * np.cos(a)]))
+    path = ReferencePath(np.column_stack([r * np.sin(a), r - r * np.cos(a)]))
     assert path.length == pytest.approx(math.pi * r, rel=1e-4)
     x, y, heading, curv = path.point(path.length / 2)
     assert (x, y) == pytest.approx((r, r), abs=1e-3)
@@ -20,7 +20,7 @@ def test_arc_length_heading_and_curvature_of_a_circle():
 
 
 def test_projection_gives_arc_length_and_signed_lateral_error():
-    path = Path.straight(100.0)
+    path = ReferencePath.straight(100.0)
     assert path.project(10.0, 2.0) == pytest.approx((10.0, 2.0))  # left of the path: +
     assert path.project(10.0, -1.5) == pytest.approx((10.0, -1.5))
     s, e = s_curve_path().project(30.0, 4.0 + 0.7)
@@ -29,7 +29,7 @@ def test_projection_gives_arc_length_and_signed_lateral_error():
 
 def test_references_follow_the_position_based_speed_profile():
     profile = SpeedProfile(np.array([0.0, 10.0, 20.0]), np.array([2.0, 2.0, 6.0]))
-    gen = ReferenceGenerator(Path.straight(), profile, stages=10, stage_dt=0.5)
+    gen = ReferenceGenerator(ReferencePath.straight(), profile, stages=10, stage_dt=0.5)
     refs = gen(3.0, 0.4)
     assert refs.s == pytest.approx(3.0) and refs.lateral_error == pytest.approx(0.4)
     xs, v = refs.states[0], refs.states[4]
@@ -44,7 +44,7 @@ def test_references_follow_the_position_based_speed_profile():
 
 
 def test_references_restart_where_the_vehicle_actually_is():
-    gen = ReferenceGenerator(Path.straight(), SpeedProfile.constant(5.0))
+    gen = ReferenceGenerator(ReferencePath.straight(), SpeedProfile.constant(5.0))
     first = gen(0.0, 0.0)
     # the vehicle made less progress than planned (2 m instead of 2.5 m in half a second)
     later = gen(2.0, 0.0)
@@ -83,4 +83,4 @@ def test_bad_specs():
     with pytest.raises(ParameterError, match="path = 'zigzag'"):
         resolve_path("zigzag")
     with pytest.raises(ParameterError, match="at least 2 points"):
-        Path(np.array([[0.0, 0.0]]))
+        ReferencePath(np.array([[0.0, 0.0]]))

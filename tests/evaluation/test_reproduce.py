@@ -9,7 +9,7 @@ import pytest
 from ac2mpc.evaluation.executors import make_executor
 from ac2mpc.evaluation.report import RESULT_COLUMNS
 from ac2mpc.evaluation.reproduce import ReproduceConfig, evaluate, reproduce
-from ac2mpc.evaluation.runs import CONTROLLERS
+from ac2mpc.evaluation.runs import EVALUATED
 from ac2mpc.scenarios import SCENARIOS
 
 TINY = ReproduceConfig(seeds=1, train_steps=2000, eval_seconds=3.0, workers=2)
@@ -33,7 +33,7 @@ def test_results_summary_and_figures(tiny_run):
     rows = read_rows(out / "results.csv")
     assert list(rows[0]) == RESULT_COLUMNS
     cells = {(r["scenario"], r["controller"], r["seed"]) for r in rows}
-    assert cells == {(s, c, "0") for s in SCENARIOS for c in CONTROLLERS}
+    assert cells == {(s, c, "0") for s in SCENARIOS for c in EVALUATED}
     for r in rows:
         assert float(r["v_rms_error_mps"]) > 0.0 and float(r["jerk_rms_mps3"]) > 0.0
     summary = (out / "summary.md").read_text()

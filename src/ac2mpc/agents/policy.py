@@ -11,7 +11,7 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
-from ac2mpc.agents.observations import OBS_SIZE, ObservationBuilder, check_mode
+from ac2mpc.envs.observations import OBS_SIZE, ObservationBuilder, check_mode
 from ac2mpc.errors import ParameterError
 
 META_NAME = "ac2mpc.json"

@@ -9,15 +9,16 @@ reference speeds drawn per episode; other PPO settings SB3's defaults: 10 epochs
 * ``paper``: exactly those settings, one environment, constant learning rate.
 * ``robust`` (the default): the departures named and measured in :data:`RECIPES`.
 
-Outputs in ``out``: ``policy_2000.zip`` (the policy in use at step 2,000: the under-trained
-u-AC / u-AC2MPC), ``policy_final.zip``, ``training_curve.csv`` (one row per finished episode),
-``training_summary.json`` (recipe, best and final moving-average reward, the collapse and
-degradation flags of :func:`curve_health`) and ``training_curve.png``; ``checkpoint.zip``
-and ``train_state.json`` while training. Every file is written atomically. Re-running with
-the same ``out`` resumes from the last checkpoint (model, optimiser, step count and so the
-learning-rate schedule, which is a function of the step count; the random streams restart,
-so a resumed run is not bit-identical to an uninterrupted one) and does nothing if training
-had finished.
+Outputs in ``out``: ``policy_undertrained.zip`` (the policy in use at step 2,000: the under-
+trained u-AC / u-AC2MPC), ``policy_final.zip`` (with ``policy_last.zip`` beside it where the
+recipe keeps the best-validated policy), ``training_curve.csv`` (one row per finished
+episode), ``training_summary.json`` (recipe, best and final moving-average reward, the
+collapse and degradation flags of :func:`curve_health`, the validations) and
+``training_curve.png``; ``checkpoint.zip`` and ``train_state.json`` while training. Every
+file is written atomically. Re-running with the same ``out`` resumes from the last
+checkpoint (model, optimiser, step count and so the learning-rate schedule, which is a
+function of the step count; the random streams restart, so a resumed run is not bit-
+identical to an uninterrupted one) and does nothing if training had finished.
 """
 
 from __future__ import annotations
@@ -31,12 +32,27 @@ from typing import Any
 
 import numpy as np
 
-from ac2mpc.agents.observations import ObservationBuilder, check_mode
 from ac2mpc.agents.policy import save_policy
 from ac2mpc.agents.recipes import LR_SCHEDULES, RECIPES
-from ac2mpc.agents.rewards import RewardWeights
+from ac2mpc.control.reference import SpeedProfile
+from ac2mpc.envs.observations import ObservationBuilder, check_mode
+from ac2mpc.envs.rewards import RewardWeights
+from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
 from ac2mpc.errors import ParameterError, check_range
-from ac2mpc.evaluation.files import write_atomic, write_json
+from ac2mpc.files import write_atomic, write_json
+from ac2mpc.plotting import plt, save_figure
+
+#: The files of a training run, by what they hold.
+FINAL_POLICY = "policy_final.zip"
+"""The trained policy: the best-validated one if the recipe keeps it, else the last."""
+UNDERTRAINED_POLICY = "policy_undertrained.zip"
+"""The policy in use at ``TrainConfig.undertrained_steps`` (u-AC, u-AC2MPC)."""
+LAST_POLICY = "policy_last.zip"
+BEST_POLICY = "policy_best.zip"
+CHECKPOINT = "checkpoint.zip"
+CURVE_FILE = "training_curve.csv"
+SUMMARY_FILE = "training_summary.json"
+STATE_FILE = "train_state.json"
 
 CURVE_COLUMNS = ["episode", "steps", "episode_reward", "episode_v_rms_mps", "reference_speed_mps"]
 HEALTH_WINDOW = 5
@@ -154,7 +170,6 @@ class TrainConfig:
 def _make_env(cfg: TrainConfig, rank: int):
     def make():
         import ac2mpc  # noqa: F401  (registers the environments)
-        from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
 
         env = SpeedTrackingEnv(cfg.controller, cfg.terrain, speed_range=cfg.speed_range,
                                episode_seconds=cfg.episode_seconds,
@@ -163,6 +178,22 @@ def _make_env(cfg: TrainConfig, rank: int):
         return env
 
     return make
+
+
+def _logger(cfg: TrainConfig):
+    """SB3's logger: TensorBoard files under ``cfg.tensorboard`` if asked for, else none at
+    all (SB3's default logger makes an empty ``SB3-<date>`` folder in the temp folder)."""
+    from stable_baselines3.common.logger import Logger, configure
+
+    if cfg.tensorboard is None:
+        return Logger(folder=None, output_formats=[])
+    try:
+        import tensorboard  # noqa: F401
+    except ImportError:
+        raise ParameterError("--tensorboard needs TensorBoard: pip install "
+                             "'ac2mpc[tensorboard]'") from None
+    return configure(str(Path(cfg.tensorboard) / f"{cfg.controller}_seed{cfg.seed}"),
+                     ["tensorboard"])
 
 
 def _read_curve(path: Path) -> list[list[float]]:
@@ -184,7 +215,6 @@ def write_curve(rows: list[list[float]], path: Path) -> None:
 
 
 def plot_curve(rows: list[list[float]], path: Path, title: str) -> None:
-    from ac2mpc.evaluation.figures import plt, save_figure
 
     a = np.array(rows) if rows else np.zeros((0, 5))
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
@@ -208,11 +238,9 @@ def plot_curve(rows: list[list[float]], path: Path, title: str) -> None:
 def _validation_env(cfg: TrainConfig):
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from ac2mpc.control.reference import SpeedProfile
 
     def make(v: float):
         def build():
-            from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
 
             return SpeedTrackingEnv(cfg.controller, cfg.terrain,
                                     profile=SpeedProfile.constant(round(float(v), 6)),
@@ -307,11 +335,12 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
     torch.set_num_threads(1)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    state_file = out / "train_state.json"
-    checkpoint = out / "checkpoint.zip"
-    curve_file = out / "training_curve.csv"
-    summary_file = out / "training_summary.json"
-    final = out / "policy_final.zip"
+    state_file = out / STATE_FILE
+    checkpoint = out / CHECKPOINT
+    curve_file = out / CURVE_FILE
+    summary_file = out / SUMMARY_FILE
+    final = out / FINAL_POLICY
+    undertrained = out / UNDERTRAINED_POLICY
     config_dict = cfg.to_dict()
     # What may change between an interrupted run and its resumption: how long, how shown.
     volatile = ("steps", "progress_bar", "tensorboard")
@@ -344,7 +373,7 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
     validation: list[list[float]] = []
     resumed_from = 0
     schedule = cfg.learning_rate_schedule()
-    best_file, last_file = out / "policy_best.zip", out / "policy_last.zip"
+    best_file, last_file = out / BEST_POLICY, out / LAST_POLICY
     if checkpoint.exists() and state_file.exists():
         try:
             model = PPO.load(str(checkpoint), env=vec, device="cpu",
@@ -365,7 +394,6 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
             batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma,
             clip_range=cfg.clip_range, target_kl=cfg.target_kl, seed=cfg.seed, device="cpu",
             verbose=0,
-            tensorboard_log=cfg.tensorboard,
             policy_kwargs={"net_arch": {"pi": list(cfg.net_arch), "vf": list(cfg.net_arch)},
                            "activation_fn": torch.nn.ReLU, "log_std_init": cfg.log_std_init,
                            # the same Adam, in one kernel for all parameters (faster on CPU)
@@ -389,7 +417,7 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
         def __init__(self) -> None:
             super().__init__()
             self.ep_reward = np.zeros(cfg.envs)
-            self.undertrained_saved = (out / "policy_2000.zip").exists()
+            self.undertrained_saved = undertrained.exists()
 
         def _on_step(self) -> bool:
             rewards = self.locals["rewards"]
@@ -406,7 +434,7 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
                     self.ep_reward[i] = 0.0
             if (not self.undertrained_saved
                     and cfg.undertrained_steps <= steps < cfg.undertrained_steps + cfg.envs):
-                save_policy(self.model, out / "policy_2000.zip",
+                save_policy(self.model, undertrained,
                             {**meta, "steps": int(steps)})
                 self.undertrained_saved = True
             if (steps % cfg.validate_every < cfg.envs and steps > resumed_from
@@ -417,16 +445,16 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
                 save_state(int(steps), False)
             return True
 
+    model.set_logger(_logger(cfg))
     remaining = cfg.steps - resumed_from
     if remaining > 0:
         # with reset_num_timesteps=False SB3 counts the total from the resumed step, so the
         # learning-rate schedule continues where the checkpoint left it
         model.learn(total_timesteps=remaining, callback=Recorder(),
-                    reset_num_timesteps=resumed_from == 0, progress_bar=cfg.progress_bar,
-                    tb_log_name=f"{cfg.controller}_seed{cfg.seed}")
+                    reset_num_timesteps=resumed_from == 0, progress_bar=cfg.progress_bar)
     steps = int(model.num_timesteps)
-    if not (out / "policy_2000.zip").exists():  # training shorter than 2,000 steps
-        save_policy(model, out / "policy_2000.zip", {**meta, "steps": steps})
+    if not undertrained.exists():  # training shorter than undertrained_steps
+        save_policy(model, undertrained, {**meta, "steps": steps})
     if not validation or validation[-1][0] < steps:
         run_validation(steps)
     health = {**curve_health(rows), **validation_health(validation, cfg.keep_best)}
@@ -490,8 +518,6 @@ def mpc_reference_error(cfg: TrainConfig, speeds: int = 11) -> float:
     error of the AC2MPC environment with zero correction over ``speeds`` constant speeds
     evenly spread over ``cfg.speed_range`` (training draws them uniformly from it), on the
     training terrain and episode length. The yardstick of :func:`steps_below`."""
-    from ac2mpc.control.reference import SpeedProfile
-    from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
 
     errors = []
     zero = np.zeros(1, np.float32)

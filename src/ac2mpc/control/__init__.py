@@ -1,6 +1,3 @@
-"""Controllers with one interface: ``reset()`` and ``act(measurement) -> Command``."""
-
-from ac2mpc.control.base import Command, Controller
-from ac2mpc.control.open_loop import OpenLoop
-
-__all__ = ["Command", "Controller", "OpenLoop"]
+"""Controllers with one interface (:class:`ac2mpc.signals.Controller`): ``reset()`` and
+``act(measurement) -> Command``: open loop, the MPC, PID, proportional steering, and the
+online references they track."""

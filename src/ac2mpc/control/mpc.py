@@ -28,13 +28,17 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ac2mpc.control.base import Command
-from ac2mpc.control.bicycle import NU, NX, REAR_AXLE, WHEELBASE, lateral_accel, rk4_casadi
+from ac2mpc.bicycle import NU, NX, REAR_AXLE, WHEELBASE, lateral_accel, rk4_casadi
 from ac2mpc.control.codegen import compiled
+from ac2mpc.control.reference import ReferenceGenerator
 from ac2mpc.errors import ParameterError, check_range
 from ac2mpc.jit import kernel
+from ac2mpc.signals import Command
+from ac2mpc.vehicle.params import STEERING
+from ac2mpc.vehicle.plant import CONTROL_PERIOD
 
 QP_SOLVERS = ("daqp", "qpoases", "osqp", "qrqp", "proxqp")
+MODES = ("rti", "sqp")
 _QP_OPTIONS = {
     "daqp": {},
     "qpoases": {"printLevel": "none", "sparse": False, "hessian_type": "posdef"},
@@ -67,8 +71,8 @@ class MPCConfig:
     min_speed: float = 0.0
     max_lateral_accel: float = 1.5
     max_accel: float = 1.0
-    max_steer: float = 0.57
-    max_steer_rate: float = 0.05
+    max_steer: float = STEERING.max_angle
+    max_steer_rate: float = STEERING.max_rate
     mode: str = "rti"
     """'rti' (one SQP iteration per control step) or 'sqp' (iterate to convergence)."""
     sqp_max_iter: int = 30
@@ -96,7 +100,7 @@ class MPCConfig:
         for name in ("max_lateral_accel", "max_accel", "max_steer", "max_steer_rate"):
             check_range(name, getattr(self, name), 0.0, None, low_open=True)
         check_range("min_speed", self.min_speed, 0.0, None)
-        if self.mode not in ("rti", "sqp"):
+        if self.mode not in MODES:
             raise ParameterError(f"mode = {self.mode!r} must be 'rti' or 'sqp'")
         if self.qp_solver not in QP_SOLVERS:
             raise ParameterError(f"qp_solver = {self.qp_solver!r}; choose one of {QP_SOLVERS}")
@@ -500,8 +504,7 @@ class MPCController:
     name = "mpc"
 
     def __init__(self, path, profile, config: MPCConfig | None = None,
-                 brake_command: float = -0.5, control_period: float = 0.099) -> None:
-        from ac2mpc.control.reference import ReferenceGenerator
+                 brake_command: float = -0.5, control_period: float = CONTROL_PERIOD) -> None:
 
         self.config = cfg = config or MPCConfig()
         self.mpc = BicycleMPC(cfg)

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from ac2mpc.control.base import Command
 from ac2mpc.errors import ParameterError, check_range
-from ac2mpc.vehicle.plant import Measurement
+from ac2mpc.signals import Command, Measurement
+from ac2mpc.vehicle.params import STEERING
+from ac2mpc.vehicle.plant import CONTROL_PERIOD
 
 
 class OpenLoop:
@@ -14,8 +15,8 @@ class OpenLoop:
     name = "open-loop"
 
     def __init__(self, throttle: float = 0.0, brake: float = 0.0, steer: float = 0.0,
-                 start_s: float = 0.0, max_steer_rate: float = 0.05,
-                 control_period: float = 0.099) -> None:
+                 start_s: float = 0.0, max_steer_rate: float = STEERING.max_rate,
+                 control_period: float = CONTROL_PERIOD) -> None:
         self.throttle = check_range("throttle", throttle, 0.0, 1.0)
         self.brake = check_range("brake", brake, 0.0, 1.0)
         if self.throttle > 0.0 and self.brake > 0.0:

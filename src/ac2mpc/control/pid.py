@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import math
 
-from ac2mpc.control.base import Command
-from ac2mpc.control.bicycle import WHEELBASE
-from ac2mpc.control.reference import Path, SpeedProfile
+from ac2mpc.bicycle import WHEELBASE
+from ac2mpc.control.reference import ReferencePath, SpeedProfile
 from ac2mpc.errors import check_range
+from ac2mpc.signals import Command
+from ac2mpc.vehicle.params import STEERING
+from ac2mpc.vehicle.plant import CONTROL_PERIOD
 
 
 class ProportionalSteering:
@@ -24,8 +26,9 @@ class ProportionalSteering:
     20 m/s — gentle enough for a steering rate limited to 0.05 rad/s.
     """
 
-    def __init__(self, path: Path, lateral_gain: float = 0.02, heading_gain: float = 0.44,
-                 time_constant: float = 0.5, max_angle: float = 0.57, max_rate: float = 0.05,
+    def __init__(self, path: ReferencePath, lateral_gain: float = 0.02, heading_gain: float = 0.44,
+                 time_constant: float = 0.5, max_angle: float = STEERING.max_angle,
+                 max_rate: float = STEERING.max_rate,
                  wheelbase: float = WHEELBASE) -> None:
         self.path = path
         self.lateral_gain = check_range("lateral_gain", lateral_gain, 0.0, None, unit="rad/m")
@@ -59,7 +62,7 @@ class PIDSpeed:
     """
 
     def __init__(self, kp: float = 0.5, ki: float = 0.2, kd: float = 0.0,
-                 dt: float = 0.099) -> None:
+                 dt: float = CONTROL_PERIOD) -> None:
         self.kp = check_range("kp", kp, 0.0, None)
         self.ki = check_range("ki", ki, 0.0, None)
         self.kd = check_range("kd", kd, 0.0, None)
@@ -86,7 +89,7 @@ class PIDController:
 
     name = "pid"
 
-    def __init__(self, path: Path, profile: SpeedProfile, speed: PIDSpeed | None = None,
+    def __init__(self, path: ReferencePath, profile: SpeedProfile, speed: PIDSpeed | None = None,
                  steering: ProportionalSteering | None = None) -> None:
         self.path, self.profile = path, profile
         self.speed = speed or PIDSpeed()

@@ -11,11 +11,11 @@ from __future__ import annotations
 import csv
 import math
 from dataclasses import dataclass
-from pathlib import Path as FilePath
+from pathlib import Path
 
 import numpy as np
 
-from ac2mpc.control.bicycle import NU, NX, REAR_AXLE, WHEELBASE
+from ac2mpc.bicycle import ACCEL_GAIN, NU, NX, REAR_AXLE, WHEELBASE
 from ac2mpc.errors import ParameterError, check_range
 from ac2mpc.jit import inline_kernel, kernel
 
@@ -131,7 +131,7 @@ def _lay(pts, s_nodes, seg_len, seg_dir, seg_heading, vcurv, prof_s, prof_v, s0,
         controls[1, k] = (states[3, k + 1] - states[3, k]) / stage_dt
 
 
-class Path:
+class ReferencePath:
     """A planar path: a polyline with arc length, heading and curvature."""
 
     def __init__(self, points: np.ndarray, name: str = "path") -> None:
@@ -163,15 +163,15 @@ class Path:
         return float(self.s[-1])
 
     @classmethod
-    def straight(cls, length: float = 10_000.0, heading: float = 0.0) -> Path:
+    def straight(cls, length: float = 10_000.0, heading: float = 0.0) -> ReferencePath:
         end = length * np.array([math.cos(heading), math.sin(heading)])
         return cls(np.array([[0.0, 0.0], end]), name="straight")
 
     @classmethod
-    def from_csv(cls, file: str | FilePath) -> Path:
+    def from_csv(cls, file: str | Path) -> ReferencePath:
         """A path from a CSV file with columns ``x_m,y_m``."""
         cols = _read_csv(file, ("x_m", "y_m"))
-        return cls(np.column_stack([cols["x_m"], cols["y_m"]]), name=FilePath(file).stem)
+        return cls(np.column_stack([cols["x_m"], cols["y_m"]]), name=Path(file).stem)
 
     def _arrays(self):
         return (self.points, self.s, self.seg_len, self.seg_dir, self.seg_heading,
@@ -219,17 +219,17 @@ class SpeedProfile:
         return cls(np.array([0.0]), np.array([float(speed)]), name=f"constant:{speed:g}")
 
     @classmethod
-    def from_csv(cls, file: str | FilePath) -> SpeedProfile:
+    def from_csv(cls, file: str | Path) -> SpeedProfile:
         """A profile from a CSV file with columns ``s_m,v_mps``."""
         cols = _read_csv(file, ("s_m", "v_mps"))
-        return cls(cols["s_m"], cols["v_mps"], name=FilePath(file).stem)
+        return cls(cols["s_m"], cols["v_mps"], name=Path(file).stem)
 
     def __call__(self, s: float) -> float:
         return float(np.interp(s, self.s, self.v))
 
 
-def _read_csv(file: str | FilePath, columns: tuple[str, ...]) -> dict[str, np.ndarray]:
-    p = FilePath(file)
+def _read_csv(file: str | Path, columns: tuple[str, ...]) -> dict[str, np.ndarray]:
+    p = Path(file)
     try:
         with p.open(newline="") as fh:
             rows = list(csv.DictReader(fh))
@@ -256,7 +256,7 @@ class PathTracker:
 
     columns = ["v_ref_mps", "lateral_error_m"]
 
-    def __init__(self, path: Path, profile: SpeedProfile) -> None:
+    def __init__(self, path: ReferencePath, profile: SpeedProfile) -> None:
         self.path, self.profile = path, profile
         self.s: float | None = None
 
@@ -288,9 +288,9 @@ class References:
 class ReferenceGenerator:
     """Lays the N + 1 references ahead of the vehicle's closest path point."""
 
-    def __init__(self, path: Path, profile: SpeedProfile, stages: int = 10, stage_dt: float = 0.5,
-                 wheelbase: float = WHEELBASE, rear: float = REAR_AXLE,
-                 accel_gain: float = 5.0) -> None:
+    def __init__(self, path: ReferencePath, profile: SpeedProfile, stages: int = 10,
+                 stage_dt: float = 0.5, wheelbase: float = WHEELBASE, rear: float = REAR_AXLE,
+                 accel_gain: float = ACCEL_GAIN) -> None:
         self.path, self.profile = path, profile
         self.stages, self.stage_dt = stages, stage_dt
         self.wheelbase, self.rear, self.accel_gain = wheelbase, rear, accel_gain

@@ -7,13 +7,13 @@ the MPC also steers.
 
 Observation space
     ``Box(-5, 5, (12,))`` for AC, ``Box(-5, 5, (32,))`` for AC2MPC; the layout, units and
-    normalisation are the tables of :mod:`ac2mpc.agents.observations`.
+    normalisation are the tables of :mod:`ac2mpc.envs.observations`.
 
 Action space
     ``Box(-1, 1, (1,))``: throttle (AC) or throttle correction (AC2MPC), saturated.
 
 Reward
-    r1 (AC) or r2 (AC2MPC) of :mod:`ac2mpc.agents.rewards`, per control step;
+    r1 (AC) or r2 (AC2MPC) of :mod:`ac2mpc.envs.rewards`, per control step;
     ``info["rewards"]`` holds the named terms, whose sum is the reward.
 
 Episode end
@@ -39,11 +39,14 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from ac2mpc.agents.observations import CLIP, OBS_SIZE, ObservationBuilder, check_mode
-from ac2mpc.agents.rewards import RewardWeights, reward_terms
+from ac2mpc.control.mpc import MPCController
 from ac2mpc.control.pid import ProportionalSteering
-from ac2mpc.control.reference import Path, PathTracker, SpeedProfile
+from ac2mpc.control.reference import PathTracker, ReferencePath, SpeedProfile
+from ac2mpc.envs.compensation import CompensationStep
+from ac2mpc.envs.observations import CLIP, OBS_SIZE, check_mode
+from ac2mpc.envs.rewards import RewardWeights, reward_terms
 from ac2mpc.errors import DivergenceError, ParameterError, check_range
+from ac2mpc.scenarios import resolve_path, resolve_profile
 from ac2mpc.soil.params import Terrain, resolve_terrain
 from ac2mpc.vehicle.plant import Plant
 
@@ -59,13 +62,12 @@ class SpeedTrackingEnv(gym.Env):
         terrain: str | Terrain = "terrain-1",
         profile: SpeedProfile | str | None = None,
         speed_range: tuple[float, float] = DEFAULT_SPEED_RANGE,
-        path: Path | str = "straight",
+        path: ReferencePath | str = "straight",
         episode_seconds: float = 20.0,
         reward_weights: RewardWeights | None = None,
         max_lateral_error: float = 10.0,
         mpc_config=None,
     ) -> None:
-        from ac2mpc.scenarios import resolve_path, resolve_profile
 
         self.mode = check_mode(mode)
         self.terrain = resolve_terrain(terrain) if isinstance(terrain, str) else terrain
@@ -84,11 +86,10 @@ class SpeedTrackingEnv(gym.Env):
                                                 dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
         self.plant = Plant(self.terrain)
-        self.obs_builder = ObservationBuilder(self.mode)
+        self.compensation = CompensationStep(self.mode)
         self.profile = self.fixed_profile or SpeedProfile.constant(self.speed_range[0])
         self.tracker = PathTracker(self.path, self.profile)
         if self.mode == "ac2mpc":
-            from ac2mpc.control.mpc import MPCController
 
             self.mpc = MPCController(self.path, self.profile, mpc_config,
                                      control_period=self.plant.control_period)
@@ -97,10 +98,6 @@ class SpeedTrackingEnv(gym.Env):
             self.mpc = None
             self.steering = ProportionalSteering(self.path)
         self.max_steps = int(round(self.episode_seconds / self.plant.control_period))
-
-    # --- helpers ------------------------------------------------------------------------
-    def _obs(self) -> np.ndarray:
-        return self.obs_builder.observe(self._m.speed, self._v_ref)
 
     # --- gymnasium API --------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -115,7 +112,7 @@ class SpeedTrackingEnv(gym.Env):
             self.mpc.reset()
         if self.steering is not None:
             self.steering.reset()
-        self.obs_builder.reset()
+        self.compensation.reset()
         self._m = self.plant.reset()
         self._v_ref, _ = self.tracker(self._m)
         self._steps = 0
@@ -124,19 +121,19 @@ class SpeedTrackingEnv(gym.Env):
         if self.mpc is not None:
             c = self.mpc.act(self._m)
             self._u_mpc = (c.pedal, c.steer_rate)
-            self.obs_builder.push_mpc(c.pedal)
-        return self._obs(), {"v_ref": self._v_ref, "profile": self.profile.name}
+            obs = self.compensation.observe(self._m.speed, self._v_ref, c.pedal)
+        else:
+            obs = self.compensation.observe(self._m.speed, self._v_ref)
+        return obs, {"v_ref": self._v_ref, "profile": self.profile.name}
 
     def step(self, action):
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.shape != (1,) or not np.isfinite(a[0]):
             raise ParameterError(f"action = {action!r} must be one finite number")
-        u_rl = float(np.clip(a[0], -1.0, 1.0))
+        u_rl, pedal = self.compensation.compose(float(a[0]), self._u_mpc[0])
         if self.mpc is not None:
-            pedal = float(np.clip(self._u_mpc[0] + u_rl, -1.0, 1.0))
             steer_rate = self._u_mpc[1]
         else:
-            pedal = u_rl
             steer_rate = self.steering(self._m)
         terminated = False
         diverged = False
@@ -149,9 +146,8 @@ class SpeedTrackingEnv(gym.Env):
         self._v_ref, lateral = self.tracker(m)
         v_err = m.speed - self._v_ref
         self._sq_err += v_err * v_err
-        self.obs_builder.push_action(u_rl)
-        self.obs_builder.push_error(self._v_ref - m.speed)
-        terms = reward_terms(self.mode, self.weights, v_err, self.obs_builder.action_std(),
+        self.compensation.record(m.speed, self._v_ref)
+        terms = reward_terms(self.mode, self.weights, v_err, self.compensation.action_std(),
                              m.speed, u_rl)
         truncated = self._steps >= self.max_steps
         if abs(lateral) > self.max_lateral_error or not math.isfinite(m.speed):
@@ -164,7 +160,9 @@ class SpeedTrackingEnv(gym.Env):
         if self.mpc is not None and not (terminated or truncated):
             c = self.mpc.act(m)
             self._u_mpc = (c.pedal, c.steer_rate)
-            self.obs_builder.push_mpc(c.pedal)
+            obs = self.compensation.observe(m.speed, self._v_ref, c.pedal)
+        else:  # AC, or the episode is over: no new MPC command
+            obs = self.compensation.observe(m.speed, self._v_ref)
         info: dict[str, Any] = {
             "rewards": terms, "v_ref": self._v_ref, "v_err": v_err, "u_rl": u_rl,
             "u_mpc": u_mpc_applied, "command": pedal, "lateral_error": lateral, "t": m.t,
@@ -174,7 +172,6 @@ class SpeedTrackingEnv(gym.Env):
             info["episode_v_rms"] = math.sqrt(self._sq_err / self._steps)
             if self.mpc is not None:
                 info["mpc_fallbacks"] = self.mpc.stats.fallbacks
-        obs = self._obs()
         if not np.all(np.isfinite(obs)):
             obs = np.zeros(self.observation_space.shape, np.float32)
         return obs, reward, terminated, truncated, info

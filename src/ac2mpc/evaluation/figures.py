@@ -4,20 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from ac2mpc.evaluation.files import write_atomic  # noqa: E402
-from ac2mpc.evaluation.trace import Trace  # noqa: E402
-from ac2mpc.vehicle.plant import WHEELS  # noqa: E402
-
-
-def save_figure(fig, path: str | Path) -> Path:
-    out = write_atomic(path, lambda fh: fig.savefig(fh, format="png", dpi=110), binary=True)
-    plt.close(fig)
-    return out
+from ac2mpc.evaluation.trace import Trace
+from ac2mpc.plotting import plt, save_figure
+from ac2mpc.vehicle.plant import WHEELS
 
 
 def plot_simulation(trace: Trace, path: str | Path, title: str = "") -> Path:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ac2mpc.evaluation.files import write_atomic
+from ac2mpc.agents.training import _read_curve
 from ac2mpc.evaluation.statistics import (
     iqm_ci,
     iqm_difference_ci,
@@ -18,6 +18,8 @@ from ac2mpc.evaluation.statistics import (
     probability_of_improvement,
 )
 from ac2mpc.evaluation.trace import read_trace_csv
+from ac2mpc.files import write_atomic
+from ac2mpc.plotting import plt, save_figure
 
 RESULT_COLUMNS = ["scenario", "controller", "seed", "v_rms_error_mps", "jerk_rms_mps3",
                   "max_lateral_error_m", "mpc_fallbacks"]
@@ -291,7 +293,6 @@ def plot_scenarios(run_dir: Path, scenarios: list[str], controllers: list[str],
                    out: Path, name: str, title: str) -> Path:
     """Speed tracking (top, each controller against its own reference, dashed) and control
     effort (bottom) per scenario; lines are means over seeds, bands min-max."""
-    from ac2mpc.evaluation.figures import plt, save_figure
 
     colours = {"mpc": "tab:blue", "pid": "tab:gray", "ac": "tab:orange", "ac2mpc": "tab:green",
                "u-ac": "tab:red", "u-ac2mpc": "tab:olive"}
@@ -325,8 +326,6 @@ def plot_training(train_dir: Path, out: Path, bin_steps: int = 1000) -> Path:
     """Episode reward against training steps, mean over seeds with a min-max band (7a);
     bins of ``bin_steps`` that no seed finished an episode in are left out (with several
     environments per rollout, episodes end in groups)."""
-    from ac2mpc.agents.training import _read_curve
-    from ac2mpc.evaluation.figures import plt, save_figure
 
     fig, ax = plt.subplots(figsize=(8, 4.5))
     for agent, colour in (("ac", "tab:orange"), ("ac2mpc", "tab:green")):
@@ -360,7 +359,6 @@ def plot_training(train_dir: Path, out: Path, bin_steps: int = 1000) -> Path:
 
 def plot_undertrained(rows: list[dict], out: Path, scenarios=("1A", "1B")) -> Path:
     """dV_rms of the under-trained (2,000 steps) against the trained agents and MPC (7b)."""
-    from ac2mpc.evaluation.figures import plt, save_figure
 
     cells = _by_cell(rows, "v_rms_error_mps")
     controllers = ["mpc", "u-ac", "u-ac2mpc", "ac", "ac2mpc"]
@@ -382,7 +380,6 @@ def plot_undertrained(rows: list[dict], out: Path, scenarios=("1A", "1B")) -> Pa
 
 
 def plot_motivating(run_dir: Path, out: Path) -> Path:
-    from ac2mpc.evaluation.figures import plt, save_figure
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4), sharey=True)
     names = {"C1": "C1: MPC on its own model", "C2": "C2: vehicle, rigid ground",

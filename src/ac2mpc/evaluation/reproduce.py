@@ -16,18 +16,46 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from ac2mpc.agents.policy import read_metadata
+from ac2mpc.agents.training import (
+    COLLAPSE_FRACTION,
+    DEGRADED_FRACTION,
+    HEALTH_WINDOW,
+    RECIPES,
+    UNDERTRAINED_POLICY,
+    _read_curve,
+    curve_health,
+    steps_below,
+    steps_to_fraction,
+)
 from ac2mpc.errors import ParameterError
-from ac2mpc.evaluation.files import write_atomic, write_json
-from ac2mpc.evaluation.report import LABEL
+from ac2mpc.evaluation.executors import make_executor
+from ac2mpc.evaluation.report import (
+    LABEL,
+    claims_text,
+    findings_text,
+    improvement_table,
+    iqm_table,
+    metric_table,
+    plot_motivating,
+    plot_scenarios,
+    plot_training,
+    plot_undertrained,
+    significance,
+    write_results,
+)
 from ac2mpc.evaluation.runs import (
     CONTROLLER_POLICY,
-    CONTROLLERS,
+    EVALUATED,
     LEARNED,
     eval_job,
     motivating_job,
     train_job,
     yardstick_job,
 )
+from ac2mpc.files import write_atomic, write_json
+from ac2mpc.scenarios import SCENARIOS, resolve_path, resolve_profile
+from ac2mpc.soil.params import resolve_terrain
 
 SUMMARY_CONTROLLERS = ["mpc", "pid", "ac", "ac2mpc", "u-ac", "u-ac2mpc"]
 
@@ -51,7 +79,6 @@ class ReproduceConfig:
         return cls(**base)
 
     def __post_init__(self) -> None:
-        from ac2mpc.agents.training import RECIPES
 
         if self.seeds < 1 or self.train_steps < 2000 or self.workers < 1:
             raise ParameterError(f"seeds = {self.seeds} >= 1, train_steps = "
@@ -90,9 +117,6 @@ def _run_all(executor, jobs, desc: str) -> list:
 
 
 def reproduce(cfg: ReproduceConfig, out: str | Path) -> dict:
-    from ac2mpc.evaluation.executors import make_executor
-    from ac2mpc.evaluation.report import write_results
-    from ac2mpc.scenarios import SCENARIOS
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -149,7 +173,6 @@ def training_efficiency(train_dir: Path, mpc_error: float) -> list[dict]:
     reward, the mean of the last 20% of episodes), steps until its training speed error
     falls below ``mpc_error`` (the MPC's on the training references: a yardstick common to
     both agents), and :func:`~ac2mpc.agents.training.curve_health`."""
-    from ac2mpc.agents.training import _read_curve, curve_health, steps_below, steps_to_fraction
 
     out = []
     for d in sorted(train_dir.glob("*_seed*"), key=lambda d: (d.name.rsplit("_seed", 1)[0],
@@ -188,20 +211,6 @@ def _efficiency_row(e: dict) -> str:
 
 def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[dict],
                   cfg: ReproduceConfig, wall: float, mpc_error: float) -> None:
-    from ac2mpc.agents.training import COLLAPSE_FRACTION, DEGRADED_FRACTION, HEALTH_WINDOW
-    from ac2mpc.evaluation.report import (
-        claims_text,
-        findings_text,
-        improvement_table,
-        iqm_table,
-        metric_table,
-        plot_motivating,
-        plot_scenarios,
-        plot_training,
-        plot_undertrained,
-        significance,
-    )
-    from ac2mpc.scenarios import SCENARIOS
 
     scenarios = list(SCENARIOS)
     figures = out / "figures"
@@ -315,13 +324,12 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
 
 def find_policies(folder: Path) -> dict[str, dict[int, Path]]:
     """Policies under ``folder``: a ``train`` output or a ``reproduce`` output."""
-    from ac2mpc.agents.policy import read_metadata
 
     found: dict[str, dict[int, Path]] = {}
     for final in sorted(Path(folder).rglob("policy_final.zip")):
         meta = read_metadata(final)
         for name, file in ((meta["mode"], "policy_final.zip"),
-                           (f"u-{meta['mode']}", "policy_2000.zip")):
+                           (f"u-{meta['mode']}", UNDERTRAINED_POLICY)):
             p = final.parent / file
             if p.exists():
                 found.setdefault(name, {})[int(meta.get("seed", 0))] = p
@@ -334,17 +342,13 @@ def evaluate(policies: str | Path, terrain: str, profile: str, path: str,
              controllers: list[str], seconds: float, out: str | Path,
              workers: int = 2) -> list[dict]:
     """Evaluate controllers on a user's terrain and profile (scenario ``custom``)."""
-    from ac2mpc.evaluation.executors import make_executor
-    from ac2mpc.evaluation.report import metric_table, plot_scenarios, write_results
-    from ac2mpc.scenarios import resolve_path, resolve_profile
-    from ac2mpc.soil.params import resolve_terrain
 
     resolve_terrain(terrain)
     resolve_profile(profile)
     resolve_path(path)
     for c in controllers:
-        if c not in CONTROLLERS:
-            raise ParameterError(f"controller {c!r}; choose from {', '.join(CONTROLLERS)}")
+        if c not in EVALUATED:
+            raise ParameterError(f"controller {c!r}; choose from {', '.join(EVALUATED)}")
     out = Path(out)
     found = find_policies(Path(policies)) if any(c in LEARNED for c in controllers) else {}
     jobs = []

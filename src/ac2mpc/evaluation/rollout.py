@@ -6,11 +6,11 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from ac2mpc.control.base import Controller
 from ac2mpc.errors import check_range
 from ac2mpc.evaluation.trace import Trace
+from ac2mpc.signals import Controller, Measurement
 from ac2mpc.soil.params import PRESETS, RigidGround
-from ac2mpc.vehicle.plant import Internals, Measurement, Plant
+from ac2mpc.vehicle.plant import Internals, Plant
 
 
 @dataclass

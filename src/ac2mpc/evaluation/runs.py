@@ -11,10 +11,26 @@ import math
 from pathlib import Path
 from typing import Any
 
-CONTROLLER_POLICY = {"ac": "policy_final.zip", "ac2mpc": "policy_final.zip",
-                     "u-ac": "policy_2000.zip", "u-ac2mpc": "policy_2000.zip"}
-CONTROLLERS = ("mpc", "pid", "ac", "ac2mpc", "u-ac", "u-ac2mpc")
-LEARNED = ("ac", "ac2mpc", "u-ac", "u-ac2mpc")
+from ac2mpc.agents.training import (
+    FINAL_POLICY,
+    UNDERTRAINED_POLICY,
+    TrainConfig,
+    mpc_reference_error,
+    train,
+)
+from ac2mpc.control.mpc import MPCController
+from ac2mpc.control.reference import ReferencePath
+from ac2mpc.evaluation.simulation import SimulationSetup, make_controller, make_plant, run_tracking
+from ac2mpc.files import write_json
+from ac2mpc.scenarios import constant_profile, resolve_path, resolve_profile
+from ac2mpc.soil.params import PRESETS, RigidGround, resolve_terrain
+
+CONTROLLER_POLICY = {"ac": FINAL_POLICY, "ac2mpc": FINAL_POLICY,
+                     "u-ac": UNDERTRAINED_POLICY, "u-ac2mpc": UNDERTRAINED_POLICY}
+"""Which file of a training run each learned row of a reproduction runs."""
+LEARNED = tuple(CONTROLLER_POLICY)
+EVALUATED = ("mpc", "pid", *LEARNED)
+"""The rows of a reproduction or evaluation (u-: the under-trained policy)."""
 
 
 def base_controller(name: str) -> str:
@@ -24,7 +40,6 @@ def base_controller(name: str) -> str:
 def train_job(agent: str, seed: int, steps: int, out: str, terrain: str = "terrain-1",
               recipe: str = "robust", overrides: dict | None = None) -> dict:
     """Train one agent; ``overrides`` are further :class:`TrainConfig` fields (experiments)."""
-    from ac2mpc.agents.training import TrainConfig, train
 
     r = train(TrainConfig(agent, steps, seed=seed, terrain=terrain, recipe=recipe,
                           **(overrides or {})), out)
@@ -38,8 +53,6 @@ def yardstick_job(out_json: str, terrain: str = "terrain-1") -> dict:
     out = Path(out_json)
     if out.exists():
         return json.loads(out.read_text())
-    from ac2mpc.agents.training import TrainConfig, mpc_reference_error
-    from ac2mpc.evaluation.files import write_json
 
     record = {"mpc_training_error_mps": mpc_reference_error(TrainConfig("ac2mpc", 1,
                                                                         terrain=terrain))}
@@ -53,15 +66,6 @@ def eval_job(scenario: str, controller: str, seed: int, terrain: str, profile: s
     out = Path(out_json)
     if out.exists():
         return json.loads(out.read_text())
-    from ac2mpc.evaluation.files import write_json
-    from ac2mpc.evaluation.simulation import (
-        SimulationSetup,
-        make_controller,
-        make_plant,
-        run_tracking,
-    )
-    from ac2mpc.scenarios import resolve_path, resolve_profile
-    from ac2mpc.soil.params import resolve_terrain
 
     setup = SimulationSetup(base_controller(controller), "vehicle", resolve_terrain(terrain),
                             resolve_profile(profile), resolve_path(path), seconds, seed=seed,
@@ -87,17 +91,11 @@ def motivating_job(case: str, seconds: float, out_json: str) -> dict[str, Any]:
     out = Path(out_json)
     if out.exists():
         return json.loads(out.read_text())
-    from ac2mpc.control.mpc import MPCController
-    from ac2mpc.control.reference import Path as RefPath
-    from ac2mpc.evaluation.files import write_json
-    from ac2mpc.evaluation.simulation import SimulationSetup, make_plant, run_tracking
-    from ac2mpc.scenarios import constant_profile
-    from ac2mpc.soil.params import PRESETS, RigidGround
 
     plant_kind, terrain = {"C1": ("kinematic", RigidGround()), "C2": ("vehicle", RigidGround()),
                            "C3": ("vehicle", PRESETS["terrain-1"])}[case]
-    setup = SimulationSetup("mpc", plant_kind, terrain, constant_profile(), RefPath.straight(),
-                            seconds)
+    setup = SimulationSetup("mpc", plant_kind, terrain, constant_profile(),
+                            ReferencePath.straight(), seconds)
     plant = make_plant(plant_kind, terrain, 0)
     ctl = MPCController(setup.path, setup.profile, control_period=plant.control_period)
     result, metrics = run_tracking(plant, ctl, setup)

@@ -4,19 +4,22 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path as FilePath
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ac2mpc.agents.controllers import AC2MPCController, ACController
+from ac2mpc.control.mpc import MPCConfig, MPCController
 from ac2mpc.control.open_loop import OpenLoop
-from ac2mpc.control.reference import Path, PathTracker, SpeedProfile
+from ac2mpc.control.pid import PIDController, PIDSpeed
+from ac2mpc.control.reference import PathTracker, ReferencePath, SpeedProfile
 from ac2mpc.errors import ParameterError
 from ac2mpc.evaluation.figures import plot_simulation
-from ac2mpc.evaluation.files import write_json
 from ac2mpc.evaluation.metrics import tracking_metrics
 from ac2mpc.evaluation.rollout import RolloutResult, rollout, warm_up
 from ac2mpc.evaluation.trace import plant_summary
+from ac2mpc.files import write_json
 from ac2mpc.soil.params import Terrain
 from ac2mpc.vehicle.kinematic import KinematicPlant
 from ac2mpc.vehicle.plant import Plant
@@ -31,7 +34,7 @@ class SimulationSetup:
     plant: str
     terrain: Terrain
     profile: SpeedProfile
-    path: Path
+    path: ReferencePath
     duration: float
     seed: int = 0
     open_loop: dict[str, float] | None = None
@@ -51,22 +54,18 @@ def make_controller(setup: SimulationSetup, control_period: float):
     if setup.controller == "open-loop":
         return OpenLoop(**(setup.open_loop or {}), control_period=control_period)
     if setup.controller == "mpc":
-        from ac2mpc.control.mpc import MPCConfig, MPCController
 
         return MPCController(setup.path, setup.profile, MPCConfig(**(setup.mpc_options or {})),
                              control_period=control_period)
     if setup.controller == "pid":
-        from ac2mpc.control.pid import PIDController, PIDSpeed
 
         return PIDController(setup.path, setup.profile, PIDSpeed(dt=control_period))
     if setup.controller in ("ac", "ac2mpc"):
-        from ac2mpc.agents.controllers import AC2MPCController, ACController
 
         if not setup.policy:
             raise ParameterError(f"--controller {setup.controller} needs --policy PATH")
         if setup.controller == "ac":
             return ACController(setup.policy, setup.path, setup.profile)
-        from ac2mpc.control.mpc import MPCConfig
 
         return AC2MPCController(setup.policy, setup.path, setup.profile,
                                 MPCConfig(**(setup.mpc_options or {})), control_period)
@@ -92,14 +91,14 @@ def run_tracking(plant, controller, setup: SimulationSetup) -> tuple[RolloutResu
     return result, metrics
 
 
-def simulate(setup: SimulationSetup, out: str | FilePath) -> dict[str, Any]:
+def simulate(setup: SimulationSetup, out: str | Path) -> dict[str, Any]:
     plant = make_plant(setup.plant, setup.terrain, setup.seed)
     controller = make_controller(setup, plant.control_period)
     warm_up()
     if setup.controller in ("mpc", "ac2mpc"):  # load the compiled solver before timing
         rollout(make_plant(setup.plant, setup.terrain, setup.seed), controller, 0.3)
     result, metrics = run_tracking(plant, controller, setup)
-    out = FilePath(out)
+    out = Path(out)
     result.trace.write_csv(out / "trace.csv")
     terrain_name = setup.terrain.name if setup.plant == "vehicle" else "none (kinematic)"
     title = f"{setup.controller} on the {setup.plant} plant, {terrain_name}, {setup.profile.name}"

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ac2mpc.control.base import Command
-from ac2mpc.evaluation.files import write_atomic
-from ac2mpc.vehicle.plant import WHEELS, Internals, Measurement
+from ac2mpc.files import write_atomic
+from ac2mpc.signals import Command, Measurement
+from ac2mpc.vehicle.plant import WHEELS, Internals
 
 BASE_COLUMNS = ["t_s", "x_m", "y_m", "yaw_rad", "speed_mps", "accel_mps2", "command",
                 "steer_rad", "steer_rate_radps"]

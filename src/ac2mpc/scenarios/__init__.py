@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ac2mpc.control.reference import Path, SpeedProfile
+from ac2mpc.control.reference import ReferencePath, SpeedProfile
 from ac2mpc.errors import ParameterError
 
 CONSTANT_SPEED = 3.0  # [m/s]
@@ -44,10 +44,10 @@ def varying_profile() -> SpeedProfile:
     return SpeedProfile(s, v, name="varying")
 
 
-def s_curve_path() -> Path:
+def s_curve_path() -> ReferencePath:
     x = np.arange(0.0, COURSE_LENGTH + 0.25, 0.5)
     y = PATH_AMPLITUDE * (1.0 - np.cos(2 * math.pi * x / PATH_WAVELENGTH))
-    return Path(np.column_stack([x, y]), name="s-curve")
+    return ReferencePath(np.column_stack([x, y]), name="s-curve")
 
 
 def resolve_profile(spec: str) -> SpeedProfile:
@@ -68,14 +68,14 @@ def resolve_profile(spec: str) -> SpeedProfile:
     raise ParameterError(f"profile = {spec!r}: use constant:V, varying or a .csv file")
 
 
-def resolve_path(spec: str) -> Path:
+def resolve_path(spec: str) -> ReferencePath:
     """``straight``, ``s-curve`` (the evaluation path) or a CSV file with columns ``x_m,y_m``."""
     if spec == "straight":
-        return Path.straight(COURSE_LENGTH * 5)
+        return ReferencePath.straight(COURSE_LENGTH * 5)
     if spec == "s-curve":
         return s_curve_path()
     if spec.endswith(".csv"):
-        return Path.from_csv(spec)
+        return ReferencePath.from_csv(spec)
     raise ParameterError(f"path = {spec!r}: use straight, s-curve or a .csv file")
 
 

@@ -10,7 +10,8 @@ from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 
 from ac2mpc.errors import ParameterError
-from ac2mpc.vehicle.plant import Measurement, Plant
+from ac2mpc.signals import Measurement
+from ac2mpc.vehicle.plant import Plant
 
 
 class PlantBatch:

@@ -11,9 +11,11 @@ import math
 
 import numpy as np
 
-from ac2mpc.control.bicycle import ACCEL_GAIN, REAR_AXLE, WHEELBASE, rhs_numpy
+from ac2mpc.bicycle import ACCEL_GAIN, REAR_AXLE, WHEELBASE, rhs_numpy
 from ac2mpc.errors import DivergenceError
-from ac2mpc.vehicle.plant import PLANT_DT, SUBSTEPS, Internals, Measurement, check_pedals
+from ac2mpc.signals import Measurement
+from ac2mpc.vehicle.params import STEERING
+from ac2mpc.vehicle.plant import PLANT_DT, SUBSTEPS, Internals, check_pedals
 
 
 class KinematicPlant:
@@ -23,7 +25,8 @@ class KinematicPlant:
 
     def __init__(self, seed: int = 0, *, dt: float = PLANT_DT, substeps: int = SUBSTEPS,
                  wheelbase: float = WHEELBASE, rear: float = REAR_AXLE,
-                 max_steer: float = 0.57, max_steer_rate: float = 0.05) -> None:
+                 max_steer: float = STEERING.max_angle,
+                 max_steer_rate: float = STEERING.max_rate) -> None:
         self.seed = seed
         self.dt, self.substeps = dt, substeps
         self.wheelbase, self.rear = wheelbase, rear

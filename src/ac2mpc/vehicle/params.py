@@ -232,6 +232,10 @@ class SteeringParams:
         check_range("steering.max_rate", self.max_rate, 0.0, None, low_open=True)
 
 
+STEERING = SteeringParams()
+"""The vehicle's steering limits: the home of 0.57 rad and 0.05 rad/s for every controller."""
+
+
 @dataclass(frozen=True)
 class VehicleParams:
     """The whole vehicle."""

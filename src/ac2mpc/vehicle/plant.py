@@ -1,7 +1,7 @@
 """The plant: the vehicle on its terrain, stepped one control step at a time.
 
-A controller sees only :class:`Measurement` (what sensors on a real vehicle give); the
-plant's internals (per-wheel sinkage, slip and load, engine speed, gear) are in
+A controller sees only :class:`~ac2mpc.signals.Measurement` (what sensors on a real vehicle
+give); the plant's internals (per-wheel sinkage, slip and load, engine speed, gear) are in
 :class:`Internals`, for logging only.
 """
 
@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 
 from ac2mpc.errors import DivergenceError, ParameterError, check_range
+from ac2mpc.signals import Measurement
 from ac2mpc.soil.contact import CONTACT_SIZE, contact_buffers, pack_soil
 from ac2mpc.soil.grid import STATUS_GRID_FULL, SoilGrid
 from ac2mpc.soil.params import RigidGround, SoilParams, Terrain
@@ -56,26 +56,8 @@ WHEELS = ("FL", "FR", "RL", "RR")
 #: Plant integration step [s] and integration steps per control step (Chrono's setup).
 PLANT_DT = 0.003
 SUBSTEPS = 33
-
-
-class Measurement(NamedTuple):
-    """What a controller may use, at the end of a control step."""
-
-    t: float
-    """Simulated time [s]."""
-    x: float
-    """Position of the vehicle reference point (sprung centre of mass) [m]."""
-    y: float
-    yaw: float
-    """Heading [rad]."""
-    speed: float
-    """Forward speed [m/s]."""
-    yaw_rate: float
-    """[rad/s]."""
-    steer: float
-    """Steering angle of the equivalent bicycle [rad]."""
-    accel: float
-    """Longitudinal acceleration, mean over the last control step [m/s^2]."""
+CONTROL_PERIOD = PLANT_DT * SUBSTEPS
+"""Duration of one control step [s]: 0.099 (a command is held for SUBSTEPS plant steps)."""
 
 
 @dataclass(frozen=True)

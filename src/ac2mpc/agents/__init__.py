@@ -1,0 +1,1 @@
+"""PPO agents: training recipes, training, policies on disk, trained policies as controllers."""
