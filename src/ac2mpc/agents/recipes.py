@@ -37,7 +37,7 @@ class Recipe:
 RECIPES: dict[str, Recipe] = {
     "paper": Recipe(lr_schedule="constant", envs=1, bounded_mean=False, target_kl=None,
                     keep_best=False),
-    "robust": Recipe(lr_schedule="linear", envs=4, bounded_mean=True, target_kl=0.05,
+    "robust": Recipe(lr_schedule="linear", envs=4, bounded_mean=True, target_kl=None,
                      keep_best=True),
 }
 """``robust`` departs from ``paper`` in two settings, chosen by experiment

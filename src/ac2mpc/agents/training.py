@@ -92,6 +92,8 @@ class TrainConfig:
     """Steps per rollout, over all environments together."""
     n_epochs: int = 10
     gamma: float = 0.99
+    ent_coef: float = 0.0
+    """Weight of the policy's entropy in the PPO loss (SB3's ``ent_coef``; 0 as in SB3)."""
     target_kl: float | None | str = "recipe"
     """SB3's early stop of an update's epochs once the approximate KL divergence exceeds
     1.5 x this (None: no stop, as in the paper); ``"recipe"``: the recipe's."""
@@ -153,6 +155,7 @@ class TrainConfig:
         check_range("learning_rate", self.learning_rate, 0.0, 1.0, low_open=True)
         check_range("clip_range", self.clip_range, 0.0, 1.0, low_open=True)
         check_range("gamma", self.gamma, 0.0, 1.0, low_open=True)
+        check_range("ent_coef", self.ent_coef, 0.0, 1.0)
         if self.target_kl is not None:
             check_range("target_kl", self.target_kl, 0.0, None, low_open=True)
 
@@ -392,8 +395,8 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
             BoundedMeanPolicy if cfg.bounded_mean else "MlpPolicy", vec, learning_rate=schedule,
             n_steps=cfg.rollout_steps // cfg.envs,
             batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma,
-            clip_range=cfg.clip_range, target_kl=cfg.target_kl, seed=cfg.seed, device="cpu",
-            verbose=0,
+            clip_range=cfg.clip_range, ent_coef=cfg.ent_coef, target_kl=cfg.target_kl,
+            seed=cfg.seed, device="cpu", verbose=0,
             policy_kwargs={"net_arch": {"pi": list(cfg.net_arch), "vf": list(cfg.net_arch)},
                            "activation_fn": torch.nn.ReLU, "log_std_init": cfg.log_std_init,
                            # the same Adam, in one kernel for all parameters (faster on CPU)

@@ -20,6 +20,7 @@ from ac2mpc.agents.training import (
 )
 from ac2mpc.control.mpc import MPCController
 from ac2mpc.control.reference import ReferencePath
+from ac2mpc.envs.rewards import RewardWeights
 from ac2mpc.evaluation.simulation import SimulationSetup, make_controller, make_plant, run_tracking
 from ac2mpc.files import write_json
 from ac2mpc.scenarios import constant_profile, resolve_path, resolve_profile
@@ -41,8 +42,11 @@ def train_job(agent: str, seed: int, steps: int, out: str, terrain: str = "terra
               recipe: str = "robust", overrides: dict | None = None) -> dict:
     """Train one agent; ``overrides`` are further :class:`TrainConfig` fields (experiments)."""
 
-    r = train(TrainConfig(agent, steps, seed=seed, terrain=terrain, recipe=recipe,
-                          **(overrides or {})), out)
+    overrides = dict(overrides or {})
+    if isinstance(overrides.get("reward_weights"), dict):
+        overrides["reward_weights"] = RewardWeights(**overrides["reward_weights"])
+    r = train(TrainConfig(agent, steps, seed=seed, terrain=terrain, recipe=recipe, **overrides),
+              out)
     return {"agent": agent, "seed": seed, "recipe": recipe, "steps": r.steps,
             "episodes": r.episodes, "wall_seconds": r.wall_seconds, **r.health}
 
