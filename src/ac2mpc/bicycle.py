@@ -1,4 +1,4 @@
-"""The MPC's model: the kinematic bicycle (method.md section 2), for CasADi and numpy.
+"""The MPC's model: the kinematic bicycle (docs/method.md, The MPC), for CasADi and numpy.
 
 State ``[s_x, s_y, phi, theta, v]`` (position [m], heading [rad], steering angle [rad],
 speed [m/s]); control ``[a, omega]`` (normalised acceleration in [-1, 1], steering rate

@@ -1,4 +1,4 @@
-"""The plant against Chrono's HMMWV (tests/data/chrono, copied from shared/reference)."""
+"""The plant against Chrono's HMMWV (tests/data/chrono, Project Chrono's runs, see tests/data/chrono/README.md)."""
 
 import pytest
 

@@ -1,7 +1,7 @@
 """PPO training of the standalone agent (AC) and the compensator (AC2MPC), resumable.
 
 Two recipes (``TrainConfig.recipe``), both with the paper's network, rollout length, batch
-and reward (method.md section 3: learning rate 0.01, clip 0.2, batch 50, 300 steps per
+and reward (docs/method.md, The agents: learning rate 0.01, clip 0.2, batch 50, 300 steps per
 rollout, Adam, policy and value networks {8, 32, 16, 8} with ReLU; terrain-1, constant
 reference speeds drawn per episode; other PPO settings SB3's defaults: 10 epochs, gamma
 0.99, GAE lambda 0.95; our initial exploration noise, ``log_std_init``):

@@ -1,4 +1,4 @@
-"""The nonlinear MPC of method.md section 2: kinematic bicycle, N = 10 stages over 5 s.
+"""The nonlinear MPC of docs/method.md, The MPC: kinematic bicycle, N = 10 stages over 5 s.
 
 Formulation: direct multiple shooting with one RK4 step per stage; Gauss-Newton SQP, exact
 for this cost (linear least squares in states and controls), solved either as a real-time

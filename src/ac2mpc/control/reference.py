@@ -1,4 +1,4 @@
-"""Online reference generation (method.md section 2): path, speed profile, references.
+"""Online reference generation (docs/method.md, The MPC): path, speed profile, references.
 
 References are not timed in advance: at every control step the closest point of the path to
 the vehicle is found and the N + 1 reference states are laid ahead of it, spaced by the

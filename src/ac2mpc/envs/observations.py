@@ -1,4 +1,4 @@
-"""The agents' observations (method.md section 3), built the same way in training and use.
+"""The agents' observations (docs/method.md, The agents), built the same way in training and use.
 
 ========  ====================================================  ==============================
 index     AC (12 values)                                        normalisation

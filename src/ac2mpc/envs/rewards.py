@@ -1,4 +1,4 @@
-"""Rewards r1 (AC) and r2 (AC2MPC) of method.md section 3, as named terms.
+"""Rewards r1 (AC) and r2 (AC2MPC) of docs/method.md, The agents, as named terms.
 
     r1 = W11 / (1 + |v_err|) - W12 sigma(a_rl) / N_sigma - W13 [v < -v_rev]
     r2 = W21 / (1 + |v_err|) - W22 sigma(a_rl) / N_sigma - W23 [a_rl > 0 and v < v_threshold]

@@ -70,7 +70,7 @@ class SoilParams:
 
 SOIL_KEYS: tuple[str, ...] = tuple(f.name for f in fields(SoilParams) if f.name != "name")
 
-#: The paper's soils (method.md section 4); cohesion 0 as in Chrono's HMMWV demos.
+#: The paper's soils (docs/plant.md, Terrains); cohesion 0 as in Chrono's HMMWV demos.
 PRESETS: dict[str, SoilParams] = {
     "terrain-1": SoilParams(2e6, 0.0, 1.1, 0.0, 30.0, 0.01, 2e8, 3e4, name="terrain-1"),
     "terrain-2": SoilParams(1e6, 1e2, 1.0, 0.0, 20.0, 0.005, 3e8, 3e4, name="terrain-2"),

@@ -70,7 +70,7 @@ class WheelParams:
 
 @dataclass(frozen=True)
 class SuspensionParams:
-    """Per-corner spring-damper, as wheel-centre equivalents (plant.md)."""
+    """Per-corner spring-damper, as wheel-centre equivalents (docs/plant.md)."""
 
     front_stiffness: float = 180e3
     """Front wheel rate [N/m]."""
