@@ -1,4 +1,4 @@
-"""The plant against Chrono's HMMWV (tests/data/chrono, Project Chrono's runs, see tests/data/chrono/README.md)."""
+"""The plant against Chrono's HMMWV (Project Chrono's runs in tests/data/chrono, see its README)."""
 
 import pytest
 

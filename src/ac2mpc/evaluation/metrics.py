@@ -1,4 +1,4 @@
-"""Metrics of a run (docs/method.md, Scenarios and Metrics), computed the same way for every controller.
+"""Metrics of a run (docs/method.md, Metrics), computed the same way for every controller.
 
 * ``v_rms_error_mps``: RMS of (speed - reference speed at the vehicle's position) over every
   control step of the run, start-up included.

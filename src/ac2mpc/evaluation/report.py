@@ -26,7 +26,8 @@ RESULT_COLUMNS = ["scenario", "controller", "seed", "v_rms_error_mps", "jerk_rms
 LABEL = {"mpc": "MPC", "pid": "PID", "ac": "AC", "ac2mpc": "AC²MPC", "u-ac": "u-AC",
          "u-ac2mpc": "u-AC²MPC"}
 
-#: The paper's single runs (docs/method.md, The paper's published results): (dV_rms, jerk) per scenario and controller.
+#: The paper's single runs (docs/method.md, The paper's published results): (dV_rms, jerk)
+#: per scenario and controller.
 PAPER = {
     "1A": {"mpc": (2.452, 2.835), "ac": (1.801, 4.593), "ac2mpc": (1.757, 1.014),
            "u-ac": (4.948, 0.47), "u-ac2mpc": (2.019, 1.04)},
@@ -197,14 +198,15 @@ def findings_text(rows: list[dict], scenarios: list[str], tests: list[dict]) -> 
     return out
 
 
-#: The paper's AC2MPC against its MPC, per scenario (docs/method.md, The paper's published results): -3% (3B) to -28%.
+#: The paper's AC2MPC against its MPC, per scenario: -3% (3B) to -28%.
 PAPER_CHANGE = {sc: 100 * (v["ac2mpc"][0] / v["mpc"][0] - 1) for sc, v in PAPER.items()}
 
 
 def claims_text(scenarios: list[str], iqm_v: dict, imp_v: dict, iqm_j: dict, imp_j: dict,
                 efficiency: list[dict]) -> list[str]:
-    """The paper's claims (docs/method.md, The paper's published results), each checked against these results on the
-    statistics of :func:`iqm_table` and :func:`improvement_table` (whatever they show)."""
+    """The paper's claims (docs/method.md, The paper's published results), each checked
+    against these results on the statistics of :func:`iqm_table` and
+    :func:`improvement_table` (whatever they show)."""
     n = len(scenarios)
 
     def below(imp: dict, other: str) -> int:

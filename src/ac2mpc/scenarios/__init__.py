@@ -1,8 +1,8 @@
 """Named references: the constant speed of the A scenarios, the varying profile of the B
 scenarios, and the evaluation path — defined once, here, and kept fixed.
 
-Choice of speeds (docs/method.md, Scenarios and Metrics): the paper gives none, and its implied references
-(above 5 m/s) are out of reach of a HMMWV with Chrono's default powertrain on loose soil,
+Choice of speeds (docs/method.md, Scenarios): the paper gives none, and its implied
+references (above 5 m/s) are out of reach of a HMMWV with Chrono's default powertrain on loose soil,
 which never leaves first gear and plateaus near 4.4 m/s on terrain-1 and terrain-2 (our
 plant: 4.2 to 4.6 m/s at throttle 0.3 to 1.0 on terrain-2, the slowest soil). A reference no
 controller can reach measures nothing, so:
