@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+from collections import namedtuple
 from pathlib import Path
 
 import numba
@@ -57,3 +58,27 @@ FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 kernel = njit(cache=True, nogil=True, fastmath=FASTMATH, error_model="numpy", _nrt=False)
 inline_kernel = njit(cache=True, nogil=True, fastmath=FASTMATH, error_model="numpy",
                      inline="always", _nrt=False)
+
+
+def layout(name: str, *fields: str | tuple[str, int]):
+    """The index layout of a kernel array, from its field names in storage order.
+
+    A field is a name (one slot) or ``(name, n)`` (n consecutive slots, e.g. one per wheel).
+    Returns a namedtuple of the fields' first indices plus ``SIZE``, the total: with
+    ``S = layout("State", "X", ("ZW", 4), "TIME")``, ``S.X == 0``, ``S.ZW + i`` is wheel i,
+    ``S.TIME == 5`` and ``S.SIZE == 6``. Numba freezes a global namedtuple as a constant, so
+    ``state[S.X]`` compiles to a fixed offset, as a literal would.
+    """
+    names: list[str] = []
+    starts: list[int] = []
+    size = 0
+    for field in fields:
+        label, width = (field, 1) if isinstance(field, str) else field
+        if not label.isidentifier() or label == "SIZE" or label in names:
+            raise ValueError(f"layout {name}: field {label!r} is not a new identifier")
+        if not isinstance(width, int) or width < 1:
+            raise ValueError(f"layout {name}: field {label!r} has width {width!r}")
+        names.append(label)
+        starts.append(size)
+        size += width
+    return namedtuple(name, [*names, "SIZE"])(*starts, size)

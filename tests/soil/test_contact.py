@@ -6,15 +6,14 @@ import numpy as np
 import pytest
 
 from ac2mpc.soil.contact import (
-    C_FZ,
-    CONTACT_SIZE,
+    C,
     contact_buffers,
     janosi_factor,
     pack_soil,
     scm_wheel_contact,
     sinkage_power,
 )
-from ac2mpc.soil.grid import N_LEVEL, N_SPLASTIC, N_SYIELD, SoilGrid
+from ac2mpc.soil.grid import N, SoilGrid
 from ac2mpc.soil.params import PRESETS, SoilParams
 from ac2mpc.soil.rig import wheel_test
 
@@ -40,7 +39,7 @@ class StaticWheel:
         self.packed = pack_soil(soil)
         self.grid = SoilGrid(DX)
         self.rows, self.work = contact_buffers(R, W, DX)
-        self.out = np.zeros((1, CONTACT_SIZE))
+        self.out = np.zeros((1, C.SIZE))
         self.inv_b = 0.0
 
     def press(self, sinkage: float) -> float:
@@ -48,7 +47,7 @@ class StaticWheel:
         scm_wheel_contact(*self.grid.state_arrays(), self.packed, DX, 0.013, 0.011,
                           R - sinkage, 1.0, 0.0, R, W, 0.0, 0.0, 0.0, 0.0, 0.0, 0.003,
                           self.inv_b, self.rows, self.work, self.out, 0)
-        return float(self.out[0, C_FZ])
+        return float(self.out[0, C.FZ])
 
     def nodes_under(self) -> list[np.ndarray]:
         return [self.grid.node(i, j) for i in range(-4, 5) for j in range(-2, 3)]
@@ -66,27 +65,27 @@ def test_elastic_unload_and_reload_follow_the_elastic_line():
         now = wheel.nodes_under()
         expected = 0.0
         for before, after in zip(loaded, now, strict=True):
-            if before[N_SYIELD] == 0.0:
+            if before[N.SYIELD] == 0.0:
                 continue
             # plastic sinkage and yield pressure stay; pressure drops by K_e * lift
-            assert after[N_SPLASTIC] == before[N_SPLASTIC]
-            assert after[N_SYIELD] == before[N_SYIELD]
-            expected += max(before[N_SYIELD] - ke * lift, 0.0) * DX * DX
+            assert after[N.SPLASTIC] == before[N.SPLASTIC]
+            assert after[N.SYIELD] == before[N.SYIELD]
+            expected += max(before[N.SYIELD] - ke * lift, 0.0) * DX * DX
         assert f == pytest.approx(expected, rel=1e-9)
         assert f < f_loaded
     # reload to the old depth: back on the same line, to the same force, nothing yields
     assert wheel.press(0.05) == pytest.approx(f_loaded, rel=1e-9)
-    assert [n[N_SPLASTIC] for n in wheel.nodes_under()] == [n[N_SPLASTIC] for n in loaded]
+    assert [n[N.SPLASTIC] for n in wheel.nodes_under()] == [n[N.SPLASTIC] for n in loaded]
     # lifted clear: the rut (plastic sinkage) stays in the soil
     wheel.press(-0.05)
     for before, after in zip(loaded, wheel.nodes_under(), strict=True):
-        if before[N_SYIELD] > 0.0:
-            assert after[N_SPLASTIC] == before[N_SPLASTIC] > 0.0
-            assert after[N_LEVEL] <= -before[N_SPLASTIC] + 1e-12
+        if before[N.SYIELD] > 0.0:
+            assert after[N.SPLASTIC] == before[N.SPLASTIC] > 0.0
+            assert after[N.LEVEL] <= -before[N.SPLASTIC] + 1e-12
     # pressing deeper than before yields again
     f_deeper = wheel.press(0.06)
     assert f_deeper > f_loaded
-    assert all(a[N_SPLASTIC] >= b[N_SPLASTIC]
+    assert all(a[N.SPLASTIC] >= b[N.SPLASTIC]
                for a, b in zip(wheel.nodes_under(), loaded, strict=True))
 
 

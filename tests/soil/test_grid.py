@@ -1,12 +1,6 @@
 import numpy as np
 
-from ac2mpc.soil.grid import (
-    META_TILES,
-    SoilGrid,
-    find_or_add_tile,
-    find_tile,
-    tile_key,
-)
+from ac2mpc.soil.grid import META, SoilGrid, find_or_add_tile, find_tile, tile_key
 
 
 def test_hash_table_finds_what_it_stored_and_nothing_else():
@@ -31,4 +25,4 @@ def test_full_storage_is_reported_not_overrun():
     keys, sl, data, meta = grid.state_arrays()
     got = [find_or_add_tile(keys, sl, data, meta, tile_key(k, 0)) for k in range(6)]
     assert got[:4] == [0, 1, 2, 3] and got[4:] == [-2, -2]
-    assert meta[META_TILES] == 4
+    assert meta[META.TILES] == 4

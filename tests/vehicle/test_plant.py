@@ -10,7 +10,7 @@ from ac2mpc.errors import DivergenceError, ParameterError
 from ac2mpc.evaluation.rollout import rollout
 from ac2mpc.soil.bekker import resting_sinkage
 from ac2mpc.soil.params import PRESETS, RigidGround, SoilParams
-from ac2mpc.vehicle.dynamics import S_U, W_INV_B
+from ac2mpc.vehicle.dynamics import S, W
 from ac2mpc.vehicle.plant import Plant
 
 G = 9.81
@@ -31,7 +31,7 @@ def test_resting_sinkage_equals_the_bekker_integral(soil):
     assert abs(plant.measurement().speed) < 1e-3
     for w in range(4):
         analytic = resting_sinkage(soil, 0.467, 0.254, it.normal_force[w],
-                                   plant._wdiag[w, W_INV_B])
+                                   plant._wdiag[w, W.INV_B])
         # 5%: the grid resolves the 0.254 m wide wheel with 5 node rows (0.25 m) and a
         # 0.5 m chord with ~10 nodes; that quadrature costs a few percent.
         assert it.sinkage[w] == pytest.approx(analytic, rel=0.05)
@@ -122,7 +122,7 @@ def test_out_of_range_commands_are_rejected(bad):
 def test_a_non_finite_state_raises_a_divergence_error():
     plant = Plant(PRESETS["terrain-1"])
     plant.step(0.5)
-    plant.state[S_U] = math.nan
+    plant.state[S.U] = math.nan
     with pytest.raises(DivergenceError, match="non-finite") as info:
         plant.step(0.5)
     assert info.value.time_s > 0.0

@@ -38,19 +38,15 @@ import math
 
 import numpy as np
 
-from ac2mpc.jit import inline_kernel, kernel
+from ac2mpc.jit import inline_kernel, kernel, layout
 from ac2mpc.soil.grid import (
-    META_TOUCHED,
-    N_KSHEAR,
-    N_LEVEL,
-    N_SPLASTIC,
-    N_SYIELD,
-    N_TOUCHED,
+    META,
     STATUS_GRID_FULL,
     STATUS_OK,
     TILE_BITS,
     TILE_MASK,
     TILE_NODES,
+    N,
     find_or_add_tile,
     find_tile,
     tile_key,
@@ -63,10 +59,9 @@ SLIP_SPEED_EPS = 0.01  # [m/s] regularisation of the shear direction
 
 # Packed soil parameters (see pack_soil), followed by three lookup tables (their steps are the
 # module constants below; the pack holds their sizes and offsets).
-S_KPHI, S_KC, S_N, S_COH, S_TANPHI, S_KJ, S_KE, S_DAMP = range(8)
-S_POW_N, S_JAN_N, S_POW0, S_JAN0, S_FINE0 = range(8, 13)
-S_INV_KJ, S_INV_KE = 13, 14  # reciprocals, so that the kernel multiplies
-SOIL_PARAM_SIZE = 15
+SOIL = layout("SoilPack", "KPHI", "KC", "N", "COH", "TANPHI", "KJ", "KE", "DAMP",
+              "POW_N", "JAN_N", "POW0", "JAN0", "FINE0",  # table sizes and offsets
+              "INV_KJ", "INV_KE")  # reciprocals, so that the kernel multiplies
 # s^n and 1 - exp(-x) are tabulated and interpolated linearly: a transcendental call per node
 # costs more than the rest of the node's update. s^n has a fine table below 1 cm and a coarse
 # one up to 1 m; the error is below 1e-5 relative for sinkage above 0.1 mm, that of
@@ -79,18 +74,18 @@ JANOSI_TABLE_STEP = 0.005
 JANOSI_TABLE_MAX = 36.0  # beyond, 1 - exp(-x) = 1 to double precision
 
 # Results of one wheel contact, in the wheel frame (l: heading, a: spin axis, z: up).
-C_FL, C_FA, C_FZ = 0, 1, 2  # force on the wheel [N]
-C_ML, C_MA, C_MZ = 3, 4, 5  # moment about the wheel centre [N m]; C_MA about the spin axis
-C_S0, C_S1, C_S2 = 6, 7, 8  # secant shear sums: sum c, sum c h, sum c h^2 (h: depth below centre)
-C_SPIN_DAMP = 9  # d(-M_a)/d(omega) of the damping term [N m s]
-C_KZ, C_CZ = 10, 11  # vertical stiffness [N/m] and damping [N s/m] of the contact
-C_HITS = 12  # hit nodes (with K_c = 0, where the patch does not matter: the loaded ones)
-C_LOADED = 13  # nodes carrying load
-C_INV_B = 14  # 1/b of the patch [1/m]
-C_WORK = 15  # work of the normal forces on the soil this step [J]
-C_SINK_CENTRE = 16  # node sinkage under the wheel centre [m] (Chrono's sink_scm)
-C_AREA = 17  # loaded area [m^2]
-CONTACT_SIZE = 18
+C = layout("ContactResult",
+           "FL", "FA", "FZ",  # force on the wheel [N]
+           "ML", "MA", "MZ",  # moment about the wheel centre [N m]; MA about the spin axis
+           "S0", "S1", "S2",  # secant shear sums: sum c, sum c h, sum c h^2 (h: depth below centre)
+           "SPIN_DAMP",  # d(-M_a)/d(omega) of the damping term [N m s]
+           "KZ", "CZ",  # vertical stiffness [N/m] and damping [N s/m] of the contact
+           "HITS",  # hit nodes (with K_c = 0, where the patch does not matter: the loaded ones)
+           "LOADED",  # nodes carrying load
+           "INV_B",  # 1/b of the patch [1/m]
+           "WORK",  # work of the normal forces on the soil this step [J]
+           "SINK_CENTRE",  # node sinkage under the wheel centre [m] (Chrono's sink_scm)
+           "AREA")  # loaded area [m^2]
 
 
 
@@ -99,42 +94,42 @@ def pack_soil(soil: SoilParams) -> np.ndarray:
     n_pow = int(round(POW_TABLE_MAX / POW_TABLE_STEP)) + 1
     n_jan = int(round(JANOSI_TABLE_MAX / JANOSI_TABLE_STEP)) + 1
     n_fine = int(round(FINE_TABLE_MAX / FINE_TABLE_STEP)) + 1
-    p = np.zeros(SOIL_PARAM_SIZE + n_pow + n_jan + n_fine)
-    p[S_POW_N] = n_pow
-    p[S_JAN_N] = n_jan
-    p[S_POW0] = SOIL_PARAM_SIZE
-    p[S_JAN0] = SOIL_PARAM_SIZE + n_pow
-    p[SOIL_PARAM_SIZE:SOIL_PARAM_SIZE + n_pow] = (
+    p = np.zeros(SOIL.SIZE + n_pow + n_jan + n_fine)
+    p[SOIL.POW_N] = n_pow
+    p[SOIL.JAN_N] = n_jan
+    p[SOIL.POW0] = SOIL.SIZE
+    p[SOIL.JAN0] = SOIL.SIZE + n_pow
+    p[SOIL.SIZE:SOIL.SIZE + n_pow] = (
         np.arange(n_pow) * POW_TABLE_STEP) ** soil.bekker_n
-    p[SOIL_PARAM_SIZE + n_pow:SOIL_PARAM_SIZE + n_pow + n_jan] = -np.expm1(
+    p[SOIL.SIZE + n_pow:SOIL.SIZE + n_pow + n_jan] = -np.expm1(
         -np.arange(n_jan) * JANOSI_TABLE_STEP)
-    p[S_FINE0] = SOIL_PARAM_SIZE + n_pow + n_jan
-    p[SOIL_PARAM_SIZE + n_pow + n_jan:] = (np.arange(n_fine) * FINE_TABLE_STEP) ** soil.bekker_n
-    p[S_KPHI] = soil.bekker_kphi
-    p[S_KC] = soil.bekker_kc
-    p[S_N] = soil.bekker_n
-    p[S_COH] = soil.mohr_cohesion
-    p[S_TANPHI] = soil.tan_friction
-    p[S_KJ] = soil.janosi_shear
-    p[S_KE] = soil.effective_elastic_stiffness
-    p[S_DAMP] = soil.damping
-    p[S_INV_KJ] = 1.0 / soil.janosi_shear
-    p[S_INV_KE] = 1.0 / soil.effective_elastic_stiffness
+    p[SOIL.FINE0] = SOIL.SIZE + n_pow + n_jan
+    p[SOIL.SIZE + n_pow + n_jan:] = (np.arange(n_fine) * FINE_TABLE_STEP) ** soil.bekker_n
+    p[SOIL.KPHI] = soil.bekker_kphi
+    p[SOIL.KC] = soil.bekker_kc
+    p[SOIL.N] = soil.bekker_n
+    p[SOIL.COH] = soil.mohr_cohesion
+    p[SOIL.TANPHI] = soil.tan_friction
+    p[SOIL.KJ] = soil.janosi_shear
+    p[SOIL.KE] = soil.effective_elastic_stiffness
+    p[SOIL.DAMP] = soil.damping
+    p[SOIL.INV_KJ] = 1.0 / soil.janosi_shear
+    p[SOIL.INV_KE] = 1.0 / soil.effective_elastic_stiffness
     return p
 
 
 # Rows of the per-wheel scratch array holding the loaded nodes (structure of arrays).
-# W_SLOT: slot * TILE_NODES + local; W_TILES: the pool slots of the wheel's (up to) 3 x 3 tiles.
-# W_INV_VT, W_BEKKER, W_JAN: intermediate results of the node update (phase B).
-W_SLOT, W_D, W_LAT, W_H, W_S, W_SY, W_SP, W_KSH, W_INV_VT, W_BEKKER, W_JAN, W_TILES = range(12)
-WORK_ROWS = 12
+# WK.SLOT: slot * TILE_NODES + local; WK.TILES: the pool slots of the wheel's (up to) 3 x 3 tiles.
+# WK.INV_VT, WK.BEKKER, WK.JAN: intermediate results of the node update (phase B).
+WK = layout("ContactScratch", "SLOT", "D", "LAT", "H", "S", "SY", "SP", "KSH", "INV_VT",
+            "BEKKER", "JAN", "TILES")
 
 
 def contact_buffers(radius: float, width: float, spacing: float) -> tuple[np.ndarray, np.ndarray]:
     """Scratch space for one wheel: patch rows (extreme hits per grid row, then the hull) and
     the loaded nodes (as many as the wheel's bounding box holds)."""
     side = int(math.ceil((2.0 * radius + width) / spacing)) + 3
-    return np.zeros((4 * side, 4)), np.zeros((WORK_ROWS, side * side))
+    return np.zeros((4 * side, 4)), np.zeros((WK.SIZE, side * side))
 
 
 @inline_kernel
@@ -161,10 +156,10 @@ def sinkage_power(soil, s):
     if s <= 0.0:
         return 0.0
     if s < FINE_TABLE_MAX:
-        return _table(soil, int(soil[S_FINE0]), 0, FINE_TABLE_STEP, s)
+        return _table(soil, int(soil[SOIL.FINE0]), 0, FINE_TABLE_STEP, s)
     if s < POW_TABLE_MAX - POW_TABLE_STEP:
-        return _table(soil, int(soil[S_POW0]), int(soil[S_POW_N]), POW_TABLE_STEP, s)
-    return math.exp(soil[S_N] * math.log(s))
+        return _table(soil, int(soil[SOIL.POW0]), int(soil[SOIL.POW_N]), POW_TABLE_STEP, s)
+    return math.exp(soil[SOIL.N] * math.log(s))
 
 
 @kernel
@@ -172,7 +167,7 @@ def janosi_factor(soil, x):
     """1 - exp(-x) (tabulated; 1 beyond JANOSI_TABLE_MAX)."""
     if x >= JANOSI_TABLE_MAX - JANOSI_TABLE_STEP:
         return 1.0
-    return _table(soil, int(soil[S_JAN0]), int(soil[S_JAN_N]), JANOSI_TABLE_STEP, x)
+    return _table(soil, int(soil[SOIL.JAN0]), int(soil[SOIL.JAN_N]), JANOSI_TABLE_STEP, x)
 
 
 @inline_kernel
@@ -204,14 +199,14 @@ def _ray_hit(above, below, rr):
 @inline_kernel
 def _gather(work, n, slot, local, data, dx, d, dy, sin_h, cos_h, zc, level_old, rr, s_p):
     """Column n of `work`: a loaded node's geometry and state."""
-    work[W_SLOT, n] = slot * TILE_NODES + local
-    work[W_D, n] = d
-    work[W_LAT, n] = -dx * sin_h + dy * cos_h
-    work[W_H, n] = zc - level_old  # the force acts at the node at its old level
-    work[W_S, n] = rr  # R^2 for now; phase B takes the root
-    work[W_SY, n] = data[slot, local, N_SYIELD]
-    work[W_SP, n] = s_p
-    work[W_KSH, n] = data[slot, local, N_KSHEAR]
+    work[WK.SLOT, n] = slot * TILE_NODES + local
+    work[WK.D, n] = d
+    work[WK.LAT, n] = -dx * sin_h + dy * cos_h
+    work[WK.H, n] = zc - level_old  # the force acts at the node at its old level
+    work[WK.S, n] = rr  # R^2 for now; phase B takes the root
+    work[WK.SY, n] = data[slot, local, N.SYIELD]
+    work[WK.SP, n] = s_p
+    work[WK.KSH, n] = data[slot, local, N.KSHEAR]
 
 
 @inline_kernel
@@ -294,15 +289,14 @@ def scm_wheel_contact(
     centre velocity in the wheel frame [m/s]; omega: spin [rad/s], positive rolling forward;
     yaw_rate [rad/s]; inv_b: 1/b of this wheel's patch at the previous step [1/m].
     Updates the touched nodes and writes the results into row ``wi`` of ``out`` (columns
-    ``C_*``; C_INV_B
-    is this step's patch, for the next step). Returns STATUS_GRID_FULL, before changing any
+    of the layout ``C``; ``C.INV_B`` is this step's patch, for the next step). Returns STATUS_GRID_FULL, before changing any
     node, if a tile could not be allocated; the caller grows the grid and repeats the call.
     """
-    for c in range(CONTACT_SIZE):  # a fixed count: stores, not a call to memset
+    for c in range(C.SIZE):  # a fixed count: stores, not a call to memset
         out[wi, c] = 0.0
     if zc - radius > RAY_UP:
         return STATUS_OK  # levels never rise above the initial surface z = 0
-    need_patch = soil[S_KC] > 0.0
+    need_patch = soil[SOIL.KC] > 0.0
     # Only nodes whose ray hits the wheel matter: the wheel surface must be within RAY_UP of
     # the node level (<= 0). Without cohesive modulus the patch is irrelevant and only nodes
     # below the initial surface can carry load.
@@ -344,17 +338,17 @@ def scm_wheel_contact(
                 keys, slots, key)
             if sl == -2:
                 return STATUS_GRID_FULL
-            work[W_TILES, 3 * a + b] = sl  # pool slot of tile (ti0 + a, tj0 + b), -1: none
+            work[WK.TILES, 3 * a + b] = sl  # pool slot of tile (ti0 + a, tj0 + b), -1: none
 
-    kphi = soil[S_KPHI]
-    kb = soil[S_KC] * inv_b + kphi
-    n_exp = soil[S_N]
-    coh = soil[S_COH]
-    tanphi = soil[S_TANPHI]
-    inv_kj = soil[S_INV_KJ]
-    ke = soil[S_KE]
-    inv_ke = soil[S_INV_KE]
-    damp = soil[S_DAMP]
+    kphi = soil[SOIL.KPHI]
+    kb = soil[SOIL.KC] * inv_b + kphi
+    n_exp = soil[SOIL.N]
+    coh = soil[SOIL.COH]
+    tanphi = soil[SOIL.TANPHI]
+    inv_kj = soil[SOIL.INV_KJ]
+    ke = soil[SOIL.KE]
+    inv_ke = soil[SOIL.INV_KE]
+    damp = soil[SOIL.DAMP]
     area = spacing * spacing
     eps2 = SLIP_SPEED_EPS * SLIP_SPEED_EPS
     r2 = radius * radius
@@ -404,7 +398,7 @@ def scm_wheel_contact(
         while i <= ib:
             ta = (i >> TILE_BITS) - ti0
             seg_end = min(ib, (((i >> TILE_BITS) + 1) << TILE_BITS) - 1)
-            slot = int(work[W_TILES, 3 * ta + tb])
+            slot = int(work[WK.TILES, 3 * ta + tb])
             # The wheel surface above node ii is at zs = zc - R, R = sqrt(r^2 - d^2); the tests
             # compare R^2 instead, and only loaded nodes (phase B) take the root.
             if slot < 0:
@@ -426,9 +420,9 @@ def scm_wheel_contact(
                 # Every hit counts for the patch: branch-free ray tests first.
                 for ii in range(i, seg_end + 1):
                     dx, d, rr, local = _node(ii, jl, spacing, xc, dy, cos_h, sin_h, r2)
-                    level_old = data[slot, local, N_LEVEL]
+                    level_old = data[slot, local, N.LEVEL]
                     hit = _ray_hit(zc_up - level_old, zc_down - level_old, rr)
-                    s_p = data[slot, local, N_SPLASTIC]
+                    s_p = data[slot, local, N.SPLASTIC]
                     loaded = hit & _below_plastic_surface(zc, s_p, rr)
                     nhit += hit
                     if hit:
@@ -443,10 +437,10 @@ def scm_wheel_contact(
                 # only counted among the nodes that carry load.
                 for ii in range(i, seg_end + 1):
                     dx, d, rr, local = _node(ii, jl, spacing, xc, dy, cos_h, sin_h, r2)
-                    s_p = data[slot, local, N_SPLASTIC]
+                    s_p = data[slot, local, N.SPLASTIC]
                     if not _below_plastic_surface(zc, s_p, rr):
                         continue
-                    level_old = data[slot, local, N_LEVEL]
+                    level_old = data[slot, local, N.LEVEL]
                     if _ray_hit(zc_up - level_old, zc_down - level_old, rr):
                         nhit += 1
                         _gather(work, n, slot, local, data, dx, d, dy, sin_h, cos_h, zc,
@@ -458,42 +452,42 @@ def scm_wheel_contact(
     # arithmetic ones vectorise and the table look-ups (gathers) between them stay short.
     # B1: slip velocity of the wheel surface at the node, shear displacement, table positions.
     inv_pow_step = 1.0 / POW_TABLE_STEP
-    pow_last = soil[S_POW_N] - 2.0
+    pow_last = soil[SOIL.POW_N] - 2.0
     inv_fine_step = 1.0 / FINE_TABLE_STEP
     inv_jan_step = 1.0 / JANOSI_TABLE_STEP
-    jan_last = soil[S_JAN_N] - 2.0
+    jan_last = soil[SOIL.JAN_N] - 2.0
     for q in range(n):
-        d = work[W_D, q]
-        lat = work[W_LAT, q]
-        h = work[W_H, q]
-        sinkage = math.sqrt(work[W_S, q]) - zc
-        work[W_S, q] = sinkage
+        d = work[WK.D, q]
+        lat = work[WK.LAT, q]
+        h = work[WK.H, q]
+        sinkage = math.sqrt(work[WK.S, q]) - zc
+        work[WK.S, q] = sinkage
         vl = v_l - omega * h - yaw_rate * lat
         va = v_a + yaw_rate * d
         vt2 = vl * vl + va * va
-        ksh = work[W_KSH, q] + math.sqrt(vt2) * dt
-        work[W_KSH, q] = ksh
-        work[W_INV_VT, q] = 1.0 / math.sqrt(vt2 + eps2)
+        ksh = work[WK.KSH, q] + math.sqrt(vt2) * dt
+        work[WK.KSH, q] = ksh
+        work[WK.INV_VT, q] = 1.0 / math.sqrt(vt2 + eps2)
         fine = sinkage < FINE_TABLE_MAX
-        work[W_BEKKER, q] = sinkage * inv_fine_step if fine else min(
+        work[WK.BEKKER, q] = sinkage * inv_fine_step if fine else min(
             sinkage * inv_pow_step, pow_last)
-        work[W_JAN, q] = min(ksh * inv_kj * inv_jan_step, jan_last)
+        work[WK.JAN, q] = min(ksh * inv_kj * inv_jan_step, jan_last)
     # B2: s^n and 1 - exp(-j/K) from their tables.
-    pow0 = int(soil[S_POW0])
-    fine0 = int(soil[S_FINE0])
-    jan0 = int(soil[S_JAN0])
+    pow0 = int(soil[SOIL.POW0])
+    fine0 = int(soil[SOIL.FINE0])
+    jan0 = int(soil[SOIL.JAN0])
     for q in range(n):
-        f = work[W_BEKKER, q]
+        f = work[WK.BEKKER, q]
         k = int(f)
         f -= k
-        k += fine0 if work[W_S, q] < FINE_TABLE_MAX else pow0
+        k += fine0 if work[WK.S, q] < FINE_TABLE_MAX else pow0
         a = soil[k]
-        work[W_BEKKER, q] = kb * (a + f * (soil[k + 1] - a))
-        g = work[W_JAN, q]
+        work[WK.BEKKER, q] = kb * (a + f * (soil[k + 1] - a))
+        g = work[WK.JAN, q]
         k = int(g)
         g -= k
         a = soil[jan0 + k]
-        work[W_JAN, q] = a + g * (soil[jan0 + k + 1] - a)
+        work[WK.JAN, q] = a + g * (soil[jan0 + k + 1] - a)
     # B3: elastic/plastic update, pressure, shear, and the sums over the patch.
     fl = 0.0
     fa = 0.0
@@ -508,24 +502,24 @@ def scm_wheel_contact(
     kz = 0.0
     wk = 0.0
     for q in range(n):
-        d = work[W_D, q]
-        lat = work[W_LAT, q]
-        h = work[W_H, q]
-        sinkage = work[W_S, q]
-        bekker = work[W_BEKKER, q]
+        d = work[WK.D, q]
+        lat = work[WK.LAT, q]
+        h = work[WK.H, q]
+        sinkage = work[WK.S, q]
+        bekker = work[WK.BEKKER, q]
         vl = v_l - omega * h - yaw_rate * lat
         va = v_a + yaw_rate * d
         vn = v_z - omega * d
-        trial = ke * (sinkage - work[W_SP, q])  # the elastic trial pressure (>= 0 here)
-        plastic = trial > work[W_SY, q]
+        trial = ke * (sinkage - work[WK.SP, q])  # the elastic trial pressure (>= 0 here)
+        plastic = trial > work[WK.SY, q]
         sigma = bekker if plastic else trial
         tangent = min(n_exp * bekker / max(sinkage, 1e-9), ke)
         kz += tangent if plastic else ke
-        work[W_SY, q] = bekker if plastic else work[W_SY, q]
-        work[W_SP, q] = sinkage - bekker * inv_ke if plastic else work[W_SP, q]
+        work[WK.SY, q] = bekker if plastic else work[WK.SY, q]
+        work[WK.SP, q] = sinkage - bekker * inv_ke if plastic else work[WK.SP, q]
         sigma -= damp * vn
         tau_max = max(coh + sigma * tanphi, 0.0)
-        c = area * tau_max * work[W_JAN, q] * work[W_INV_VT, q]
+        c = area * tau_max * work[WK.JAN, q] * work[WK.INV_VT, q]
         f_l = -c * vl
         f_a = -c * va
         f_z = area * sigma
@@ -543,15 +537,15 @@ def scm_wheel_contact(
 
     # Phase C: scatter the new node state; the node level follows the wheel.
     for q in range(n):
-        flat = int(work[W_SLOT, q])
+        flat = int(work[WK.SLOT, q])
         slot = flat >> (2 * TILE_BITS)
         local = flat & (TILE_NODES - 1)
-        data[slot, local, N_LEVEL] = -work[W_S, q]
-        data[slot, local, N_SPLASTIC] = work[W_SP, q]
-        data[slot, local, N_SYIELD] = work[W_SY, q]
-        data[slot, local, N_KSHEAR] = work[W_KSH, q]
-        if data[slot, local, N_TOUCHED] == 0.0:
-            data[slot, local, N_TOUCHED] = 1.0
+        data[slot, local, N.LEVEL] = -work[WK.S, q]
+        data[slot, local, N.SPLASTIC] = work[WK.SP, q]
+        data[slot, local, N.SYIELD] = work[WK.SY, q]
+        data[slot, local, N.KSHEAR] = work[WK.KSH, q]
+        if data[slot, local, N.TOUCHED] == 0.0:
+            data[slot, local, N.TOUCHED] = 1.0
             new_touched += 1
     loaded = n
     work_done = wk
@@ -561,26 +555,26 @@ def scm_wheel_contact(
     sc = find_tile(keys, slots, tile_key(ic >> TILE_BITS, jc >> TILE_BITS))
     sink_centre = 0.0
     if sc >= 0:
-        sink_centre = -data[sc, ((ic & TILE_MASK) << TILE_BITS) | (jc & TILE_MASK), N_LEVEL]
+        sink_centre = -data[sc, ((ic & TILE_MASK) << TILE_BITS) | (jc & TILE_MASK), N.LEVEL]
     cz = area * damp * loaded
-    meta[META_TOUCHED] += new_touched
-    out[wi, C_FL] = fl
-    out[wi, C_FA] = fa
-    out[wi, C_FZ] = fz
-    out[wi, C_ML] = ml
-    out[wi, C_MA] = ma
-    out[wi, C_MZ] = mz
-    out[wi, C_S0] = s0
-    out[wi, C_S1] = s1
-    out[wi, C_S2] = s2
-    out[wi, C_SPIN_DAMP] = area * damp * spin_damp
-    out[wi, C_KZ] = area * kz
-    out[wi, C_CZ] = cz
-    out[wi, C_HITS] = nhit
-    out[wi, C_LOADED] = loaded
-    out[wi, C_WORK] = work_done
-    out[wi, C_SINK_CENTRE] = sink_centre
-    out[wi, C_AREA] = loaded * area
+    meta[META.TOUCHED] += new_touched
+    out[wi, C.FL] = fl
+    out[wi, C.FA] = fa
+    out[wi, C.FZ] = fz
+    out[wi, C.ML] = ml
+    out[wi, C.MA] = ma
+    out[wi, C.MZ] = mz
+    out[wi, C.S0] = s0
+    out[wi, C.S1] = s1
+    out[wi, C.S2] = s2
+    out[wi, C.SPIN_DAMP] = area * damp * spin_damp
+    out[wi, C.KZ] = area * kz
+    out[wi, C.CZ] = cz
+    out[wi, C.HITS] = nhit
+    out[wi, C.LOADED] = loaded
+    out[wi, C.WORK] = work_done
+    out[wi, C.SINK_CENTRE] = sink_centre
+    out[wi, C.AREA] = loaded * area
     if need_patch and nhit > 0:
-        out[wi, C_INV_B] = _hull_inv_b(rows, j0, nrows, spacing)
+        out[wi, C.INV_B] = _hull_inv_b(rows, j0, nrows, spacing)
     return STATUS_OK

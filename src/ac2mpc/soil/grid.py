@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from ac2mpc.errors import check_range
-from ac2mpc.jit import inline_kernel, kernel
+from ac2mpc.jit import inline_kernel, kernel, layout
 
 TILE_BITS = 4
 TILE = 1 << TILE_BITS  # nodes per tile side
@@ -23,18 +23,18 @@ TILE_MASK = TILE - 1
 TILE_NODES = TILE * TILE
 
 # Per-node fields, in the order they are stored.
-N_LEVEL = 0  # current surface level [m] (initial level is 0; ruts are negative)
-N_SPLASTIC = 1  # plastic sinkage [m]
-N_SYIELD = 2  # yield pressure: largest Bekker pressure reached [Pa]
-N_KSHEAR = 3  # accumulated shear displacement j [m]; never reset (multi-pass effect)
-N_TOUCHED = 4  # 1.0 once the node has carried load
-N_FIELDS = 5
+N = layout("Node",
+           "LEVEL",  # current surface level [m] (initial level is 0; ruts are negative)
+           "SPLASTIC",  # plastic sinkage [m]
+           "SYIELD",  # yield pressure: largest Bekker pressure reached [Pa]
+           "KSHEAR",  # accumulated shear displacement j [m]; never reset (multi-pass effect)
+           "TOUCHED")  # 1.0 once the node has carried load
 
 EMPTY_KEY = np.iinfo(np.int64).min
-META_TILES = 0  # tiles allocated
-META_TOUCHED = 1  # nodes that carried load at least once
-META_HASH_USED = 2  # occupied hash slots
-META_SIZE = 3
+META = layout("GridMeta",
+              "TILES",  # tiles allocated
+              "TOUCHED",  # nodes that carried load at least once
+              "HASH_USED")  # occupied hash slots
 
 STATUS_OK = 0
 STATUS_GRID_FULL = 1
@@ -79,14 +79,14 @@ def find_or_add_tile(keys, slots, data, meta, key) -> int:
         if k == EMPTY_KEY:
             break
         pos = (pos + 1) & mask
-    n = meta[META_TILES]
+    n = meta[META.TILES]
     # Keep the table at most half full so probes stay short.
-    if n >= data.shape[0] or 2 * (meta[META_HASH_USED] + 1) > keys.shape[0]:
+    if n >= data.shape[0] or 2 * (meta[META.HASH_USED] + 1) > keys.shape[0]:
         return -2
     keys[pos] = key
     slots[pos] = n
-    meta[META_TILES] = n + 1
-    meta[META_HASH_USED] += 1
+    meta[META.TILES] = n + 1
+    meta[META.HASH_USED] += 1
     data[n, :, :] = 0.0
     return n
 
@@ -119,22 +119,22 @@ class SoilGrid:
     def reset(self) -> None:
         """Forget every deformation: a fresh, flat soil."""
         n = self._initial_tiles
-        self.data = np.zeros((n, TILE_NODES, N_FIELDS))
+        self.data = np.zeros((n, TILE_NODES, N.SIZE))
         cap = 1
         while cap < 4 * n:
             cap *= 2
         self.keys = np.full(cap, EMPTY_KEY, dtype=np.int64)
         self.slots = np.full(cap, -1, dtype=np.int64)
-        self.meta = np.zeros(META_SIZE, dtype=np.int64)
+        self.meta = np.zeros(META.SIZE, dtype=np.int64)
 
     @property
     def tiles(self) -> int:
-        return int(self.meta[META_TILES])
+        return int(self.meta[META.TILES])
 
     @property
     def nodes_touched(self) -> int:
         """Nodes that have carried load at least once (Chrono's 'nodes modified')."""
-        return int(self.meta[META_TOUCHED])
+        return int(self.meta[META.TOUCHED])
 
     @property
     def nbytes(self) -> int:
@@ -142,7 +142,7 @@ class SoilGrid:
 
     def free_tiles(self) -> int:
         by_pool = self.data.shape[0] - self.tiles
-        by_hash = self.keys.shape[0] // 2 - int(self.meta[META_HASH_USED])
+        by_hash = self.keys.shape[0] // 2 - int(self.meta[META.HASH_USED])
         return min(by_pool, by_hash)
 
     def ensure_free(self, tiles: int) -> None:
@@ -153,7 +153,7 @@ class SoilGrid:
     def grow(self) -> None:
         """Double the pool and the hash table (amortised O(1) per tile)."""
         n = self.data.shape[0]
-        data = np.zeros((2 * n, TILE_NODES, N_FIELDS))
+        data = np.zeros((2 * n, TILE_NODES, N.SIZE))
         data[:n] = self.data
         self.data = data
         cap = 2 * self.keys.shape[0]
@@ -166,7 +166,7 @@ class SoilGrid:
         """The fields of node (i, j) (a copy; zeros if never touched)."""
         slot = find_tile(self.keys, self.slots, tile_key(i >> TILE_BITS, j >> TILE_BITS))
         if slot < 0:
-            return np.zeros(N_FIELDS)
+            return np.zeros(N.SIZE)
         return self.data[slot, ((i & TILE_MASK) << TILE_BITS) | (j & TILE_MASK)].copy()
 
     def state_arrays(self) -> tuple[np.ndarray, ...]:

@@ -21,19 +21,7 @@ import numpy as np
 from ac2mpc.errors import ParameterError, check_range
 from ac2mpc.jit import kernel
 from ac2mpc.soil.bekker import compaction_resistance, rolling_sinkage
-from ac2mpc.soil.contact import (
-    C_CZ,
-    C_FL,
-    C_FZ,
-    C_INV_B,
-    C_KZ,
-    C_MA,
-    C_WORK,
-    CONTACT_SIZE,
-    contact_buffers,
-    pack_soil,
-    scm_wheel_contact,
-)
+from ac2mpc.soil.contact import C, contact_buffers, pack_soil, scm_wheel_contact
 from ac2mpc.soil.grid import STATUS_GRID_FULL, SoilGrid
 from ac2mpc.soil.params import SoilParams
 
@@ -88,22 +76,22 @@ def _rig_run(keys, slots, data, meta, soil, spacing, radius, width, mass, load, 
         scm_wheel_contact(keys, slots, data, meta, soil, spacing, x, y_c, z, 1.0, 0.0, radius,
                           width, v_carriage, 0.0, w, omega, 0.0, dt, state[3], rows, work,
                           out, 0)
-        if out[0, C_INV_B] > 0.0:
-            state[3] = out[0, C_INV_B]
+        if out[0, C.INV_B] > 0.0:
+            state[3] = out[0, C.INV_B]
         f_load = load * min(1.0, (k + 1) / ramp_steps)
-        f_net = out[0, C_FZ] - f_load
-        kz = out[0, C_KZ]
-        cz = out[0, C_CZ]
+        f_net = out[0, C.FZ] - f_load
+        kz = out[0, C.KZ]
+        cz = out[0, C.CZ]
         dw = dt * (f_net - dt * kz * w) / (mass + dt * cz + dt * dt * kz)
         state[2] = w + dw
         state[1] = z + dt * state[2]
         state[0] = x + dt * v_carriage
         rec[k, R_SINK] = radius - z
-        rec[k, R_PULL] = out[0, C_FL]
-        rec[k, R_TORQUE] = -out[0, C_MA]
-        rec[k, R_WORK] = out[0, C_WORK]
+        rec[k, R_PULL] = out[0, C.FL]
+        rec[k, R_TORQUE] = -out[0, C.MA]
+        rec[k, R_WORK] = out[0, C.WORK]
         rec[k, R_X] = x
-        rec[k, R_FZ] = out[0, C_FZ]
+        rec[k, R_FZ] = out[0, C.FZ]
     return 0, n_steps
 
 
@@ -146,7 +134,7 @@ def wheel_test(
     elif abs(grid.spacing - spacing) > 1e-12:
         raise ParameterError(f"grid spacing {grid.spacing:g} m differs from spacing {spacing:g} m")
     rows, work = contact_buffers(radius, width, spacing)
-    out = np.zeros((1, CONTACT_SIZE))
+    out = np.zeros((1, C.SIZE))
     rec = np.zeros((n_steps, RIG_FIELDS))
     y_c = 0.5 * spacing * 0.37  # off the node lines, as a wheel on a vehicle would be
     state = np.array([0.0, radius, 0.0, 0.0])

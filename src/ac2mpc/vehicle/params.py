@@ -2,7 +2,7 @@
 
 Every record is frozen, carries SI units in its field docstrings and is validated at
 construction. :meth:`VehicleParams.pack` turns the whole vehicle into the flat arrays the
-numba kernel reads (indices ``P_*`` in :mod:`ac2mpc.vehicle.dynamics`).
+numba kernel reads (layout ``P`` in :mod:`ac2mpc.vehicle.dynamics`).
 """
 
 from __future__ import annotations

@@ -14,41 +14,10 @@ import numpy as np
 
 from ac2mpc.errors import DivergenceError, ParameterError, check_range
 from ac2mpc.signals import Measurement
-from ac2mpc.soil.contact import CONTACT_SIZE, contact_buffers, pack_soil
+from ac2mpc.soil.contact import C, contact_buffers, pack_soil
 from ac2mpc.soil.grid import STATUS_GRID_FULL, SoilGrid
 from ac2mpc.soil.params import RigidGround, SoilParams, Terrain
-from ac2mpc.vehicle.dynamics import (
-    D_ENGINE_TORQUE,
-    D_TC_OUT,
-    D_TURBINE_TORQUE,
-    DDIAG_SIZE,
-    S_ENGINE,
-    S_GEAR,
-    S_OMEGA,
-    S_PITCH,
-    S_R,
-    S_ROLL,
-    S_STEER,
-    S_TIME,
-    S_U,
-    S_V,
-    S_X,
-    S_Y,
-    S_YAW,
-    S_Z,
-    S_ZW,
-    STATE_SIZE,
-    STATUS_DIVERGED,
-    W_FL,
-    W_FZ,
-    W_SINK,
-    W_SINK_SCM,
-    W_SLIP,
-    W_TORQUE,
-    WDIAG_SIZE,
-    advance,
-    pack_vehicle,
-)
+from ac2mpc.vehicle.dynamics import STATUS_DIVERGED, D, S, W, advance, pack_vehicle
 from ac2mpc.vehicle.params import RPM, VehicleParams
 
 WHEELS = ("FL", "FR", "RL", "RR")
@@ -155,12 +124,12 @@ class Plant:
         self._soil = np.zeros(8) if self.rigid else pack_soil(terrain)
         self._rows, self._work = contact_buffers(self.vehicle.wheel.radius,
                                                  self.vehicle.wheel.width, grid_spacing)
-        self._contact = np.zeros((4, CONTACT_SIZE))
+        self._contact = np.zeros((4, C.SIZE))
         self._mat = np.zeros((7, 7))
         self._rhs = np.zeros(7)
-        self.state = np.zeros(STATE_SIZE)
-        self._wdiag = np.zeros((4, WDIAG_SIZE))
-        self._ddiag = np.zeros(DDIAG_SIZE)
+        self.state = np.zeros(S.SIZE)
+        self._wdiag = np.zeros((4, W.SIZE))
+        self._ddiag = np.zeros(D.SIZE)
         self.reset()
 
     @property
@@ -175,9 +144,9 @@ class Plant:
         s = self.state
         s[:] = 0.0
         radius = self.vehicle.tyre.radius if self.rigid else self.vehicle.wheel.radius
-        s[S_ZW:S_ZW + 4] = radius + self.drop_height
-        s[S_Z] = radius + self.drop_height + self.vehicle.chassis.cg_above_axles
-        s[S_GEAR] = 1
+        s[S.ZW:S.ZW + 4] = radius + self.drop_height
+        s[S.Z] = radius + self.drop_height + self.vehicle.chassis.cg_above_axles
+        s[S.GEAR] = 1
         self._wdiag[:] = 0.0
         self._ddiag[:] = 0.0
         self._last_accel = 0.0
@@ -199,9 +168,9 @@ class Plant:
         return self._control_step(float(throttle), float(brake), float(steer_rate))
 
     def _control_step(self, throttle: float, brake: float, steer_rate: float) -> Measurement:
-        u0 = self.state[S_U]
+        u0 = self.state[S.U]
         self._advance(self.substeps, throttle, brake, steer_rate)
-        self._last_accel = float(self.state[S_U] - u0) / self.control_period
+        self._last_accel = float(self.state[S.U] - u0) / self.control_period
         return self.measurement()
 
     def _advance(self, n: int, throttle: float, brake: float, steer_rate: float) -> None:
@@ -217,20 +186,20 @@ class Plant:
             if status == STATUS_GRID_FULL:
                 self.grid.grow()
             elif status == STATUS_DIVERGED:
-                t = float(self.state[S_TIME])
+                t = float(self.state[S.TIME])
                 raise DivergenceError(
                     f"plant state became non-finite at t = {t:.3f} s "
                     f"(terrain {self.terrain.name}); the integration diverged", t)
 
     def measurement(self) -> Measurement:
         s = self.state.tolist()
-        speed = s[S_U]
-        yaw_rate = s[S_R]
+        speed = s[S.U]
+        yaw_rate = s[S.R]
         if self.speed_noise > 0.0:
             speed += float(self._rng.normal(0.0, self.speed_noise))
         if self.yaw_rate_noise > 0.0:
             yaw_rate += float(self._rng.normal(0.0, self.yaw_rate_noise))
-        return Measurement(s[S_TIME], s[S_X], s[S_Y], s[S_YAW], speed, yaw_rate, s[S_STEER],
+        return Measurement(s[S.TIME], s[S.X], s[S.Y], s[S.YAW], speed, yaw_rate, s[S.STEER],
                            self._last_accel)
 
     def internals(self) -> Internals:
@@ -240,16 +209,16 @@ class Plant:
             return tuple(float(x) for x in wd[:, col])  # type: ignore[return-value]
 
         return Internals(
-            sinkage=four(W_SINK), node_sinkage=four(W_SINK_SCM), slip=four(W_SLIP),
-            normal_force=four(W_FZ), traction=four(W_FL), wheel_torque=four(W_TORQUE),
-            wheel_speed=tuple(float(x) for x in s[S_OMEGA:S_OMEGA + 4]),  # type: ignore[arg-type]
-            engine_rpm=float(s[S_ENGINE] / RPM), engine_torque=float(dd[D_ENGINE_TORQUE]),
-            tc_out_rpm=float(dd[D_TC_OUT] / RPM), turbine_torque=float(dd[D_TURBINE_TORQUE]),
-            gear=int(s[S_GEAR]), chassis_z=float(s[S_Z]),
-            pitch_noseup_deg=float(-math.degrees(s[S_PITCH])),
-            roll_deg=float(math.degrees(s[S_ROLL])), lateral_speed=float(s[S_V]),
+            sinkage=four(W.SINK), node_sinkage=four(W.SINK_SCM), slip=four(W.SLIP),
+            normal_force=four(W.FZ), traction=four(W.FL), wheel_torque=four(W.TORQUE),
+            wheel_speed=tuple(float(x) for x in s[S.OMEGA:S.OMEGA + 4]),  # type: ignore[arg-type]
+            engine_rpm=float(s[S.ENGINE] / RPM), engine_torque=float(dd[D.ENGINE_TORQUE]),
+            tc_out_rpm=float(dd[D.TC_OUT] / RPM), turbine_torque=float(dd[D.TURBINE_TORQUE]),
+            gear=int(s[S.GEAR]), chassis_z=float(s[S.Z]),
+            pitch_noseup_deg=float(-math.degrees(s[S.PITCH])),
+            roll_deg=float(math.degrees(s[S.ROLL])), lateral_speed=float(s[S.V]),
             nodes_touched=self.grid.nodes_touched)
 
     @property
     def time(self) -> float:
-        return float(self.state[S_TIME])
+        return float(self.state[S.TIME])
