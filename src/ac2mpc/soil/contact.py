@@ -277,87 +277,16 @@ def _hull_inv_b(rows, j0, nrows, spacing) -> float:
 
 
 @inline_kernel
-def scm_wheel_contact(
-    keys, slots, data, meta, soil, spacing,
-    xc, yc, zc, cos_h, sin_h, radius, width,
-    v_l, v_a, v_z, omega, yaw_rate, dt, inv_b,
-    rows, work, out, wi,
-):
-    """Contact of one rigid wheel with the soil over one integration step.
-
-    (xc, yc, zc): wheel centre [m]; (cos_h, sin_h): heading of the wheel plane; (v_l, v_a, v_z):
-    centre velocity in the wheel frame [m/s]; omega: spin [rad/s], positive rolling forward;
-    yaw_rate [rad/s]; inv_b: 1/b of this wheel's patch at the previous step [1/m].
-    Updates the touched nodes and writes the results into row ``wi`` of ``out`` (columns
-    of the layout ``C``; ``C.INV_B`` is this step's patch, for the next step). Returns STATUS_GRID_FULL, before changing any
-    node, if a tile could not be allocated; the caller grows the grid and repeats the call.
-    """
-    for c in range(C.SIZE):  # a fixed count: stores, not a call to memset
-        out[wi, c] = 0.0
-    if zc - radius > RAY_UP:
-        return STATUS_OK  # levels never rise above the initial surface z = 0
-    need_patch = soil[SOIL.KC] > 0.0
-    # Only nodes whose ray hits the wheel matter: the wheel surface must be within RAY_UP of
-    # the node level (<= 0). Without cohesive modulus the patch is irrelevant and only nodes
-    # below the initial surface can carry load.
-    top = zc - RAY_UP if need_patch else zc
-    if top >= radius:
-        return STATUS_OK
-    half_len = radius if top <= 0.0 else math.sqrt(radius * radius - top * top)
-    half_w = 0.5 * width
-    ext_x = half_len * abs(cos_h) + half_w * abs(sin_h)
-    ext_y = half_len * abs(sin_h) + half_w * abs(cos_h)
-    inv_d = 1.0 / spacing
-    i0 = int(math.ceil((xc - ext_x) * inv_d))
-    i1 = int(math.floor((xc + ext_x) * inv_d))
-    j0 = int(math.ceil((yc - ext_y) * inv_d))
-    j1 = int(math.floor((yc + ext_y) * inv_d))
-    nrows = j1 - j0 + 1
-    if nrows <= 0 or i1 < i0:
-        return STATUS_OK
-    if 4 * nrows > rows.shape[0]:
-        nrows = rows.shape[0] // 4
-    if need_patch:
-        for k in range(nrows):
-            rows[k, 0] = 1 << 40
-            rows[k, 1] = -(1 << 40)
-    # The bounding box spans at most 3 x 3 tiles: look each up once.
-    ti0 = i0 >> TILE_BITS
-    tj0 = j0 >> TILE_BITS
-    nti = (i1 >> TILE_BITS) - ti0 + 1
-    ntj = (j1 >> TILE_BITS) - tj0 + 1
-    if nti > 3 or ntj > 3:
-        return STATUS_OK  # a wheel larger than two tiles: not a configuration we build
-    # A wheel reaching below the initial surface may load nodes anywhere in its box: allocate
-    # those tiles first, so that a full pool is reported before any node changes.
-    allocate = zc < radius
-    for a in range(nti):
-        for b in range(ntj):
-            key = tile_key(ti0 + a, tj0 + b)
-            sl = find_or_add_tile(keys, slots, data, meta, key) if allocate else find_tile(
-                keys, slots, key)
-            if sl == -2:
-                return STATUS_GRID_FULL
-            work[WK.TILES, 3 * a + b] = sl  # pool slot of tile (ti0 + a, tj0 + b), -1: none
-
-    kphi = soil[SOIL.KPHI]
-    kb = soil[SOIL.KC] * inv_b + kphi
-    n_exp = soil[SOIL.N]
-    coh = soil[SOIL.COH]
-    tanphi = soil[SOIL.TANPHI]
-    inv_kj = soil[SOIL.INV_KJ]
-    ke = soil[SOIL.KE]
-    inv_ke = soil[SOIL.INV_KE]
-    damp = soil[SOIL.DAMP]
-    area = spacing * spacing
-    eps2 = SLIP_SPEED_EPS * SLIP_SPEED_EPS
+def _scan(data, rows, work, need_patch, i0, i1, j0, nrows, ti0, tj0, spacing, inv_d, xc, yc,
+          zc, cos_h, sin_h, radius, half_len, half_w):
+    """Phase A: the nodes under the wheel's footprint whose ray hits it (extending the
+    patch rows where the patch matters), and the loaded ones' state gathered into ``work``.
+    Returns (loaded nodes, hit nodes)."""
     r2 = radius * radius
-
     # Phase A (scan): find the loaded nodes and gather their state into `work`.
     cap = work.shape[1]
     n = 0
     nhit = 0
-    new_touched = 0
     # Row by row (grid j), over exactly the columns inside the wheel's rotated footprint
     # |lat| <= half_w, |d| <= half_len; within a row, tile by tile so that the tile slot is
     # fixed in the inner loop.
@@ -447,7 +376,22 @@ def scm_wheel_contact(
                                 level_old, rr, s_p)
                         n += 1
             i = seg_end + 1
+    return n, nhit
 
+
+@inline_kernel
+def _update_nodes(work, soil, n, zc, v_l, v_a, v_z, omega, yaw_rate, dt, kb, area, eps2):
+    """Phase B: the SCM update of the ``n`` loaded nodes in ``work`` (sinkage, shear
+    displacement, elastic/plastic pressure, damping, Mohr-Coulomb-Janosi shear) and the sums
+    over the patch. Returns (f_l, f_a, f_z, m_l, m_a, m_z, s0, s1, s2, spin damping sum,
+    stiffness sum, work sum)."""
+    n_exp = soil[SOIL.N]
+    coh = soil[SOIL.COH]
+    tanphi = soil[SOIL.TANPHI]
+    inv_kj = soil[SOIL.INV_KJ]
+    ke = soil[SOIL.KE]
+    inv_ke = soil[SOIL.INV_KE]
+    damp = soil[SOIL.DAMP]
     # Phase B: SCM update and forces of the loaded nodes, in three loops so that the two
     # arithmetic ones vectorise and the table look-ups (gathers) between them stay short.
     # B1: slip velocity of the wheel surface at the node, shear displacement, table positions.
@@ -534,7 +478,14 @@ def scm_wheel_contact(
         s2 += c * h * h
         spin_damp += d * d
         wk += f_z * (zc - h + sinkage)  # times the node's descent: old level - new level
+    return fl, fa, fz, ml, ma, mz, s0, s1, s2, spin_damp, kz, wk
 
+
+@inline_kernel
+def _scatter(data, work, n):
+    """Phase C: the loaded nodes' new state back into the grid. Returns the nodes touched
+    for the first time."""
+    new_touched = 0
     # Phase C: scatter the new node state; the node level follows the wheel.
     for q in range(n):
         flat = int(work[WK.SLOT, q])
@@ -547,6 +498,86 @@ def scm_wheel_contact(
         if data[slot, local, N.TOUCHED] == 0.0:
             data[slot, local, N.TOUCHED] = 1.0
             new_touched += 1
+    return new_touched
+
+
+@inline_kernel
+def scm_wheel_contact(
+    keys, slots, data, meta, soil, spacing,
+    xc, yc, zc, cos_h, sin_h, radius, width,
+    v_l, v_a, v_z, omega, yaw_rate, dt, inv_b,
+    rows, work, out, wi,
+):
+    """Contact of one rigid wheel with the soil over one integration step.
+
+    (xc, yc, zc): wheel centre [m]; (cos_h, sin_h): heading of the wheel plane; (v_l, v_a, v_z):
+    centre velocity in the wheel frame [m/s]; omega: spin [rad/s], positive rolling forward;
+    yaw_rate [rad/s]; inv_b: 1/b of this wheel's patch at the previous step [1/m].
+    Updates the touched nodes and writes the results into row ``wi`` of ``out`` (columns of
+    the layout ``C``; ``C.INV_B`` is this step's patch, for the next step). Returns
+    STATUS_GRID_FULL, before changing any node, if a tile could not be allocated; the caller
+    grows the grid and repeats the call. Phases: :func:`_scan` (which nodes), then
+    :func:`_update_nodes` (SCM), then :func:`_scatter` (back into the grid).
+    """
+    for c in range(C.SIZE):  # a fixed count: stores, not a call to memset
+        out[wi, c] = 0.0
+    if zc - radius > RAY_UP:
+        return STATUS_OK  # levels never rise above the initial surface z = 0
+    need_patch = soil[SOIL.KC] > 0.0
+    # Only nodes whose ray hits the wheel matter: the wheel surface must be within RAY_UP of
+    # the node level (<= 0). Without cohesive modulus the patch is irrelevant and only nodes
+    # below the initial surface can carry load.
+    top = zc - RAY_UP if need_patch else zc
+    if top >= radius:
+        return STATUS_OK
+    half_len = radius if top <= 0.0 else math.sqrt(radius * radius - top * top)
+    half_w = 0.5 * width
+    ext_x = half_len * abs(cos_h) + half_w * abs(sin_h)
+    ext_y = half_len * abs(sin_h) + half_w * abs(cos_h)
+    inv_d = 1.0 / spacing
+    i0 = int(math.ceil((xc - ext_x) * inv_d))
+    i1 = int(math.floor((xc + ext_x) * inv_d))
+    j0 = int(math.ceil((yc - ext_y) * inv_d))
+    j1 = int(math.floor((yc + ext_y) * inv_d))
+    nrows = j1 - j0 + 1
+    if nrows <= 0 or i1 < i0:
+        return STATUS_OK
+    if 4 * nrows > rows.shape[0]:
+        nrows = rows.shape[0] // 4
+    if need_patch:
+        for k in range(nrows):
+            rows[k, 0] = 1 << 40
+            rows[k, 1] = -(1 << 40)
+    # The bounding box spans at most 3 x 3 tiles: look each up once.
+    ti0 = i0 >> TILE_BITS
+    tj0 = j0 >> TILE_BITS
+    nti = (i1 >> TILE_BITS) - ti0 + 1
+    ntj = (j1 >> TILE_BITS) - tj0 + 1
+    if nti > 3 or ntj > 3:
+        return STATUS_OK  # a wheel larger than two tiles: not a configuration we build
+    # A wheel reaching below the initial surface may load nodes anywhere in its box: allocate
+    # those tiles first, so that a full pool is reported before any node changes.
+    allocate = zc < radius
+    for a in range(nti):
+        for b in range(ntj):
+            key = tile_key(ti0 + a, tj0 + b)
+            sl = find_or_add_tile(keys, slots, data, meta, key) if allocate else find_tile(
+                keys, slots, key)
+            if sl == -2:
+                return STATUS_GRID_FULL
+            work[WK.TILES, 3 * a + b] = sl  # pool slot of tile (ti0 + a, tj0 + b), -1: none
+
+    kphi = soil[SOIL.KPHI]
+    kb = soil[SOIL.KC] * inv_b + kphi
+    damp = soil[SOIL.DAMP]
+    area = spacing * spacing
+    eps2 = SLIP_SPEED_EPS * SLIP_SPEED_EPS
+
+    n, nhit = _scan(data, rows, work, need_patch, i0, i1, j0, nrows, ti0, tj0, spacing, inv_d,
+                    xc, yc, zc, cos_h, sin_h, radius, half_len, half_w)
+    (fl, fa, fz, ml, ma, mz, s0, s1, s2, spin_damp, kz, wk) = _update_nodes(
+        work, soil, n, zc, v_l, v_a, v_z, omega, yaw_rate, dt, kb, area, eps2)
+    new_touched = _scatter(data, work, n)
     loaded = n
     work_done = wk
     # Chrono's sink_scm: sinkage of the node nearest below the wheel centre.

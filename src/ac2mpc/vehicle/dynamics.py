@@ -1,6 +1,7 @@
 """The vehicle's equations of motion and their integration (a numba kernel).
 
-State layout (``S``, a :func:`~ac2mpc.jit.layout`), all SI, world frame x forward at start, y left, z up:
+State layout ``S`` (a :func:`~ac2mpc.jit.layout`), all SI, world frame x forward at start,
+y left, z up:
 
 ==========  =====================================================================
 S.X, S.Y    position of the sprung centre of mass [m]
@@ -289,6 +290,288 @@ def _solve_spd(a, b, n):
     return True
 
 
+@inline_kernel
+def _wheel_forces(state, p, keys, slots, data, meta, soil, rows, work, contact, wdiag, dt,
+                  rigid, cy, sy, u, v, r):
+    """The contact at every wheel (tyre on rigid ground, or SCM soil) from the state at the
+    step's start, into ``contact`` and ``wdiag``. Returns STATUS_GRID_FULL if the soil
+    storage must grow first, else 0."""
+    rw = p[P.RW]
+    spacing = p[P.SPACING]
+    # Ackermann steering of the front wheels from the bicycle angle.
+    delta = state[S.STEER]
+    tan_d = math.tan(delta)
+    wb = p[P.WHEELBASE]
+    half_t = 0.5 * p[P.TRACK]
+    # each front wheel's angle is atan2(wb tan_d, wb -/+ half_t tan_d): its cosine and sine
+    # follow without trigonometry
+    ay = wb * tan_d
+    ax_left = wb - half_t * tan_d
+    ax_right = wb + half_t * tan_d
+    h_left = 1.0 / math.sqrt(ax_left * ax_left + ay * ay)
+    h_right = 1.0 / math.sqrt(ax_right * ax_right + ay * ay)
+
+    # --- contact forces at every wheel -----------------------------------------------
+    for i in range(4):
+        xi = p[P.CX + i]
+        yi = p[P.CY + i]
+        cd = 1.0
+        sd = 0.0
+        if i == 0:
+            cd = ax_left * h_left
+            sd = ay * h_left
+        elif i == 1:
+            cd = ax_right * h_right
+            sd = ay * h_right
+        wdiag[i, W.COS] = cd
+        wdiag[i, W.SIN] = sd
+        vbx = u - r * yi
+        vby = v + r * xi
+        vl = vbx * cd + vby * sd
+        va = -vbx * sd + vby * cd
+        vz = state[S.WZ + i]
+        zc = state[S.ZW + i]
+        om = state[S.OMEGA + i]
+        if rigid:
+            tyre_contact(p, zc, vl, va, vz, om, contact, i)
+            wdiag[i, W.SINK] = p[P.TR] - zc
+            r_roll = p[P.TR]
+        else:
+            xw = state[S.X] + xi * cy - yi * sy
+            yw = state[S.Y] + xi * sy + yi * cy
+            status = scm_wheel_contact(
+                keys, slots, data, meta, soil, spacing,
+                xw, yw, zc, cy * cd - sy * sd, sy * cd + cy * sd, rw, p[P.WIDTH],
+                vl, va, vz, om, r, dt, wdiag[i, W.INV_B], rows, work, contact, i)
+            if status == STATUS_GRID_FULL:
+                return STATUS_GRID_FULL
+            wdiag[i, W.SINK] = rw - zc
+            wdiag[i, W.SINK_SCM] = contact[i, C.SINK_CENTRE]
+            wdiag[i, W.HITS] = contact[i, C.HITS]
+            wdiag[i, W.INV_B] = contact[i, C.INV_B]
+            wdiag[i, W.WORK] += contact[i, C.WORK]
+            r_roll = rw
+        wdiag[i, W.LOADED] = contact[i, C.LOADED]
+        wdiag[i, W.FZ] = contact[i, C.FZ]
+        wdiag[i, W.FL] = contact[i, C.FL]
+        wdiag[i, W.FA] = contact[i, C.FA]
+        vw = om * r_roll
+        den = max(abs(vw), abs(vl), 1e-3)
+        wdiag[i, W.SLIP] = (vw - vl) / den
+
+    return 0
+
+
+@inline_kernel
+def _powertrain(state, p, emap, lmap, tc_cap, tc_tr, ddiag, throttle, t):
+    """Gear shifts (on torque-converter output speed, after the shift latency), engine and
+    torque-converter torques. Returns (gear ratio, crank speed, engine torque, pump torque,
+    drive torque at each wheel)."""
+    kf = p[P.KF]
+    # --- powertrain --------------------------------------------------------------------
+    gear = int(state[S.GEAR])
+    ratio = p[P.GEAR + gear - 1]
+    w_mean = 0.25 * (state[S.OMEGA] + state[S.OMEGA + 1] + state[S.OMEGA + 2]
+                     + state[S.OMEGA + 3])
+    w_turb = w_mean / (kf * ratio)
+    if t - state[S.SHIFT_T] >= p[P.LATENCY]:
+        if w_turb > p[P.UP] and gear < int(p[P.NGEARS]):
+            gear += 1
+            state[S.SHIFT_T] = t
+        elif w_turb < p[P.DOWN] and gear > 1:
+            gear -= 1
+            state[S.SHIFT_T] = t
+        if gear != int(state[S.GEAR]):
+            state[S.GEAR] = gear
+            ratio = p[P.GEAR + gear - 1]
+            w_turb = w_mean / (kf * ratio)
+    we = state[S.ENGINE]
+    t_engine = throttle * interp(emap, we) + interp(lmap, we)
+    t_pump, t_turb = torque_converter(tc_cap, tc_tr, we, w_turb)
+    ddiag[D.ENGINE_TORQUE] = t_engine
+    ddiag[D.TC_OUT] = w_turb
+    ddiag[D.TURBINE_TORQUE] = t_turb
+    ddiag[D.PUMP_TORQUE] = t_pump
+    drive = t_turb / (4.0 * kf * ratio)  # open differentials: equal torque at each wheel
+
+    return ratio, we, t_engine, t_pump, drive
+
+
+@inline_kernel
+def _planar_solve(state, p, contact, wdiag, ddiag, mat, rhs, dt, brake, u, v, r, ratio, drive,
+                  we, t_engine, t_pump):
+    """Planar chassis velocities and wheel spins, linearly implicit in one 7x7 solve; updates
+    the spins and the crank speed. Returns (solved, u, v, r after the step, ax, ay)."""
+    mtot = p[P.MTOT]
+    jw = p[P.JW]
+    kf = p[P.KF]
+    # --- implicit solve for planar velocities and wheel spins ----------------------------
+    # Unknowns: du, dv, dr, domega_0..3.
+    for a in range(7):  # fixed counts: stores, not a call to memset
+        for b in range(7):
+            mat[a, b] = 0.0
+    mat[0, 0] = mtot
+    mat[1, 1] = mtot
+    mat[2, 2] = p[P.IZZ]
+    # Driveline mass matrix: each shaft adds J c c^T, c mapping wheel spins to its speed.
+    ct = 1.0 / (4.0 * kf * ratio)
+    cds = 1.0 / (4.0 * kf)
+    cax = 1.0 / (2.0 * kf)
+    jt = p[P.JT] * ct * ct + (p[P.JDS] + p[P.JCB]) * cds * cds
+    jax = p[P.JAS] * cax * cax + p[P.JAB] * 0.25
+    for a in range(4):
+        for b in range(4):
+            m_ab = jt
+            if (a < 2) == (b < 2):
+                m_ab += jax
+            if a == b:
+                m_ab += jw
+            mat[3 + a, 3 + b] = m_ab
+    fx_sum = 0.0
+    fy_sum = 0.0
+    mz_sum = 0.0
+    for i in range(4):
+        cd = wdiag[i, W.COS]
+        sd = wdiag[i, W.SIN]
+        xi = p[P.CX + i]
+        yi = p[P.CY + i]
+        fbx = contact[i, C.FL] * cd - contact[i, C.FA] * sd
+        fby = contact[i, C.FL] * sd + contact[i, C.FA] * cd
+        fx_sum += fbx
+        fy_sum += fby
+        mz_sum += xi * fby - yi * fbx + contact[i, C.MZ]
+        # Jacobian rows of (v_l, v_a) with respect to (u, v, r).
+        g_l0 = cd
+        g_l1 = sd
+        g_l2 = -yi * cd + xi * sd
+        g_a0 = -sd
+        g_a1 = cd
+        g_a2 = yi * sd + xi * cd
+        s0 = contact[i, C.S0] * dt
+        s1 = contact[i, C.S1] * dt
+        gl = (g_l0, g_l1, g_l2)
+        ga = (g_a0, g_a1, g_a2)
+        for a in range(3):
+            for b in range(3):
+                mat[a, b] += s0 * (gl[a] * gl[b] + ga[a] * ga[b])
+            mat[a, 3 + i] -= s1 * gl[a]
+            mat[3 + i, a] -= s1 * gl[a]
+        brake_c = brake * p[P.TBRAKE] / math.sqrt(
+            state[S.OMEGA + i] ** 2 + p[P.BRAKE_EPS] ** 2)
+        mat[3 + i, 3 + i] += (contact[i, C.S2] + contact[i, C.SPIN_DAMP] + brake_c) * dt
+        rhs[3 + i] = dt * (contact[i, C.MA] + drive - brake_c * state[S.OMEGA + i])
+        wdiag[i, W.TORQUE] = drive - brake_c * state[S.OMEGA + i]
+    rhs[0] = dt * (fx_sum + mtot * v * r)
+    rhs[1] = dt * (fy_sum - mtot * u * r)
+    rhs[2] = dt * mz_sum
+    if not _solve_spd(mat, rhs, 7):
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0
+    u_new = u + rhs[0]
+    v_new = v + rhs[1]
+    r_new = r + rhs[2]
+    ax = rhs[0] / dt - v * r
+    ay = rhs[1] / dt + u * r
+    ddiag[D.AX] = ax
+    ddiag[D.AY] = ay
+    for i in range(4):
+        state[S.OMEGA + i] += rhs[3 + i]
+    state[S.ENGINE] = we + dt * (t_engine - t_pump) / p[P.JE]
+
+    return True, u_new, v_new, r_new, ax, ay
+
+
+@inline_kernel
+def _vertical(state, p, contact, wdiag, dt, t, ax, ay):
+    """Suspension forces, the sprung body's heave, pitch and roll, and the unsprung masses'
+    vertical motion (linearly implicit in contact and suspension stiffness and damping)."""
+    ms = p[P.MS]
+    mu_ = p[P.MU]
+    h0 = p[P.H0]
+    # --- suspension, sprung body and unsprung masses -------------------------------------
+    zs = state[S.Z]
+    pitch = state[S.PITCH]
+    roll = state[S.ROLL]
+    w = state[S.W]
+    pr = state[S.P]
+    qr = state[S.Q]
+    f_heave = -ms * G
+    support = 0.0
+    if t < p[P.LOWER_T]:
+        support = 1.0 - t / p[P.LOWER_T]
+    m_roll = 0.0
+    m_pitch = 0.0
+    for i in range(4):
+        xi = p[P.CX + i]
+        yi = p[P.CY + i]
+        z_att = zs - xi * pitch + yi * roll
+        w_att = w - xi * qr + yi * pr
+        zw = state[S.ZW + i]
+        wz = state[S.WZ + i]
+        comp = h0 - (z_att - zw)
+        comp_rate = wz - w_att
+        k = p[P.KS + i]
+        c = p[P.CB + i] if comp_rate > 0.0 else p[P.CR + i]
+        fs = p[P.F0 + i] + k * comp + c * comp_rate
+        k_eff = k
+        over = abs(comp) - p[P.TRAVEL]
+        if over > 0.0:
+            fs += p[P.KSTOP] * over * (1.0 if comp > 0.0 else -1.0)
+            k_eff += p[P.KSTOP]
+        f_heave += fs
+        # Horizontal forces reach the body at the wheel centre, less what accelerates the
+        # unsprung mass; drive/brake torques and overturning moments react on the body.
+        cd = wdiag[i, W.COS]
+        sd = wdiag[i, W.SIN]
+        ftx = contact[i, C.FL] * cd - contact[i, C.FA] * sd - mu_ * ax
+        fty = contact[i, C.FL] * sd + contact[i, C.FA] * cd - mu_ * ay
+        rz = zw - zs
+        torque = wdiag[i, W.TORQUE]
+        m_roll += yi * fs - rz * fty + contact[i, C.ML] * cd + torque * sd
+        m_pitch += rz * ftx - xi * fs + contact[i, C.ML] * sd - torque * cd
+        # Unsprung vertical motion, linearly implicit in contact + suspension.
+        f_net = contact[i, C.FZ] - fs - mu_ * G + support * (p[P.F0 + i] + mu_ * G)
+        k_tot = contact[i, C.KZ] + k_eff
+        c_tot = contact[i, C.CZ] + c
+        dwz = dt * (f_net - dt * k_tot * wz) / (mu_ + dt * c_tot + dt * dt * k_tot)
+        state[S.WZ + i] = wz + dwz
+        state[S.ZW + i] = zw + dt * state[S.WZ + i]
+    state[S.W] = w + dt * f_heave / ms
+    state[S.P] = pr + dt * m_roll / p[P.IXX]
+    state[S.Q] = qr + dt * m_pitch / p[P.IYY]
+    state[S.Z] = zs + dt * state[S.W]
+    state[S.ROLL] = roll + dt * state[S.P]
+    state[S.PITCH] = pitch + dt * state[S.Q]
+
+
+@inline_kernel
+def _pose_steering_time(state, p, dt, t, yaw, cy, sy, u_new, v_new, r_new, steer_rate):
+    """Planar pose, the rate-limited steering, time. Returns whether the state is finite."""
+    delta = state[S.STEER]
+    # --- planar pose, steering, time -----------------------------------------------------
+    state[S.U] = u_new
+    state[S.V] = v_new
+    state[S.R] = r_new
+    state[S.X] += dt * (u_new * cy - v_new * sy)
+    state[S.Y] += dt * (u_new * sy + v_new * cy)
+    state[S.YAW] = yaw + dt * r_new
+    rate = steer_rate
+    if rate > p[P.SRATE]:
+        rate = p[P.SRATE]
+    elif rate < -p[P.SRATE]:
+        rate = -p[P.SRATE]
+    ds = delta + dt * rate
+    if ds > p[P.SMAX]:
+        ds = p[P.SMAX]
+    elif ds < -p[P.SMAX]:
+        ds = -p[P.SMAX]
+    state[S.STEER] = ds
+    state[S.TIME] = t + dt
+    return (math.isfinite(u_new) and math.isfinite(state[S.Z])
+            and math.isfinite(state[S.ENGINE]) and math.isfinite(state[S.OMEGA])
+            and math.isfinite(state[S.OMEGA + 2]) and math.isfinite(state[S.ZW])
+            and math.isfinite(state[S.ZW + 3]) and math.isfinite(r_new))
+
+
 @kernel
 def advance(state, p, emap, lmap, tc_cap, tc_tr,
             keys, slots, data, meta, soil, rows, work,
@@ -298,22 +581,15 @@ def advance(state, p, emap, lmap, tc_cap, tc_tr,
 
     Returns (status, steps done): status 0 when all steps were done, STATUS_GRID_FULL when
     the soil storage must grow before the remaining steps, STATUS_DIVERGED when the state
-    became non-finite.
+    became non-finite. Forces come from the state at each step's start (as in Chrono).
     """
     rigid = p[P.RIGID] > 0.5
-    ms = p[P.MS]
-    mu_ = p[P.MU]
-    mtot = p[P.MTOT]
-    jw = p[P.JW]
-    rw = p[P.RW]
-    kf = p[P.KF]
-    h0 = p[P.H0]
-    spacing = p[P.SPACING]
     for step in range(n_steps):
         if not rigid:
             # Each wheel may allocate up to 3 x 3 tiles in a step; never start a step that
             # could run out half-way (its nodes would be updated twice on the retry).
-            free = min(data.shape[0] - meta[META.TILES], keys.shape[0] // 2 - meta[META.HASH_USED])
+            free = min(data.shape[0] - meta[META.TILES],
+                       keys.shape[0] // 2 - meta[META.HASH_USED])
             if free < 36:
                 return STATUS_GRID_FULL, step
         t = state[S.TIME]
@@ -323,242 +599,18 @@ def advance(state, p, emap, lmap, tc_cap, tc_tr,
         u = state[S.U]
         v = state[S.V]
         r = state[S.R]
-        # Ackermann steering of the front wheels from the bicycle angle.
-        delta = state[S.STEER]
-        tan_d = math.tan(delta)
-        wb = p[P.WHEELBASE]
-        half_t = 0.5 * p[P.TRACK]
-        # each front wheel's angle is atan2(wb tan_d, wb -/+ half_t tan_d): its cosine and sine
-        # follow without trigonometry
-        ay = wb * tan_d
-        ax_left = wb - half_t * tan_d
-        ax_right = wb + half_t * tan_d
-        h_left = 1.0 / math.sqrt(ax_left * ax_left + ay * ay)
-        h_right = 1.0 / math.sqrt(ax_right * ax_right + ay * ay)
-
-        # --- contact forces at every wheel -----------------------------------------------
-        for i in range(4):
-            xi = p[P.CX + i]
-            yi = p[P.CY + i]
-            cd = 1.0
-            sd = 0.0
-            if i == 0:
-                cd = ax_left * h_left
-                sd = ay * h_left
-            elif i == 1:
-                cd = ax_right * h_right
-                sd = ay * h_right
-            wdiag[i, W.COS] = cd
-            wdiag[i, W.SIN] = sd
-            vbx = u - r * yi
-            vby = v + r * xi
-            vl = vbx * cd + vby * sd
-            va = -vbx * sd + vby * cd
-            vz = state[S.WZ + i]
-            zc = state[S.ZW + i]
-            om = state[S.OMEGA + i]
-            if rigid:
-                tyre_contact(p, zc, vl, va, vz, om, contact, i)
-                wdiag[i, W.SINK] = p[P.TR] - zc
-                r_roll = p[P.TR]
-            else:
-                xw = state[S.X] + xi * cy - yi * sy
-                yw = state[S.Y] + xi * sy + yi * cy
-                status = scm_wheel_contact(
-                    keys, slots, data, meta, soil, spacing,
-                    xw, yw, zc, cy * cd - sy * sd, sy * cd + cy * sd, rw, p[P.WIDTH],
-                    vl, va, vz, om, r, dt, wdiag[i, W.INV_B], rows, work, contact, i)
-                if status == STATUS_GRID_FULL:
-                    return STATUS_GRID_FULL, step
-                wdiag[i, W.SINK] = rw - zc
-                wdiag[i, W.SINK_SCM] = contact[i, C.SINK_CENTRE]
-                wdiag[i, W.HITS] = contact[i, C.HITS]
-                wdiag[i, W.INV_B] = contact[i, C.INV_B]
-                wdiag[i, W.WORK] += contact[i, C.WORK]
-                r_roll = rw
-            wdiag[i, W.LOADED] = contact[i, C.LOADED]
-            wdiag[i, W.FZ] = contact[i, C.FZ]
-            wdiag[i, W.FL] = contact[i, C.FL]
-            wdiag[i, W.FA] = contact[i, C.FA]
-            vw = om * r_roll
-            den = max(abs(vw), abs(vl), 1e-3)
-            wdiag[i, W.SLIP] = (vw - vl) / den
-
-        # --- powertrain --------------------------------------------------------------------
-        gear = int(state[S.GEAR])
-        ratio = p[P.GEAR + gear - 1]
-        w_mean = 0.25 * (state[S.OMEGA] + state[S.OMEGA + 1] + state[S.OMEGA + 2]
-                         + state[S.OMEGA + 3])
-        w_turb = w_mean / (kf * ratio)
-        if t - state[S.SHIFT_T] >= p[P.LATENCY]:
-            if w_turb > p[P.UP] and gear < int(p[P.NGEARS]):
-                gear += 1
-                state[S.SHIFT_T] = t
-            elif w_turb < p[P.DOWN] and gear > 1:
-                gear -= 1
-                state[S.SHIFT_T] = t
-            if gear != int(state[S.GEAR]):
-                state[S.GEAR] = gear
-                ratio = p[P.GEAR + gear - 1]
-                w_turb = w_mean / (kf * ratio)
-        we = state[S.ENGINE]
-        t_engine = throttle * interp(emap, we) + interp(lmap, we)
-        t_pump, t_turb = torque_converter(tc_cap, tc_tr, we, w_turb)
-        ddiag[D.ENGINE_TORQUE] = t_engine
-        ddiag[D.TC_OUT] = w_turb
-        ddiag[D.TURBINE_TORQUE] = t_turb
-        ddiag[D.PUMP_TORQUE] = t_pump
-        drive = t_turb / (4.0 * kf * ratio)  # open differentials: equal torque at each wheel
-
-        # --- implicit solve for planar velocities and wheel spins ----------------------------
-        # Unknowns: du, dv, dr, domega_0..3.
-        for a in range(7):  # fixed counts: stores, not a call to memset
-            for b in range(7):
-                mat[a, b] = 0.0
-        mat[0, 0] = mtot
-        mat[1, 1] = mtot
-        mat[2, 2] = p[P.IZZ]
-        # Driveline mass matrix: each shaft adds J c c^T, c mapping wheel spins to its speed.
-        ct = 1.0 / (4.0 * kf * ratio)
-        cds = 1.0 / (4.0 * kf)
-        cax = 1.0 / (2.0 * kf)
-        jt = p[P.JT] * ct * ct + (p[P.JDS] + p[P.JCB]) * cds * cds
-        jax = p[P.JAS] * cax * cax + p[P.JAB] * 0.25
-        for a in range(4):
-            for b in range(4):
-                m_ab = jt
-                if (a < 2) == (b < 2):
-                    m_ab += jax
-                if a == b:
-                    m_ab += jw
-                mat[3 + a, 3 + b] = m_ab
-        fx_sum = 0.0
-        fy_sum = 0.0
-        mz_sum = 0.0
-        for i in range(4):
-            cd = wdiag[i, W.COS]
-            sd = wdiag[i, W.SIN]
-            xi = p[P.CX + i]
-            yi = p[P.CY + i]
-            fbx = contact[i, C.FL] * cd - contact[i, C.FA] * sd
-            fby = contact[i, C.FL] * sd + contact[i, C.FA] * cd
-            fx_sum += fbx
-            fy_sum += fby
-            mz_sum += xi * fby - yi * fbx + contact[i, C.MZ]
-            # Jacobian rows of (v_l, v_a) with respect to (u, v, r).
-            g_l0 = cd
-            g_l1 = sd
-            g_l2 = -yi * cd + xi * sd
-            g_a0 = -sd
-            g_a1 = cd
-            g_a2 = yi * sd + xi * cd
-            s0 = contact[i, C.S0] * dt
-            s1 = contact[i, C.S1] * dt
-            gl = (g_l0, g_l1, g_l2)
-            ga = (g_a0, g_a1, g_a2)
-            for a in range(3):
-                for b in range(3):
-                    mat[a, b] += s0 * (gl[a] * gl[b] + ga[a] * ga[b])
-                mat[a, 3 + i] -= s1 * gl[a]
-                mat[3 + i, a] -= s1 * gl[a]
-            brake_c = brake * p[P.TBRAKE] / math.sqrt(
-                state[S.OMEGA + i] ** 2 + p[P.BRAKE_EPS] ** 2)
-            mat[3 + i, 3 + i] += (contact[i, C.S2] + contact[i, C.SPIN_DAMP] + brake_c) * dt
-            rhs[3 + i] = dt * (contact[i, C.MA] + drive - brake_c * state[S.OMEGA + i])
-            wdiag[i, W.TORQUE] = drive - brake_c * state[S.OMEGA + i]
-        rhs[0] = dt * (fx_sum + mtot * v * r)
-        rhs[1] = dt * (fy_sum - mtot * u * r)
-        rhs[2] = dt * mz_sum
-        if not _solve_spd(mat, rhs, 7):
+        if _wheel_forces(state, p, keys, slots, data, meta, soil, rows, work, contact, wdiag,
+                         dt, rigid, cy, sy, u, v, r) == STATUS_GRID_FULL:
+            return STATUS_GRID_FULL, step
+        ratio, we, t_engine, t_pump, drive = _powertrain(state, p, emap, lmap, tc_cap, tc_tr,
+                                                         ddiag, throttle, t)
+        ok, u_new, v_new, r_new, ax, ay = _planar_solve(
+            state, p, contact, wdiag, ddiag, mat, rhs, dt, brake, u, v, r, ratio, drive, we,
+            t_engine, t_pump)
+        if not ok:
             return STATUS_DIVERGED, step + 1
-        u_new = u + rhs[0]
-        v_new = v + rhs[1]
-        r_new = r + rhs[2]
-        ax = rhs[0] / dt - v * r
-        ay = rhs[1] / dt + u * r
-        ddiag[D.AX] = ax
-        ddiag[D.AY] = ay
-        for i in range(4):
-            state[S.OMEGA + i] += rhs[3 + i]
-        state[S.ENGINE] = we + dt * (t_engine - t_pump) / p[P.JE]
-
-        # --- suspension, sprung body and unsprung masses -------------------------------------
-        zs = state[S.Z]
-        pitch = state[S.PITCH]
-        roll = state[S.ROLL]
-        w = state[S.W]
-        pr = state[S.P]
-        qr = state[S.Q]
-        f_heave = -ms * G
-        support = 0.0
-        if t < p[P.LOWER_T]:
-            support = 1.0 - t / p[P.LOWER_T]
-        m_roll = 0.0
-        m_pitch = 0.0
-        for i in range(4):
-            xi = p[P.CX + i]
-            yi = p[P.CY + i]
-            z_att = zs - xi * pitch + yi * roll
-            w_att = w - xi * qr + yi * pr
-            zw = state[S.ZW + i]
-            wz = state[S.WZ + i]
-            comp = h0 - (z_att - zw)
-            comp_rate = wz - w_att
-            k = p[P.KS + i]
-            c = p[P.CB + i] if comp_rate > 0.0 else p[P.CR + i]
-            fs = p[P.F0 + i] + k * comp + c * comp_rate
-            k_eff = k
-            over = abs(comp) - p[P.TRAVEL]
-            if over > 0.0:
-                fs += p[P.KSTOP] * over * (1.0 if comp > 0.0 else -1.0)
-                k_eff += p[P.KSTOP]
-            f_heave += fs
-            # Horizontal forces reach the body at the wheel centre, less what accelerates the
-            # unsprung mass; drive/brake torques and overturning moments react on the body.
-            cd = wdiag[i, W.COS]
-            sd = wdiag[i, W.SIN]
-            ftx = contact[i, C.FL] * cd - contact[i, C.FA] * sd - mu_ * ax
-            fty = contact[i, C.FL] * sd + contact[i, C.FA] * cd - mu_ * ay
-            rz = zw - zs
-            torque = wdiag[i, W.TORQUE]
-            m_roll += yi * fs - rz * fty + contact[i, C.ML] * cd + torque * sd
-            m_pitch += rz * ftx - xi * fs + contact[i, C.ML] * sd - torque * cd
-            # Unsprung vertical motion, linearly implicit in contact + suspension.
-            f_net = contact[i, C.FZ] - fs - mu_ * G + support * (p[P.F0 + i] + mu_ * G)
-            k_tot = contact[i, C.KZ] + k_eff
-            c_tot = contact[i, C.CZ] + c
-            dwz = dt * (f_net - dt * k_tot * wz) / (mu_ + dt * c_tot + dt * dt * k_tot)
-            state[S.WZ + i] = wz + dwz
-            state[S.ZW + i] = zw + dt * state[S.WZ + i]
-        state[S.W] = w + dt * f_heave / ms
-        state[S.P] = pr + dt * m_roll / p[P.IXX]
-        state[S.Q] = qr + dt * m_pitch / p[P.IYY]
-        state[S.Z] = zs + dt * state[S.W]
-        state[S.ROLL] = roll + dt * state[S.P]
-        state[S.PITCH] = pitch + dt * state[S.Q]
-
-        # --- planar pose, steering, time -----------------------------------------------------
-        state[S.U] = u_new
-        state[S.V] = v_new
-        state[S.R] = r_new
-        state[S.X] += dt * (u_new * cy - v_new * sy)
-        state[S.Y] += dt * (u_new * sy + v_new * cy)
-        state[S.YAW] = yaw + dt * r_new
-        rate = steer_rate
-        if rate > p[P.SRATE]:
-            rate = p[P.SRATE]
-        elif rate < -p[P.SRATE]:
-            rate = -p[P.SRATE]
-        ds = delta + dt * rate
-        if ds > p[P.SMAX]:
-            ds = p[P.SMAX]
-        elif ds < -p[P.SMAX]:
-            ds = -p[P.SMAX]
-        state[S.STEER] = ds
-        state[S.TIME] = t + dt
-        if not (math.isfinite(u_new) and math.isfinite(state[S.Z])
-                and math.isfinite(state[S.ENGINE]) and math.isfinite(state[S.OMEGA])
-                and math.isfinite(state[S.OMEGA + 2]) and math.isfinite(state[S.ZW])
-                and math.isfinite(state[S.ZW + 3]) and math.isfinite(r_new)):
+        _vertical(state, p, contact, wdiag, dt, t, ax, ay)
+        if not _pose_steering_time(state, p, dt, t, yaw, cy, sy, u_new, v_new, r_new,
+                                   steer_rate):
             return STATUS_DIVERGED, step + 1
     return 0, n_steps
