@@ -304,7 +304,7 @@ def test_validation_drives_the_deterministic_policy_on_fixed_speeds(trained):
 
     d, _ = trained["ac2mpc"]
     model, _ = load_policy(d / "policy_final.zip", "ac2mpc")
-    env = _validation_env(TrainConfig("ac2mpc", 600, **SMALL))
+    env = _validation_env(TrainConfig("ac2mpc", 600, validation_seconds=3.0, **SMALL))
     speeds = [float(e.profile.v[0]) for e in env.envs]
     assert speeds == pytest.approx([1.5, 1.5 + 2.5 / 3, 1.5 + 5 / 3, 4.0])
     first, again = validate(model, env), validate(model, env)

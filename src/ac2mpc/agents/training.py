@@ -109,10 +109,13 @@ class TrainConfig:
     checkpoint_every: int = 3000
     validate_every: int = 2500
     """Training steps between two validations (and one at the end): the deterministic
-    policy drives one episode at each of ``validation_speeds`` constant speeds spread evenly
-    over ``speed_range`` on the straight path (not an evaluation scenario: those are 3.0 m/s
-    and a varying profile on the S-curve); its score is the mean episode reward."""
+    policy drives one episode of ``validation_seconds`` at each of ``validation_speeds``
+    constant speeds spread evenly over ``speed_range`` on the straight path (not an
+    evaluation scenario: those are 3.0 m/s and a varying profile on the S-curve); its score
+    is the mean episode reward. 10 s hold the start-up and a settled cruise at half the cost
+    of a training episode's 20 s (a collapsed policy shows within the first seconds)."""
     validation_speeds: int = 4
+    validation_seconds: float = 10.0
     keep_best: bool | None = None
     reward_weights: RewardWeights = field(default_factory=RewardWeights)
     tensorboard: str | None = None
@@ -156,6 +159,8 @@ class TrainConfig:
         check_range("clip_range", self.clip_range, 0.0, 1.0, low_open=True)
         check_range("gamma", self.gamma, 0.0, 1.0, low_open=True)
         check_range("ent_coef", self.ent_coef, 0.0, 1.0)
+        check_range("validation_seconds", self.validation_seconds, 0.0, 3600.0, low_open=True,
+                    unit="s")
         if self.target_kl is not None:
             check_range("target_kl", self.target_kl, 0.0, None, low_open=True)
 
@@ -247,7 +252,7 @@ def _validation_env(cfg: TrainConfig):
 
             return SpeedTrackingEnv(cfg.controller, cfg.terrain,
                                     profile=SpeedProfile.constant(round(float(v), 6)),
-                                    episode_seconds=cfg.episode_seconds,
+                                    episode_seconds=cfg.validation_seconds,
                                     reward_weights=cfg.reward_weights)
 
         return build
