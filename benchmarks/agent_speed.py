@@ -1,7 +1,11 @@
 """Agent speed: environment steps per second in both modes, and the wall time of 20,000
-steps of AC2MPC training, on one core.
+steps of AC2MPC training with the default recipe, on one core.
 
-    python benchmarks/agent_speed.py [--train-steps 20000]
+    python benchmarks/agent_speed.py [--train-steps 20000] [--repeats 3]
+
+The one-time imports of a fresh process (torch, stable-baselines3, and torch's compiler
+stack that its optimisers import) are timed apart from the training, which includes
+creating the environments, the validations and writing every output file.
 """
 
 from __future__ import annotations
@@ -39,16 +43,31 @@ def env_rate(mode: str, steps: int = 2000, repeats: int = 3) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--train-steps", type=int, default=20000)
+    ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
     for mode in ("ac", "ac2mpc"):
         print(f"{mode:>7} environment: {env_rate(mode):.0f} steps/s (median of 3 x 2000, "
               "random actions, 20 s episodes)")
-    with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        r = train(TrainConfig("ac2mpc", args.train_steps, seed=0), tmp)
-        wall = time.perf_counter() - t0
-    print(f"AC2MPC training, {r.steps} steps on one core: {wall:.1f} s wall "
-          f"({r.steps / wall:.0f} steps/s, environment creation and saving included)")
+    t0 = time.perf_counter()
+    import torch
+    import torch.optim  # noqa: F401
+    from stable_baselines3 import PPO  # noqa: F401
+
+    from ac2mpc.agents.networks import BoundedMeanPolicy  # noqa: F401
+
+    torch.optim.Adam([torch.zeros(1, requires_grad=True)], fused=True)  # its lazy imports
+    print(f"one-time imports of a fresh process: {time.perf_counter() - t0:.1f} s")
+    walls = []
+    for k in range(args.repeats):
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            r = train(TrainConfig("ac2mpc", args.train_steps, seed=k), tmp)
+            walls.append(time.perf_counter() - t0)
+    wall = statistics.median(walls)
+    print(f"AC2MPC training (recipe {TrainConfig('ac2mpc', 1).recipe}), {r.steps} steps on one "
+          f"core: {wall:.1f} s wall, median of {args.repeats} seeds "
+          f"({', '.join(f'{w:.1f}' for w in walls)}); {r.steps / wall:.0f} steps/s, "
+          "environments, validations and files included")
 
 
 if __name__ == "__main__":
