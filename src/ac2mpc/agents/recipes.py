@@ -40,18 +40,35 @@ RECIPES: dict[str, Recipe] = {
     "robust": Recipe(lr_schedule="linear", envs=4, bounded_mean=True, target_kl=None,
                      keep_best=True),
 }
-"""``robust`` departs from ``paper`` in two settings, chosen by experiment
-(``python benchmarks/collapse_rate.py``, 20 seeds of both agents, 20,000 steps, terrain-1;
-the tables are in the README):
+"""``robust`` departs from ``paper`` in four settings, chosen by experiment for both agents
+alike (``python benchmarks/collapse_rate.py --recipe R --seeds 20``: seeds 0-19 of both
+agents, 20,000 steps on terrain-1; collapsed: final 5-episode mean training reward below
+80% of its best, degraded: below 90%). With ``paper``, AC2MPC collapsed in 4 of 20 seeds and
+AC in 10 of 20. Every collapse of AC2MPC seen was the same: the policy learns to brake
+against the MPC and the vehicle stays in its settling hole, where the reward's low-speed
+term (W23: a positive correction below 1 m/s costs 0.5) makes every exploratory positive
+correction cost and a negative one free, and the exploration noise (std 0.05-0.1 by then)
+is too small to climb out; with a constant learning rate 0.01 one update is enough to get
+there (``benchmarks/policy_saturation.py``: the Gaussian mean far outside the bounds).
+Diagnosis, not a recipe (it changes the reward): with W23 = 0 the two seeds that collapsed
+in the variants below (17 and 10) trained healthy.
 
-* the learning rate decays linearly from 0.01 to 0. At a constant 0.01 a run can learn well
-  and then, within one update, move the Gaussian mean of its policy far outside the action
-  bounds, where the clipped action no longer depends on it and no gradient brings it back
-  (``benchmarks/policy_saturation.py``); the decay makes the late updates, where this
-  happened, small.
-* 4 environments per rollout instead of 1: every update sees 4 episodes (4 reference
-  speeds) instead of 1-2, and 20,000 steps train in about half the time (one policy call per
-  step for all environments).
+* ``lr_schedule="linear"`` (0.01 falling to 0) with ``envs=4``: AC2MPC 0 collapsed in 10
+  seeds, 1 degraded; AC 1 collapsed;
+* + ``bounded_mean`` (tanh): AC2MPC 1 collapsed in 20 (seed 17, at 10,000 steps, braking),
+  AC 1 (seed 15, a noisy curve); median final reward AC2MPC 186.7, AC 143.5;
+* + ``target_kl=0.05`` (not kept): AC2MPC 0 collapsed in 11 but lower rewards (median
+  178.1 against 186), AC slower and worse (3 of 11 degraded);
+* learning rate 0.005 instead of 0.01 (not kept): AC2MPC 1 collapsed in 20 (seed 10, at
+  15,000 steps, where the rate was already 0.00125), AC 0;
+* + ``keep_best`` (kept): the best-validated policy is the result, so a run that falls late
+  delivers the policy from before the fall; every recipe validates, so that recipes are
+  judged alike.
+
+With the four together (this revision): AC2MPC 0 collapsed and 0 degraded in 20, median
+final reward 186.3 (``paper``: 183.8); AC 1 collapsed (seed 11) and 2 degraded. In-process
+environments change what one update sees (4 episodes of 75 steps in each 300-step rollout
+instead of one and a half) and halve the wall time of the rollouts.
 """
 
 

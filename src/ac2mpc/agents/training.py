@@ -7,7 +7,8 @@ reference speeds drawn per episode; other PPO settings SB3's defaults: 10 epochs
 0.99, GAE lambda 0.95; our initial exploration noise, ``log_std_init``):
 
 * ``paper``: exactly those settings, one environment, constant learning rate.
-* ``robust`` (the default): the departures named and measured in :data:`RECIPES`.
+* ``robust`` (the default): the departures named in :class:`TrainConfig` and measured in
+  :data:`~ac2mpc.agents.recipes.RECIPES`.
 
 Outputs in ``out``: ``policy_undertrained.zip`` (the policy in use at step 2,000: the under-
 trained u-AC / u-AC2MPC), ``policy_final.zip`` (with ``policy_last.zip`` beside it where the
@@ -75,6 +76,22 @@ class LinearSchedule:
 
 @dataclass(frozen=True)
 class TrainConfig:
+    """Every setting of a training run. ``recipe`` fixes the five fields that differ between
+    the recipes (``envs``, ``lr_schedule``, ``bounded_mean``, ``target_kl``, ``keep_best``,
+    each ``None``/``"recipe"`` until resolved); given explicitly, a field overrides it.
+
+    Departures of ``robust`` (the default) from ``paper``, measured over 20 seeds of both
+    agents (the sweep of :data:`ac2mpc.agents.recipes.RECIPES`):
+
+    * learning rate decaying linearly from 0.01 to 0 instead of constant;
+    * 4 in-process environments per 300-step rollout instead of 1;
+    * the Gaussian mean squashed into the action bounds by tanh;
+    * the best-validated policy kept as the result.
+
+    ``paper``: AC2MPC collapsed in 4 of 20 seeds, AC in 10; ``robust``: AC2MPC 0 of 20
+    (and 0 degraded), AC 1 of 20.
+    """
+
     controller: str
     steps: int
     seed: int = 0
