@@ -21,6 +21,7 @@ return infeasible points and report success).
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -168,6 +169,15 @@ def build_rollout(cfg: MPCConfig) -> ca.Function:
     return ca.Function("ac2mpc_rollout", [x0, u], [ca.horzcat(*xs)], ["x0", "u"], ["x"])
 
 
+@functools.lru_cache(maxsize=16)
+def _compiled_functions(cfg: MPCConfig):
+    """(condense, expand, rollout, F) for a configuration, built and compiled once per
+    process: every MPC of a training run (one per environment) shares them."""
+    condense, expand, F = build_functions(cfg)
+    return (compiled(condense, cfg.codegen), compiled(expand, cfg.codegen),
+            compiled(build_rollout(cfg), cfg.codegen), F)
+
+
 def _bind(fn: ca.Function, args: list[np.ndarray], results: list[np.ndarray]):
     """Zero-copy call of ``fn`` on fixed numpy arrays: returns (buffer, call)."""
     buf, call = fn.buffer()
@@ -282,10 +292,7 @@ class BicycleMPC:
         self.config = cfg = config or MPCConfig()
         n = cfg.stages
         self.nv, self.nc = NU * n, 3 * n
-        condense, expand, self.F = build_functions(cfg)
-        self._condense = compiled(condense, cfg.codegen)
-        self._expand = compiled(expand, cfg.codegen)
-        self._rollout = compiled(build_rollout(cfg), cfg.codegen)
+        self._condense, self._expand, self._rollout, self.F = _compiled_functions(cfg)
         # Fixed arrays the compiled functions read and write (Fortran order: CasADi's).
         self.xb = np.zeros((NX, n + 1), order="F")
         self.ub = np.zeros((NU, n), order="F")

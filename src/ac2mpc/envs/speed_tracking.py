@@ -53,6 +53,15 @@ from ac2mpc.vehicle.plant import Plant
 DEFAULT_SPEED_RANGE = (1.5, 4.0)  # [m/s], reachable on terrain-1 with throttle to spare
 
 
+class StepInfo(dict):
+    """A step's ``info``: numbers and the dict of reward terms, all made fresh each step.
+    SB3's in-process vector environment deep-copies every info of every step; a copy of the
+    two levels is all a deep copy of this needs, at a tenth of the cost."""
+
+    def __deepcopy__(self, memo):
+        return StepInfo({k: dict(v) if isinstance(v, dict) else v for k, v in self.items()})
+
+
 class SpeedTrackingEnv(gym.Env):
     metadata = {"render_modes": []}
 
@@ -163,11 +172,11 @@ class SpeedTrackingEnv(gym.Env):
             obs = self.compensation.observe(m.speed, self._v_ref, c.pedal)
         else:  # AC, or the episode is over: no new MPC command
             obs = self.compensation.observe(m.speed, self._v_ref)
-        info: dict[str, Any] = {
+        info = StepInfo({
             "rewards": terms, "v_ref": self._v_ref, "v_err": v_err, "u_rl": u_rl,
             "u_mpc": u_mpc_applied, "command": pedal, "lateral_error": lateral, "t": m.t,
             "diverged": diverged,
-        }
+        })
         if terminated or truncated:
             info["episode_v_rms"] = math.sqrt(self._sq_err / self._steps)
             if self.mpc is not None:
