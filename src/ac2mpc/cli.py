@@ -21,7 +21,7 @@ from ac2mpc.agents.training import (
 )
 from ac2mpc.control.mpc import MODES as MPC_MODES
 from ac2mpc.control.mpc import QP_SOLVERS
-from ac2mpc.envs.observations import MODES as AGENT_MODES
+from ac2mpc.envs.observations import AGENTS
 from ac2mpc.errors import DivergenceError, ParameterError, check_range
 from ac2mpc.evaluation.executors import EXECUTORS
 from ac2mpc.evaluation.reproduce import ReproduceConfig, evaluate, reproduce
@@ -120,7 +120,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                                    ("rollout_steps", args.rollout_steps),
                                    ("n_epochs", args.epochs),
                                    ("log_std_init", args.log_std_init)) if v is not None}
-    cfg = TrainConfig(args.controller, args.steps, seed=args.seed, recipe=args.recipe,
+    cfg = TrainConfig(agent=args.controller, steps=args.steps, seed=args.seed, recipe=args.recipe,
                       terrain=args.terrain, envs=args.envs, tensorboard=args.tensorboard,
                       progress_bar=not args.no_progress, **overrides)
     r = train(cfg, args.out)
@@ -211,7 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.set_defaults(func=cmd_simulate)
 
     tr = sub.add_parser("train", help="train the AC or AC2MPC agent with PPO (resumable)")
-    tr.add_argument("--controller", choices=AGENT_MODES, required=True)
+    tr.add_argument("--controller", choices=AGENTS, required=True, help="the agent to train")
     tr.add_argument("--steps", type=_count("--steps"), required=True)
     tr.add_argument("--seed", type=_count("--seed", 0), default=0)
     tr.add_argument("--recipe", choices=list(RECIPES), default="robust",

@@ -14,16 +14,16 @@ def test_registered_envs_pass_the_checkers(env_id):
     env = gym.make(env_id, episode_seconds=3.0)
     check_env(env.unwrapped, skip_render_check=True)
     sb3_check_env(env.unwrapped, warn=True)
-    mode = env.unwrapped.mode
-    assert env.observation_space.shape == ({"ac": 12, "ac2mpc": 32}[mode],)
+    agent = env.unwrapped.agent
+    assert env.observation_space.shape == ({"ac": 12, "ac2mpc": 32}[agent],)
     assert env.action_space.shape == (1,)
     assert env.action_space.low[0] == -1.0 and env.action_space.high[0] == 1.0
 
 
-@pytest.mark.parametrize("mode", ["ac", "ac2mpc"])
-def test_seeded_runs_are_identical(mode):
+@pytest.mark.parametrize("agent", ["ac", "ac2mpc"])
+def test_seeded_runs_are_identical(agent):
     def run(seed):
-        env = SpeedTrackingEnv(mode, episode_seconds=4.0)
+        env = SpeedTrackingEnv(agent, episode_seconds=4.0)
         obs, info = env.reset(seed=seed)
         rng = np.random.default_rng(0)
         out = [obs]

@@ -20,16 +20,16 @@ SMALL = dict(episode_seconds=3.0, checkpoint_every=300, undertrained_steps=300)
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     out = {}
-    for mode in ("ac", "ac2mpc"):
-        d = tmp_path_factory.mktemp(mode)
-        r = train(TrainConfig(mode, 600, seed=3, **SMALL), d)
-        out[mode] = (d, r)
+    for agent in ("ac", "ac2mpc"):
+        d = tmp_path_factory.mktemp(agent)
+        r = train(TrainConfig(agent, 600, seed=3, **SMALL), d)
+        out[agent] = (d, r)
     return out
 
 
-@pytest.mark.parametrize("mode", ["ac", "ac2mpc"])
-def test_training_writes_policies_and_curve(trained, mode):
-    d, r = trained[mode]
+@pytest.mark.parametrize("agent", ["ac", "ac2mpc"])
+def test_training_writes_policies_and_curve(trained, agent):
+    d, r = trained[agent]
     assert r.steps == 600 and r.episodes == 20  # 3 s episodes are 30 control steps
     for f in ("policy_undertrained.zip", "policy_final.zip", "training_curve.csv",
               "training_curve.png"):
@@ -45,10 +45,10 @@ def test_training_writes_policies_and_curve(trained, mode):
 
 
 def test_save_load_round_trip_gives_identical_actions(trained):
-    for mode, cls in (("ac", ACController), ("ac2mpc", AC2MPCController)):
-        d, _ = trained[mode]
-        model, _ = load_policy(d / "policy_final.zip", mode)
-        again, _ = load_policy(d / "policy_final.zip", mode)
+    for agent, cls in (("ac", ACController), ("ac2mpc", AC2MPCController)):
+        d, _ = trained[agent]
+        model, _ = load_policy(d / "policy_final.zip", agent)
+        again, _ = load_policy(d / "policy_final.zip", agent)
         obs = np.random.default_rng(0).uniform(-1, 1, (50, model.observation_space.shape[0]))
         a1, _ = model.predict(obs.astype(np.float32), deterministic=True)
         a2, _ = again.predict(obs.astype(np.float32), deterministic=True)
@@ -69,22 +69,22 @@ def test_save_load_round_trip_gives_identical_actions(trained):
         assert runs[0] == runs[1]
 
 
-@pytest.mark.parametrize("mode", ["ac", "ac2mpc"])
-def test_env_and_deployed_controller_see_identical_observations(trained, mode):
+@pytest.mark.parametrize("agent", ["ac", "ac2mpc"])
+def test_env_and_deployed_controller_see_identical_observations(trained, agent):
     """One compensation step for both: the policy driving the training environment and the
     same policy as a controller on a fresh plant see bit-identical observations."""
-    d, _ = trained[mode]
+    d, _ = trained[agent]
     policy = d / "policy_final.zip"
-    model, _ = load_policy(policy, mode)
+    model, _ = load_policy(policy, agent)
     path, profile = ReferencePath.straight(), SpeedProfile.constant(3.0)
-    env = SpeedTrackingEnv(mode, "terrain-1", profile=profile, path=path, episode_seconds=5.0)
+    env = SpeedTrackingEnv(agent, "terrain-1", profile=profile, path=path, episode_seconds=5.0)
     obs, _ = env.reset(seed=0)
     seen_env = [obs]
     for _ in range(40):  # of the 50 steps of a 5 s episode
         action, _ = model.predict(obs, deterministic=True)
         obs, *_ = env.step(action)
         seen_env.append(obs)
-    ctl = (AC2MPCController if mode == "ac2mpc" else ACController)(policy, path, profile)
+    ctl = (AC2MPCController if agent == "ac2mpc" else ACController)(policy, path, profile)
     plant = Plant(PRESETS["terrain-1"])
     m = plant.reset()
     ctl.reset()
@@ -100,7 +100,7 @@ def test_env_and_deployed_controller_see_identical_observations(trained, mode):
 
 def test_mismatched_missing_and_corrupt_policies_are_clear_errors(trained, tmp_path):
     ac_policy = trained["ac"][0] / "policy_final.zip"
-    with pytest.raises(ParameterError, match="trained for mode 'ac', not 'ac2mpc'"):
+    with pytest.raises(ParameterError, match="trained for agent 'ac', not 'ac2mpc'"):
         load_policy(ac_policy, "ac2mpc")
     with pytest.raises(ParameterError, match="does not exist"):
         load_policy(tmp_path / "none.zip", "ac")
@@ -121,6 +121,19 @@ def test_mismatched_missing_and_corrupt_policies_are_clear_errors(trained, tmp_p
             dst.writestr(item, data)
     with pytest.raises(ParameterError, match="obs_size = 13"):
         load_policy(tweaked, "ac")
+    # a policy saved by an older version (metadata format 1, the agent called "mode")
+    old = tmp_path / "old.zip"
+    with zipfile.ZipFile(ac_policy) as src, zipfile.ZipFile(old, "w") as dst:
+        for item in src.namelist():
+            data = src.read(item)
+            if item == "ac2mpc.json":
+                meta = json.loads(data)
+                meta["format"] = 1
+                meta["mode"] = meta.pop("agent")
+                data = json.dumps(meta).encode()
+            dst.writestr(item, data)
+    with pytest.raises(ParameterError, match="metadata format 1; .* reads format 2"):
+        load_policy(old, "ac")
 
 
 def test_interrupted_training_resumes_from_its_last_checkpoint(tmp_path, monkeypatch):

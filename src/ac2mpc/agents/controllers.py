@@ -25,14 +25,14 @@ from ac2mpc.vehicle.plant import CONTROL_PERIOD
 
 
 class _PolicyController:
-    mode = ""
+    agent = ""
 
     def __init__(self, policy: str | Path, path: ReferencePath, profile: SpeedProfile) -> None:
-        self.model, self.metadata = load_policy(policy, self.mode)
+        self.model, self.metadata = load_policy(policy, self.agent)
         self.policy_path = str(policy)
         self.path, self.profile = path, profile
         self.tracker = PathTracker(path, profile)
-        self.compensation = CompensationStep(self.mode)
+        self.compensation = CompensationStep(self.agent)
 
     def reset(self) -> None:
         self.compensation.reset()
@@ -47,7 +47,7 @@ class ACController(_PolicyController):
     """The standalone agent: throttle from the policy, proportional steering."""
 
     name = "ac"
-    mode = "ac"
+    agent = "ac"
 
     def __init__(self, policy, path: ReferencePath, profile: SpeedProfile) -> None:
         super().__init__(policy, path, profile)
@@ -71,7 +71,7 @@ class AC2MPCController(_PolicyController):
     """The MPC with the policy's throttle correction added (the MPC also steers)."""
 
     name = "ac2mpc"
-    mode = "ac2mpc"
+    agent = "ac2mpc"
 
     def __init__(self, policy, path: ReferencePath, profile: SpeedProfile, mpc_config=None,
                  control_period: float = CONTROL_PERIOD) -> None:

@@ -1,5 +1,5 @@
 """Saving and loading policies: an SB3 PPO zip plus ``ac2mpc.json`` describing how it was
-trained (mode, observation layout and scales, reward weights), written atomically and
+trained (agent, observation layout and scales, reward weights), written atomically and
 checked on loading."""
 
 from __future__ import annotations
@@ -11,11 +11,12 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
-from ac2mpc.envs.observations import OBS_SIZE, ObservationBuilder, check_mode
+from ac2mpc.envs.observations import OBS_SIZE, ObservationBuilder, check_agent
 from ac2mpc.errors import ParameterError
 
 META_NAME = "ac2mpc.json"
-FORMAT = 1
+FORMAT = 2
+"""2: the agent is stored as ``agent`` (1 called it ``mode``) and the recipe with it."""
 
 
 def save_policy(model, path: str | Path, metadata: dict[str, Any]) -> Path:
@@ -49,6 +50,9 @@ def read_metadata(path: str | Path) -> dict[str, Any]:
             meta = json.loads(zf.read(META_NAME))
     except (zipfile.BadZipFile, json.JSONDecodeError, OSError) as exc:
         raise ParameterError(f"policy {str(p)!r} is corrupt: {exc}") from None
+    if meta.get("format") != FORMAT:
+        raise ParameterError(f"policy {str(p)!r} has metadata format {meta.get('format')!r}; "
+                             f"this version of ac2mpc reads format {FORMAT}: train it again")
     return meta
 
 
@@ -56,14 +60,14 @@ def _zero(_progress: float) -> float:
     return 0.0
 
 
-def load_policy(path: str | Path, mode: str):
-    """Load a PPO policy for ``mode`` ('ac' or 'ac2mpc'), refusing a mismatched one."""
-    check_mode(mode)
+def load_policy(path: str | Path, agent: str):
+    """Load a PPO policy for ``agent`` ('ac' or 'ac2mpc'), refusing a mismatched one."""
+    check_agent(agent)
     meta = read_metadata(path)
-    if meta.get("mode") != mode:
-        raise ParameterError(f"policy {str(path)!r} was trained for mode {meta.get('mode')!r}, "
-                             f"not {mode!r}")
-    expected = ObservationBuilder(mode).metadata()
+    if meta.get("agent") != agent:
+        raise ParameterError(f"policy {str(path)!r} was trained for agent {meta.get('agent')!r}, "
+                             f"not {agent!r}")
+    expected = ObservationBuilder(agent).metadata()
     for key, value in expected.items():
         if meta.get(key) != value:
             raise ParameterError(f"policy {str(path)!r}: {key} = {meta.get(key)!r}, this "
@@ -79,7 +83,7 @@ def load_policy(path: str | Path, mode: str):
     except Exception as exc:  # SB3 raises many kinds on a damaged archive
         raise ParameterError(f"policy {str(path)!r} could not be loaded: {exc}") from None
     shape = tuple(model.observation_space.shape)
-    if shape != (OBS_SIZE[mode],):
-        raise ParameterError(f"policy {str(path)!r} observes {shape}, mode {mode!r} "
-                             f"needs ({OBS_SIZE[mode]},)")
+    if shape != (OBS_SIZE[agent],):
+        raise ParameterError(f"policy {str(path)!r} observes {shape}, agent {agent!r} "
+                             f"needs ({OBS_SIZE[agent]},)")
     return model, meta

@@ -36,7 +36,7 @@ import numpy as np
 from ac2mpc.agents.policy import save_policy
 from ac2mpc.agents.recipes import LR_SCHEDULES, RECIPES
 from ac2mpc.control.reference import SpeedProfile
-from ac2mpc.envs.observations import ObservationBuilder, check_mode
+from ac2mpc.envs.observations import ObservationBuilder, check_agent
 from ac2mpc.envs.rewards import RewardWeights
 from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
 from ac2mpc.errors import ParameterError, check_range
@@ -92,7 +92,8 @@ class TrainConfig:
     (and 0 degraded), AC 1 of 20.
     """
 
-    controller: str
+    agent: str
+    """'ac' (the standalone agent) or 'ac2mpc' (the compensator)."""
     steps: int
     seed: int = 0
     recipe: str = "robust"
@@ -139,7 +140,7 @@ class TrainConfig:
     progress_bar: bool = False
 
     def __post_init__(self) -> None:
-        check_mode(self.controller)
+        check_agent(self.agent)
         if self.recipe not in RECIPES:
             raise ParameterError(f"recipe = {self.recipe!r}; choose one of "
                                  f"{', '.join(RECIPES)}")
@@ -196,7 +197,7 @@ def _make_env(cfg: TrainConfig, rank: int):
     def make():
         import ac2mpc  # noqa: F401  (registers the environments)
 
-        env = SpeedTrackingEnv(cfg.controller, cfg.terrain, speed_range=cfg.speed_range,
+        env = SpeedTrackingEnv(cfg.agent, cfg.terrain, speed_range=cfg.speed_range,
                                episode_seconds=cfg.episode_seconds,
                                reward_weights=cfg.reward_weights)
         env.reset(seed=cfg.seed * 1000 + rank)
@@ -217,7 +218,7 @@ def _logger(cfg: TrainConfig):
     except ImportError:
         raise ParameterError("--tensorboard needs TensorBoard: pip install "
                              "'ac2mpc[tensorboard]'") from None
-    return configure(str(Path(cfg.tensorboard) / f"{cfg.controller}_seed{cfg.seed}"),
+    return configure(str(Path(cfg.tensorboard) / f"{cfg.agent}_seed{cfg.seed}"),
                      ["tensorboard"])
 
 
@@ -267,7 +268,7 @@ def _validation_env(cfg: TrainConfig):
     def make(v: float):
         def build():
 
-            return SpeedTrackingEnv(cfg.controller, cfg.terrain,
+            return SpeedTrackingEnv(cfg.agent, cfg.terrain,
                                     profile=SpeedProfile.constant(round(float(v), 6)),
                                     episode_seconds=cfg.validation_seconds,
                                     reward_weights=cfg.reward_weights)
@@ -389,7 +390,7 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
     # In-process environments: one policy call per step for all of them (subprocesses cost
     # more in pickling than they gain on two cores).
     vec = DummyVecEnv([_make_env(cfg, k) for k in range(cfg.envs)])
-    meta = {"mode": cfg.controller, **ObservationBuilder(cfg.controller).metadata(),
+    meta = {"agent": cfg.agent, **ObservationBuilder(cfg.agent).metadata(),
             "terrain": cfg.terrain, "seed": cfg.seed, "recipe": cfg.recipe,
             "lr_schedule": cfg.lr_schedule, "envs": cfg.envs, "bounded_mean": cfg.bounded_mean,
             "target_kl": cfg.target_kl, "keep_best": cfg.keep_best,
@@ -496,13 +497,13 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
     save_policy(model, checkpoint, {**meta, "steps": steps})
     write_curve(rows, curve_file)
     wall = time.perf_counter() - t_start
-    write_json(summary_file, {"controller": cfg.controller, "seed": cfg.seed,
+    write_json(summary_file, {"agent": cfg.agent, "seed": cfg.seed,
                               "recipe": cfg.recipe, "steps": steps, "episodes": len(rows),
                               "resumed_from": resumed_from, "wall_seconds": wall, **health,
                               "validation": validation})
     save_state(steps, True)
     plot_curve(rows, out / "training_curve.png",
-               f"{cfg.controller.upper()} on {cfg.terrain}, seed {cfg.seed}, "
+               f"{cfg.agent.upper()} on {cfg.terrain}, seed {cfg.seed}, "
                f"recipe {cfg.recipe}")
     vec.close()
     val_env.close()

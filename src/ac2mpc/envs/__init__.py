@@ -10,7 +10,7 @@ from gymnasium.envs.registration import register, registry
 
 ENV_IDS = {"ac2mpc": "ac2mpc/SpeedTracking-v0", "ac": "ac2mpc/SpeedTrackingAC-v0"}
 
-for _mode, _id in ENV_IDS.items():
+for _agent, _id in ENV_IDS.items():
     if _id not in registry:
         register(id=_id, entry_point="ac2mpc.envs.speed_tracking:SpeedTrackingEnv",
-                 kwargs={"mode": _mode}, disable_env_checker=False)
+                 kwargs={"agent": _agent}, disable_env_checker=False)

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ac2mpc.envs.observations import ObservationBuilder, check_mode
+from ac2mpc.envs.observations import ObservationBuilder, check_agent
 
 
 def saturate(u: float) -> float:
@@ -27,11 +27,11 @@ def saturate(u: float) -> float:
 
 
 class CompensationStep:
-    """Histories, observation and command composition of one agent (``mode``)."""
+    """Histories, observation and command composition of one agent (``agent``)."""
 
-    def __init__(self, mode: str) -> None:
-        self.mode = check_mode(mode)
-        self.observations = ObservationBuilder(mode)
+    def __init__(self, agent: str) -> None:
+        self.agent = check_agent(agent)
+        self.observations = ObservationBuilder(agent)
         self.reset()
 
     def reset(self) -> None:
@@ -50,7 +50,7 @@ class CompensationStep:
     def observe(self, speed: float, v_ref: float, base_throttle: float | None = None):
         """The observation for the coming step. AC2MPC pushes the MPC's new throttle first
         (None only where the MPC does not act again: at the end of a training episode)."""
-        if self.mode == "ac2mpc" and base_throttle is not None:
+        if self.agent == "ac2mpc" and base_throttle is not None:
             self.observations.push_mpc(base_throttle)
         self.last_observation = self.observations.observe(speed, v_ref)
         return self.last_observation
@@ -61,7 +61,7 @@ class CompensationStep:
         the throttle itself (AC)."""
         u_rl = saturate(float(action))
         self.last_correction = u_rl
-        pedal = saturate(base_throttle + u_rl) if self.mode == "ac2mpc" else u_rl
+        pedal = saturate(base_throttle + u_rl) if self.agent == "ac2mpc" else u_rl
         return u_rl, pedal
 
     def action_std(self) -> float:

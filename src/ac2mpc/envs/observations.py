@@ -32,7 +32,7 @@ import numpy as np
 
 from ac2mpc.errors import ParameterError
 
-MODES = ("ac", "ac2mpc")
+AGENTS = ("ac", "ac2mpc")
 HISTORY = 10
 SPEED_SCALE = 5.0  # [m/s]
 ERROR_SCALE = 2.0  # [m/s]
@@ -40,18 +40,18 @@ CLIP = 5.0
 OBS_SIZE = {"ac": 2 + HISTORY, "ac2mpc": 2 + 3 * HISTORY}
 
 
-def check_mode(mode: str) -> str:
-    if mode not in MODES:
-        raise ParameterError(f"mode = {mode!r}; choose one of {', '.join(MODES)}")
-    return mode
+def check_agent(agent: str) -> str:
+    if agent not in AGENTS:
+        raise ParameterError(f"agent = {agent!r}; choose one of {', '.join(AGENTS)}")
+    return agent
 
 
 class ObservationBuilder:
     """Keeps the histories and writes the observation vector."""
 
-    def __init__(self, mode: str) -> None:
-        self.mode = check_mode(mode)
-        self.size = OBS_SIZE[mode]
+    def __init__(self, agent: str) -> None:
+        self.agent = check_agent(agent)
+        self.size = OBS_SIZE[agent]
         self.reset()
 
     def reset(self) -> None:
@@ -77,12 +77,12 @@ class ObservationBuilder:
         obs[0] = speed / SPEED_SCALE
         obs[1] = v_ref / SPEED_SCALE
         obs[2:2 + HISTORY] = self.actions
-        if self.mode == "ac2mpc":
+        if self.agent == "ac2mpc":
             obs[2 + HISTORY:2 + 2 * HISTORY] = self.mpc
             obs[2 + 2 * HISTORY:] = np.asarray(self.errors) / ERROR_SCALE
         np.clip(obs, -CLIP, CLIP, out=obs)
         return obs
 
     def metadata(self) -> dict[str, object]:
-        return {"mode": self.mode, "obs_size": self.size, "history": HISTORY,
+        return {"agent": self.agent, "obs_size": self.size, "history": HISTORY,
                 "speed_scale": SPEED_SCALE, "error_scale": ERROR_SCALE, "clip": CLIP}

@@ -56,10 +56,10 @@ class RewardWeights:
         return asdict(self)
 
 
-def reward_terms(mode: str, w: RewardWeights, v_err: float, sigma: float, speed: float,
+def reward_terms(agent: str, w: RewardWeights, v_err: float, sigma: float, speed: float,
                  action: float) -> dict[str, float]:
-    """The named terms of r1 (``mode='ac'``) or r2 (``'ac2mpc'``); the reward is their sum."""
-    if mode == "ac":
+    """The named terms of r1 (``agent='ac'``) or r2 (``'ac2mpc'``); the reward is their sum."""
+    if agent == "ac":
         return {
             "tracking": w.w11 / (1.0 + abs(v_err)),
             "smoothness": -w.w12 * sigma / w.n_sigma,

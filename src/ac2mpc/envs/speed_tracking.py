@@ -1,7 +1,7 @@
 """Gymnasium environment: speed tracking on deformable soil by a throttle agent.
 
-``mode='ac'``: the agent's action is the throttle/brake command; steering is the
-proportional controller on the path error. ``mode='ac2mpc'``: the MPC runs inside ``step``,
+``agent='ac'``: the agent's action is the throttle/brake command; steering is the
+proportional controller on the path error. ``agent='ac2mpc'``: the MPC runs inside ``step``,
 the agent's action is a correction added to the MPC's throttle, ``u = clip(u_mpc + u_rl)``;
 the MPC also steers.
 
@@ -43,7 +43,7 @@ from ac2mpc.control.mpc import MPCController
 from ac2mpc.control.pid import ProportionalSteering
 from ac2mpc.control.reference import PathTracker, ReferencePath, SpeedProfile
 from ac2mpc.envs.compensation import CompensationStep
-from ac2mpc.envs.observations import CLIP, OBS_SIZE, check_mode
+from ac2mpc.envs.observations import CLIP, OBS_SIZE, check_agent
 from ac2mpc.envs.rewards import RewardWeights, reward_terms
 from ac2mpc.errors import DivergenceError, ParameterError, check_range
 from ac2mpc.scenarios import resolve_path, resolve_profile
@@ -67,7 +67,7 @@ class SpeedTrackingEnv(gym.Env):
 
     def __init__(
         self,
-        mode: str = "ac2mpc",
+        agent: str = "ac2mpc",
         terrain: str | Terrain = "terrain-1",
         profile: SpeedProfile | str | None = None,
         speed_range: tuple[float, float] = DEFAULT_SPEED_RANGE,
@@ -78,7 +78,7 @@ class SpeedTrackingEnv(gym.Env):
         mpc_config=None,
     ) -> None:
 
-        self.mode = check_mode(mode)
+        self.agent = check_agent(agent)
         self.terrain = resolve_terrain(terrain) if isinstance(terrain, str) else terrain
         self.fixed_profile = resolve_profile(profile) if isinstance(profile, str) else profile
         lo, hi = speed_range
@@ -91,14 +91,14 @@ class SpeedTrackingEnv(gym.Env):
         self.weights = reward_weights or RewardWeights()
         self.max_lateral_error = check_range("max_lateral_error", max_lateral_error, 0.0,
                                              None, low_open=True, unit="m")
-        self.observation_space = gym.spaces.Box(-CLIP, CLIP, (OBS_SIZE[self.mode],),
+        self.observation_space = gym.spaces.Box(-CLIP, CLIP, (OBS_SIZE[self.agent],),
                                                 dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
         self.plant = Plant(self.terrain)
-        self.compensation = CompensationStep(self.mode)
+        self.compensation = CompensationStep(self.agent)
         self.profile = self.fixed_profile or SpeedProfile.constant(self.speed_range[0])
         self.tracker = PathTracker(self.path, self.profile)
-        if self.mode == "ac2mpc":
+        if self.agent == "ac2mpc":
 
             self.mpc = MPCController(self.path, self.profile, mpc_config,
                                      control_period=self.plant.control_period)
@@ -156,13 +156,13 @@ class SpeedTrackingEnv(gym.Env):
         v_err = m.speed - self._v_ref
         self._sq_err += v_err * v_err
         self.compensation.record(m.speed, self._v_ref)
-        terms = reward_terms(self.mode, self.weights, v_err, self.compensation.action_std(),
+        terms = reward_terms(self.agent, self.weights, v_err, self.compensation.action_std(),
                              m.speed, u_rl)
         truncated = self._steps >= self.max_steps
         if abs(lateral) > self.max_lateral_error or not math.isfinite(m.speed):
             terminated = True
         if terminated and not truncated:
-            best = self.weights.w11 if self.mode == "ac" else self.weights.w21
+            best = self.weights.w11 if self.agent == "ac" else self.weights.w21
             terms["early_end"] = -best * (self.max_steps - self._steps)
         reward = float(sum(terms.values()))
         u_mpc_applied = self._u_mpc[0]

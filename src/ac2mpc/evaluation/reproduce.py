@@ -17,11 +17,12 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from ac2mpc.agents.policy import read_metadata
+from ac2mpc.agents.recipes import RECIPES
 from ac2mpc.agents.training import (
     COLLAPSE_FRACTION,
     DEGRADED_FRACTION,
+    FINAL_POLICY,
     HEALTH_WINDOW,
-    RECIPES,
     UNDERTRAINED_POLICY,
     _read_curve,
     curve_health,
@@ -326,10 +327,10 @@ def find_policies(folder: Path) -> dict[str, dict[int, Path]]:
     """Policies under ``folder``: a ``train`` output or a ``reproduce`` output."""
 
     found: dict[str, dict[int, Path]] = {}
-    for final in sorted(Path(folder).rglob("policy_final.zip")):
+    for final in sorted(Path(folder).rglob(FINAL_POLICY)):
         meta = read_metadata(final)
-        for name, file in ((meta["mode"], "policy_final.zip"),
-                           (f"u-{meta['mode']}", UNDERTRAINED_POLICY)):
+        for name, file in ((meta["agent"], FINAL_POLICY),
+                           (f"u-{meta['agent']}", UNDERTRAINED_POLICY)):
             p = final.parent / file
             if p.exists():
                 found.setdefault(name, {})[int(meta.get("seed", 0))] = p
