@@ -25,7 +25,9 @@ from ac2mpc.envs.observations import AGENTS
 from ac2mpc.errors import DivergenceError, ParameterError, check_range
 from ac2mpc.evaluation.executors import EXECUTORS
 from ac2mpc.evaluation.reproduce import ReproduceConfig, evaluate, reproduce
+from ac2mpc.evaluation.runs import EVALUATED
 from ac2mpc.evaluation.simulation import CONTROLLERS, PLANTS, SimulationSetup, simulate
+from ac2mpc.files import claim_output
 from ac2mpc.scenarios import resolve_path, resolve_profile
 from ac2mpc.soil.params import RigidGround, SoilParams, resolve_terrain
 from ac2mpc.soil.rig import wheel_test
@@ -51,8 +53,24 @@ def _finite(name: str, low: float | None = None, high: float | None = None, **kw
     return parse
 
 
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows a default only where there is one (not for required options, flags, or
+    options whose default the library decides)."""
+
+    def _get_help_string(self, action):
+        if action.required or action.default is None or action.default is False or (
+                action.help is None):
+            return action.help
+        return super()._get_help_string(action)
+
+
 class _Parser(argparse.ArgumentParser):
-    """Bad usage: one line on stderr and exit status 2, no usage dump."""
+    """Bad usage: one line on stderr and exit status 2, no usage dump; --help shows each
+    option's default."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", _HelpFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):  # type: ignore[override]
         if message.startswith("argument ") and ": " in message:
@@ -61,7 +79,6 @@ class _Parser(argparse.ArgumentParser):
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-
     if args.plant == "vehicle" and args.terrain is None:
         raise ParameterError("--terrain is required with --plant vehicle")
     if args.plant == "kinematic" and args.terrain is not None:
@@ -77,6 +94,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         mpc_options={"mode": args.mpc_mode, "qp_solver": args.qp_solver}, policy=args.policy)
     if args.controller != "open-loop" and (args.throttle or args.brake or args.steer):
         raise ParameterError("--throttle/--brake/--steer apply to --controller open-loop only")
+    claim_output(args.out)  # before the run, not after it
     summary = simulate(setup, args.out)
     out = Path(args.out)
     if args.json:
@@ -123,6 +141,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     cfg = TrainConfig(agent=args.controller, steps=args.steps, seed=args.seed, recipe=args.recipe,
                       terrain=args.terrain, envs=args.envs, tensorboard=args.tensorboard,
                       progress_bar=not args.no_progress, **overrides)
+    claim_output(args.out)
     r = train(cfg, args.out)
     s90, _ = steps_to_fraction(r.curve)
     what = f"resumed from step {r.resumed_from}" if r.resumed_from else "trained"
@@ -141,6 +160,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
                             ("executor", args.executor), ("recipe", args.recipe),
                             ("first_seed", args.first_seed)) if v is not None}
     cfg = ReproduceConfig.quick(**kw) if args.quick else ReproduceConfig(**kw)
+    claim_output(args.out)
     result = reproduce(cfg, args.out)
     out = Path(args.out)
     print(f"reproduction finished in {result['wall_seconds'] / 60:.1f} min: report "
@@ -150,7 +170,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
 
-    controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    controllers = (None if args.controllers is None
+                   else [c.strip() for c in args.controllers.split(",") if c.strip()])
     rows = evaluate(args.policies, args.terrain, args.profile, args.path, controllers,
                     args.duration, args.out, workers=args.workers)
     out = Path(args.out)
@@ -191,11 +212,14 @@ def build_parser() -> argparse.ArgumentParser:
                      help="reference speed: constant:V | varying | FILE.csv (s_m,v_mps)")
     sim.add_argument("--path", default="straight",
                      help="straight | s-curve | FILE.csv (x_m,y_m)")
-    sim.add_argument("--mpc-mode", choices=MPC_MODES, default="rti")
+    sim.add_argument("--mpc-mode", choices=MPC_MODES, default="rti",
+                     help="one SQP iteration per step (rti) or converged SQP")
     sim.add_argument("--qp-solver", choices=QP_SOLVERS,
                      default="daqp")
-    sim.add_argument("--throttle", type=_finite("--throttle", 0.0, 1.0), default=0.0)
-    sim.add_argument("--brake", type=_finite("--brake", 0.0, 1.0), default=0.0)
+    sim.add_argument("--throttle", type=_finite("--throttle", 0.0, 1.0), default=0.0,
+                     help="open loop: throttle pedal in [0, 1]")
+    sim.add_argument("--brake", type=_finite("--brake", 0.0, 1.0), default=0.0,
+                     help="open loop: brake pedal in [0, 1]")
     sim.add_argument("--steer", type=_finite("--steer", -STEERING.max_angle,
                                              STEERING.max_angle, unit="rad"), default=0.0,
                      help="steering angle to drive to [rad]")
@@ -205,28 +229,33 @@ def build_parser() -> argparse.ArgumentParser:
                                        "(--plant vehicle only, where it is required)")
     sim.add_argument("--duration", type=_finite("--duration", 0.0, 86400.0, low_open=True,
                                                 unit="s"), required=True)
-    sim.add_argument("--seed", type=_count("--seed", 0), default=0)
+    sim.add_argument("--seed", type=_count("--seed", 0), default=0,
+                     help="seed of the plant's sensor noise")
     sim.add_argument("--out", required=True, help="output folder")
     sim.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     sim.set_defaults(func=cmd_simulate)
 
     tr = sub.add_parser("train", help="train the AC or AC2MPC agent with PPO (resumable)")
     tr.add_argument("--controller", choices=AGENTS, required=True, help="the agent to train")
-    tr.add_argument("--steps", type=_count("--steps"), required=True)
-    tr.add_argument("--seed", type=_count("--seed", 0), default=0)
+    tr.add_argument("--steps", type=_count("--steps"), required=True,
+                    help="training steps (control steps of all environments together)")
+    tr.add_argument("--seed", type=_count("--seed", 0), default=0, help="training seed")
     tr.add_argument("--recipe", choices=list(RECIPES), default="robust",
-                    help="training recipe: robust (default) or the paper's exact settings")
+                    help="training recipe: robust, or the paper's exact settings")
     tr.add_argument("--out", required=True, help="output folder (re-use it to resume)")
-    tr.add_argument("--terrain", default="terrain-1")
+    tr.add_argument("--terrain", default="terrain-1", help="training terrain")
     tr.add_argument("--envs", type=_count("--envs"),
                     help="environments stepped together (the 300 rollout steps are shared "
                          "among them); default: the recipe's")
     tr.add_argument("--learning-rate", type=_finite("--learning-rate", 0.0, 1.0,
-                                                    low_open=True))
-    tr.add_argument("--clip-range", type=_finite("--clip-range", 0.0, 1.0, low_open=True))
-    tr.add_argument("--batch-size", type=_count("--batch-size"))
-    tr.add_argument("--rollout-steps", type=_count("--rollout-steps"))
-    tr.add_argument("--epochs", type=_count("--epochs"))
+                                                    low_open=True),
+                    help="learning rate at step 0 [default 0.01]")
+    tr.add_argument("--clip-range", type=_finite("--clip-range", 0.0, 1.0, low_open=True),
+                    help="PPO clip range [default 0.2]")
+    tr.add_argument("--batch-size", type=_count("--batch-size"), help="minibatch [default 50]")
+    tr.add_argument("--rollout-steps", type=_count("--rollout-steps"),
+                    help="steps per rollout, all environments together [default 300]")
+    tr.add_argument("--epochs", type=_count("--epochs"), help="epochs per update [default 10]")
     tr.add_argument("--log-std-init", type=_finite("--log-std-init", -5.0, 2.0),
                     help="initial log std of the policy's exploration noise [default -0.5]")
     tr.add_argument("--tensorboard", help="write TensorBoard logs here (needs tensorboard)")
@@ -241,22 +270,25 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--recipe", choices=list(RECIPES), help="training recipe [default robust]")
     rp.add_argument("--quick", action="store_true",
                     help="2 seeds, 5,000 training steps, 20 s runs: every output in minutes")
-    rp.add_argument("--workers", type=_count("--workers"))
-    rp.add_argument("--executor", choices=EXECUTORS)
-    rp.add_argument("--out", required=True)
+    rp.add_argument("--workers", type=_count("--workers"), help="parallel jobs [default 2]")
+    rp.add_argument("--executor", choices=EXECUTORS, help="where jobs run [default process]")
+    rp.add_argument("--out", required=True, help="output folder (re-use it to resume)")
     rp.set_defaults(func=cmd_reproduce)
 
     ev = sub.add_parser("evaluate", help="evaluate controllers on your terrain and profile")
     ev.add_argument("--policies", required=True,
                     help="output folder of `ac2mpc reproduce` or `ac2mpc train`")
-    ev.add_argument("--terrain", required=True)
-    ev.add_argument("--profile", default="constant:3.0")
-    ev.add_argument("--path", default="s-curve")
-    ev.add_argument("--controllers", default="mpc,pid,ac,ac2mpc,u-ac,u-ac2mpc")
+    ev.add_argument("--terrain", required=True,
+                    help="terrain-1|terrain-2|terrain-3|rigid|FILE.toml")
+    ev.add_argument("--profile", default="constant:3.0",
+                    help="reference speed: constant:V | varying | FILE.csv (s_m,v_mps)")
+    ev.add_argument("--path", default="s-curve", help="straight | s-curve | FILE.csv (x_m,y_m)")
+    ev.add_argument("--controllers", help="comma-separated, of " + ",".join(EVALUATED)
+                    + " [default: mpc, pid and every policy found under --policies]")
     ev.add_argument("--duration", type=_finite("--duration", 0.0, 3600.0, low_open=True,
                                                 unit="s"), default=30.0)
-    ev.add_argument("--workers", type=_count("--workers"), default=2)
-    ev.add_argument("--out", required=True)
+    ev.add_argument("--workers", type=_count("--workers"), default=2, help="parallel runs")
+    ev.add_argument("--out", required=True, help="output folder")
     ev.set_defaults(func=cmd_evaluate)
 
     wt = sub.add_parser("wheel-test", help="single rigid wheel at fixed slip on a soil")
@@ -269,7 +301,7 @@ def build_parser() -> argparse.ArgumentParser:
                     default=1.0, help="peripheral speed of the wheel when driving [m/s]")
     wt.add_argument("--distance", type=_finite("--distance", 1.0, 1000.0, unit="m"),
                     default=6.0, help="length of the run [m]")
-    wt.add_argument("--json", action="store_true")
+    wt.add_argument("--json", action="store_true", help="print the result as one JSON object")
     wt.set_defaults(func=cmd_wheel_test)
     return ap
 

@@ -1,13 +1,25 @@
-"""Files written atomically: a finished file is either complete or absent."""
+"""Files written atomically (a finished file is either complete or absent, with the mode
+the umask gives), and output folders that one process at a time may write."""
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
+
+from ac2mpc.errors import ParameterError
+
+LOCK_NAME = ".ac2mpc.lock"
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def write_atomic(path: str | Path, write: Callable[[IO[Any]], None], binary: bool = False) -> Path:
@@ -16,6 +28,7 @@ def write_atomic(path: str | Path, write: Callable[[IO[Any]], None], binary: boo
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
     try:
+        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; a written file follows the umask
         with os.fdopen(fd, "wb" if binary else "w", newline=None if binary else "") as fh:
             write(fh)
             fh.flush()
@@ -29,3 +42,50 @@ def write_atomic(path: str | Path, write: Callable[[IO[Any]], None], binary: boo
 
 def write_json(path: str | Path, obj: Any) -> Path:
     return write_atomic(path, lambda fh: json.dump(obj, fh, indent=2, sort_keys=False))
+
+
+_held: dict[str, int] = {}  # folder -> open lock file descriptor, for this process's life
+
+
+def claim_output(folder: str | Path, what: str = "--out") -> Path:
+    """Make sure ``folder`` can take this run's outputs before any long work starts, and
+    hold it for this process: it must not be a file, must be creatable and writable, and no
+    other process may hold it. The hold is an advisory lock (``flock``) on a file inside;
+    the system releases it when the holder ends, so a lock left by a killed process is
+    simply taken over. Raises ParameterError naming the problem (and the other process)."""
+    p = Path(folder)
+    if p.exists() and not p.is_dir():
+        raise ParameterError(f"{what} = {str(p)!r} is a file, not a folder")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ParameterError(f"{what} = {str(p)!r} cannot be created: {exc.strerror}") from None
+    if not os.access(p, os.W_OK | os.X_OK):
+        raise ParameterError(f"{what} = {str(p)!r} is not writable")
+    key = str(p.resolve())
+    if key in _held:
+        return p
+    lock = p / LOCK_NAME
+    try:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
+    except OSError as exc:
+        raise ParameterError(f"{what} = {str(p)!r}: cannot create {LOCK_NAME}: "
+                             f"{exc.strerror}") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        other = os.pread(fd, 64, 0).decode(errors="replace").strip() or "another process"
+        os.close(fd)
+        raise ParameterError(f"{what} = {str(p)!r} is in use by {other}; wait for it, or "
+                             "use another folder") from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"process {os.getpid()}\n".encode(), 0)
+    _held[key] = fd
+    return p
+
+
+def release_output(folder: str | Path) -> None:
+    """Give up this process's hold on ``folder`` (no-op if it holds none)."""
+    fd = _held.pop(str(Path(folder).resolve()), None)
+    if fd is not None:
+        os.close(fd)

@@ -119,3 +119,57 @@ def test_simulate_with_profile_and_path_files(tmp_path, capsys):
                  "--out", str(tmp_path / "o"), "--json"]) == 0
     s = json.loads(capsys.readouterr().out)
     assert s["profile"] == "v" and s["path"] == "p" and s["mpc_fallbacks"] == 0
+
+
+def _files(tmp_path):
+    (tmp_path / "binary.csv").write_bytes(b"\xff\xfe\x00\x81garbage")
+    (tmp_path / "binary.toml").write_bytes(b"\xff\xfe\x00\x81garbage")
+    (tmp_path / "header_only.csv").write_text("s_m,v_mps\n")
+    (tmp_path / "a_dir.csv").mkdir()
+    (tmp_path / "a_dir.toml").mkdir()
+    (tmp_path / "file").write_text("not a folder")
+    return tmp_path
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["simulate", "--terrain", "rigid", "--duration", "1", "--profile", "{d}/binary.csv",
+          "--out", "{d}/o"], "is not a text (UTF-8) CSV file"),
+        (["simulate", "--terrain", "rigid", "--duration", "1", "--profile", "{d}/a_dir.csv",
+          "--out", "{d}/o"], "is a folder, not a CSV file"),
+        (["simulate", "--terrain", "rigid", "--duration", "1", "--profile",
+          "{d}/header_only.csv", "--out", "{d}/o"], "has a header but no data rows"),
+        (["simulate", "--terrain", "{d}/binary.toml", "--duration", "1", "--out", "{d}/o"],
+         "is not a text (UTF-8) TOML file"),
+        (["simulate", "--terrain", "{d}/a_dir.toml", "--duration", "1", "--out", "{d}/o"],
+         "is a folder, not a TOML file"),
+        (["simulate", "--terrain", "rigid", "--duration", "1", "--out", "{d}/file"],
+         "is a file, not a folder"),
+        (["train", "--controller", "ac", "--steps", "300", "--out", "{d}/file"],
+         "is a file, not a folder"),
+        (["train", "--controller", "ac", "--steps", "300", "--seed", "1e23", "--out", "{d}/o"],
+         "--seed = '1e23' is not an integer"),
+        (["reproduce", "--quick", "--out", "{d}/file"], "is a file, not a folder"),
+        (["evaluate", "--policies", "{d}", "--terrain", "rigid", "--controllers", "mpc",
+          "--out", "{d}/file"], "is a file, not a folder"),
+        (["evaluate", "--policies", "{d}", "--terrain", "rigid", "--controllers", ",",
+          "--out", "{d}/o"], "controllers: none given"),
+    ],
+)
+def test_bad_files_and_folders_exit_2_with_one_line_before_any_work(tmp_path, args, expected):
+    d = _files(tmp_path)
+    res = run_cli(*[a.format(d=d) for a in args])
+    assert res.returncode == 2, res.stderr
+    assert "Traceback" not in res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and expected in lines[0]
+    assert not (d / "o").exists() or not any((d / "o").iterdir())  # nothing written
+
+
+def test_profile_headers_are_matched_without_case_spaces_or_bom(tmp_path, capsys):
+    prof = tmp_path / "v.csv"
+    prof.write_bytes("\ufeff S_M , V_MPS \n0,2\n30,3\n".encode("utf-8"))
+    assert main(["simulate", "--controller", "pid", "--terrain", "rigid", "--profile",
+                 str(prof), "--duration", "2", "--out", str(tmp_path / "o"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["profile"] == "v"

@@ -40,7 +40,7 @@ from ac2mpc.envs.observations import ObservationBuilder, check_agent
 from ac2mpc.envs.rewards import RewardWeights
 from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
 from ac2mpc.errors import ParameterError, check_range
-from ac2mpc.files import write_atomic, write_json
+from ac2mpc.files import claim_output, release_output, write_atomic, write_json
 from ac2mpc.plotting import plt, save_figure
 
 #: The files of a training run, by what they hold.
@@ -350,7 +350,19 @@ def health_text(health: dict[str, Any]) -> str:
 
 
 def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
-    """Train (or resume training) and write the outputs into ``out``."""
+    """Train (or resume training) and write the outputs into ``out``, which this process
+    holds meanwhile (a second process on the same folder is refused)."""
+    import torch
+
+    torch.set_num_threads(1)
+    out = claim_output(out)
+    try:
+        return _train(cfg, out)
+    finally:
+        release_output(out)
+
+
+def _train(cfg: TrainConfig, out: Path) -> TrainResult:
     import time
 
     import torch
@@ -358,9 +370,6 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    torch.set_num_threads(1)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     state_file = out / STATE_FILE
     checkpoint = out / CHECKPOINT
     curve_file = out / CURVE_FILE

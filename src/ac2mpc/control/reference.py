@@ -229,14 +229,31 @@ class SpeedProfile:
 
 
 def _read_csv(file: str | Path, columns: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """The named columns of a CSV file (header names compared without case, surrounding
+    spaces or a byte-order mark)."""
     p = Path(file)
     try:
-        with p.open(newline="") as fh:
-            rows = list(csv.DictReader(fh))
+        with p.open(newline="", encoding="utf-8-sig") as fh:
+            reader = csv.DictReader(fh)
+            if reader.fieldnames:
+                reader.fieldnames = [f.strip().lower() for f in reader.fieldnames]
+            header = list(reader.fieldnames or [])
+            rows = list(reader)
     except FileNotFoundError:
         raise ParameterError(f"file {str(p)!r} does not exist") from None
-    if not rows or any(c not in rows[0] for c in columns):
-        raise ParameterError(f"{str(p)!r} must have the columns {','.join(columns)}")
+    except IsADirectoryError:
+        raise ParameterError(f"{str(p)!r} is a folder, not a CSV file") from None
+    except UnicodeDecodeError:
+        raise ParameterError(f"{str(p)!r} is not a text (UTF-8) CSV file") from None
+    except OSError as exc:
+        raise ParameterError(f"{str(p)!r} cannot be read: {exc.strerror}") from None
+    missing = [c for c in columns if c not in header]
+    if missing:
+        found = ",".join(header) if header else "none (an empty file)"
+        raise ParameterError(f"{str(p)!r} must have the columns {','.join(columns)}; its "
+                             f"header has {found}")
+    if not rows:
+        raise ParameterError(f"{str(p)!r} has a header but no data rows")
     out = {}
     for c in columns:
         try:

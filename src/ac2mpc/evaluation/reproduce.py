@@ -54,7 +54,7 @@ from ac2mpc.evaluation.runs import (
     train_job,
     yardstick_job,
 )
-from ac2mpc.files import write_atomic, write_json
+from ac2mpc.files import claim_output, write_atomic, write_json
 from ac2mpc.scenarios import SCENARIOS, resolve_path, resolve_profile
 from ac2mpc.soil.params import resolve_terrain
 
@@ -340,18 +340,23 @@ def find_policies(folder: Path) -> dict[str, dict[int, Path]]:
 
 
 def evaluate(policies: str | Path, terrain: str, profile: str, path: str,
-             controllers: list[str], seconds: float, out: str | Path,
+             controllers: list[str] | None, seconds: float, out: str | Path,
              workers: int = 2) -> list[dict]:
-    """Evaluate controllers on a user's terrain and profile (scenario ``custom``)."""
-
+    """Evaluate controllers on a user's terrain and profile (scenario ``custom``).
+    ``controllers`` None: MPC, PID and every learned controller found under ``policies``."""
     resolve_terrain(terrain)
     resolve_profile(profile)
     resolve_path(path)
+    if controllers is None:
+        found = find_policies(Path(policies))
+        controllers = ["mpc", "pid", *(c for c in LEARNED if c in found)]
     for c in controllers:
         if c not in EVALUATED:
             raise ParameterError(f"controller {c!r}; choose from {', '.join(EVALUATED)}")
-    out = Path(out)
+    if not controllers:
+        raise ParameterError(f"controllers: none given; choose from {', '.join(EVALUATED)}")
     found = find_policies(Path(policies)) if any(c in LEARNED for c in controllers) else {}
+    out = claim_output(out)
     jobs = []
     for c in controllers:
         if c in LEARNED:

@@ -103,8 +103,14 @@ def load_soil_toml(path: str | Path) -> SoilParams:
             data = tomllib.load(fh)
     except FileNotFoundError:
         raise ParameterError(f"soil file {str(p)!r} does not exist") from None
+    except IsADirectoryError:
+        raise ParameterError(f"soil file {str(p)!r} is a folder, not a TOML file") from None
+    except UnicodeDecodeError:
+        raise ParameterError(f"soil file {str(p)!r} is not a text (UTF-8) TOML file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"soil file {str(p)!r} is not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise ParameterError(f"soil file {str(p)!r} cannot be read: {exc.strerror}") from None
     missing = [k for k in SOIL_KEYS if k not in data]
     unknown = sorted(k for k in data if k not in SOIL_KEYS)
     if unknown:
