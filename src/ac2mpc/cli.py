@@ -26,7 +26,14 @@ from ac2mpc.errors import DivergenceError, ParameterError, check_range
 from ac2mpc.evaluation.executors import EXECUTORS
 from ac2mpc.evaluation.reproduce import ReproduceConfig, evaluate, reproduce
 from ac2mpc.evaluation.runs import EVALUATED
-from ac2mpc.evaluation.simulation import CONTROLLERS, PLANTS, SimulationSetup, simulate
+from ac2mpc.evaluation.simulation import (
+    CONTROLLERS,
+    PLANTS,
+    SimulationSetup,
+    check_path_start,
+    fallback_warning,
+    simulate,
+)
 from ac2mpc.files import claim_output
 from ac2mpc.scenarios import resolve_path, resolve_profile
 from ac2mpc.soil.params import RigidGround, SoilParams, resolve_terrain
@@ -94,9 +101,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         mpc_options={"mode": args.mpc_mode, "qp_solver": args.qp_solver}, policy=args.policy)
     if args.controller != "open-loop" and (args.throttle or args.brake or args.steer):
         raise ParameterError("--throttle/--brake/--steer apply to --controller open-loop only")
+    if args.controller != "open-loop":
+        check_path_start(setup.path)
     claim_output(args.out)  # before the run, not after it
     summary = simulate(setup, args.out)
     out = Path(args.out)
+    warning = fallback_warning(summary)
+    if warning:
+        print(f"ac2mpc: {warning}", file=sys.stderr)
     if args.json:
         print(json.dumps(summary))
     else:

@@ -173,3 +173,40 @@ def test_profile_headers_are_matched_without_case_spaces_or_bom(tmp_path, capsys
     assert main(["simulate", "--controller", "pid", "--terrain", "rigid", "--profile",
                  str(prof), "--duration", "2", "--out", str(tmp_path / "o"), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["profile"] == "v"
+
+
+def test_a_path_far_from_the_start_is_refused(tmp_path):
+    path = tmp_path / "far.csv"
+    path.write_text("x_m,y_m\n1e9,1e9\n1e9,2e9\n")
+    res = run_cli("simulate", "--controller", "mpc", "--terrain", "rigid", "--path", str(path),
+                  "--duration", "2", "--out", str(tmp_path / "o"))
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert "passes 1.41e+09 m from the vehicle's start at (0, 0)" in res.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_mpc_failures_are_reported(tmp_path, capsys, monkeypatch):
+    """When the MPC finds no usable solution in more than 2% of the steps, simulate says so
+    in one warning line (and the JSON has the count)."""
+    from ac2mpc.control import mpc
+    from ac2mpc.evaluation.simulation import fallback_warning
+
+    assert fallback_warning({"mpc_fallbacks": 2, "control_steps": 100}) is None
+    assert "3 of 100 control steps (3%)" in fallback_warning({"mpc_fallbacks": 3,
+                                                               "control_steps": 100})
+    real = mpc.BicycleMPC.solve
+    calls = {"n": 0}
+
+    def every_fifth_fails(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] % 5 == 0:
+            raise RuntimeError("the QP failed")
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(mpc.BicycleMPC, "solve", every_fifth_fails)
+    assert main(["simulate", "--controller", "mpc", "--terrain", "rigid", "--duration", "5",
+                 "--out", str(tmp_path / "o"), "--json"]) == 0
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out)
+    assert summary["mpc_fallbacks"] >= 0.15 * summary["control_steps"]
+    assert captured.err.startswith("ac2mpc: warning: the MPC found no usable solution in")

@@ -26,6 +26,31 @@ from ac2mpc.vehicle.plant import Plant
 
 CONTROLLERS = ("open-loop", "mpc", "pid", "ac", "ac2mpc")
 PLANTS = ("vehicle", "kinematic")
+MAX_START_OFFSET = 10.0
+"""[m] The vehicle starts at (0, 0) heading +x; a path must pass this close to the start
+(the training environments end an episode 10 m off the path)."""
+FALLBACK_WARNING = 0.02
+"""A run whose MPC fell back (no usable solution) in more than this share of its control
+steps is reported with a warning."""
+
+
+def check_path_start(path: ReferencePath) -> None:
+    d = path.distance_to(0.0, 0.0)
+    if d > MAX_START_OFFSET:
+        x, y = path.points[0]
+        raise ParameterError(f"path {path.name!r} passes {d:.3g} m from the vehicle's start "
+                             f"at (0, 0) (it begins at ({x:.6g}, {y:.6g})); it must pass "
+                             f"within {MAX_START_OFFSET:g} m")
+
+
+def fallback_warning(summary: dict[str, Any]) -> str | None:
+    """A one-line warning if the MPC fell back in more than FALLBACK_WARNING of the steps."""
+    n = summary.get("mpc_fallbacks") or 0
+    steps = summary.get("control_steps") or 0
+    if steps and n > FALLBACK_WARNING * steps:
+        return (f"warning: the MPC found no usable solution in {n} of {steps} control steps "
+                f"({100 * n / steps:.0f}%); those steps braked or held the last plan")
+    return None
 
 
 @dataclass
@@ -92,6 +117,8 @@ def run_tracking(plant, controller, setup: SimulationSetup) -> tuple[RolloutResu
 
 
 def simulate(setup: SimulationSetup, out: str | Path) -> dict[str, Any]:
+    if setup.controller != "open-loop":
+        check_path_start(setup.path)
     plant = make_plant(setup.plant, setup.terrain, setup.seed)
     controller = make_controller(setup, plant.control_period)
     warm_up()
@@ -106,6 +133,7 @@ def simulate(setup: SimulationSetup, out: str | Path) -> dict[str, Any]:
     summary = {
         "controller": setup.controller, "plant": setup.plant, "terrain": terrain_name,
         "profile": setup.profile.name, "path": setup.path.name, "seed": setup.seed,
+        "control_steps": len(result.trace.rows),
         "policy": setup.policy,
         **plant_summary(result.trace, result.internals, result.sim_seconds,
                         result.wall_seconds),
