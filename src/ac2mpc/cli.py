@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -318,11 +320,20 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _terminate(signum, frame):
+    raise KeyboardInterrupt
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminate)  # SIGTERM stops like Ctrl-C
     try:
         args = parser.parse_args(argv)
         return int(args.func(args))
+    except KeyboardInterrupt:
+        print("ac2mpc: interrupted; re-run the same command to resume", file=sys.stderr)
+        return 130
     except ParameterError as exc:
         print(f"ac2mpc: error: {exc}", file=sys.stderr)
         return 2

@@ -210,3 +210,34 @@ def test_mpc_failures_are_reported(tmp_path, capsys, monkeypatch):
     summary = json.loads(captured.out)
     assert summary["mpc_fallbacks"] >= 0.15 * summary["control_steps"]
     assert captured.err.startswith("ac2mpc: warning: the MPC found no usable solution in")
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_an_interrupted_reproduction_stops_within_2_s_and_resumes(tmp_path, sig):
+    import signal
+    import time
+
+    out = tmp_path / "rq"
+    proc = subprocess.Popen([sys.executable, "-m", "ac2mpc.cli", "reproduce", "--quick",
+                             "--out", str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    # interrupt once the first training has written a checkpoint (mid-way, jobs queued)
+    while not list(out.glob("train/*/checkpoint.zip")) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    t0 = time.monotonic()
+    proc.send_signal(getattr(signal, sig))
+    _, err = proc.communicate(timeout=30)
+    latency = time.monotonic() - t0
+    assert proc.returncode == 130 and latency < 2.0, (latency, err[-300:])
+    assert err.strip().splitlines()[-1] == "ac2mpc: interrupted; re-run the same command to " \
+                                           "resume"
+    assert "Traceback" not in err
+    # only complete files: no temporary file of an atomic write is left behind
+    assert [f for f in out.rglob(".*") if f.name != ".ac2mpc.lock"] == []
+    assert not (out / "summary.md").exists()
+    res = run_cli("reproduce", "--quick", "--out", str(out))
+    assert res.returncode == 0, res.stderr[-500:]
+    summary = (out / "summary.md").read_text()
+    for part in ("The paper's claims", "Across seeds", "Training runs", "Resumed training runs"):
+        assert part in summary

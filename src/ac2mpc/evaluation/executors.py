@@ -4,6 +4,8 @@ ac2mpc[ray]``; a cluster's address in ``RAY_ADDRESS``, else a local instance).""
 from __future__ import annotations
 
 import os
+import signal
+import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
@@ -13,15 +15,42 @@ from ac2mpc.errors import ParameterError
 EXECUTORS = ("process", "ray")
 
 
+INTERRUPT_GRACE_S = 1.0
+"""After an interrupt, how long the workers get to stop by themselves (their running job
+raises KeyboardInterrupt, and atomic writes remove their temporary files) before they are
+killed."""
+
+
 class ProcessExecutor:
     def __init__(self, workers: int) -> None:
         self._pool = ProcessPoolExecutor(max_workers=workers)
 
     def run(self, jobs: list[tuple[Callable, tuple]]) -> Iterator[Any]:
-        """Run the jobs, yielding each result as it finishes (in any order)."""
+        """Run the jobs, yielding each result as it finishes (in any order). On an
+        interrupt (KeyboardInterrupt, which the CLI also raises on SIGTERM) the queued jobs
+        are cancelled and the running ones stopped before the interrupt propagates."""
         futures = [self._pool.submit(fn, *args) for fn, args in jobs]
-        for f in as_completed(futures):
-            yield f.result()
+        try:
+            for f in as_completed(futures):
+                yield f.result()
+        except BaseException:
+            self.stop()
+            raise
+
+    def stop(self) -> None:
+        """Cancel queued jobs, interrupt the running ones, kill what has not stopped within
+        INTERRUPT_GRACE_S."""
+        processes = list((self._pool._processes or {}).values())
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        for proc in processes:
+            if proc.is_alive() and proc.pid is not None:
+                os.kill(proc.pid, signal.SIGINT)
+        deadline = time.monotonic() + INTERRUPT_GRACE_S
+        for proc in processes:
+            proc.join(max(0.0, deadline - time.monotonic()))
+            if proc.is_alive():
+                proc.kill()
+                proc.join(1.0)
 
     def close(self) -> None:
         self._pool.shutdown()
@@ -45,9 +74,14 @@ class RayExecutor:
     def run(self, jobs: list[tuple[Callable, tuple]]) -> Iterator[Any]:
         ray = self.ray
         pending = [ray.remote(num_cpus=1)(fn).remote(*args) for fn, args in jobs]
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            yield ray.get(done[0])
+        try:
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1)
+                yield ray.get(done[0])
+        except BaseException:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            raise
 
     def close(self) -> None:
         if self._owned:

@@ -23,6 +23,7 @@ from ac2mpc.agents.training import (
     DEGRADED_FRACTION,
     FINAL_POLICY,
     HEALTH_WINDOW,
+    SUMMARY_FILE,
     UNDERTRAINED_POLICY,
     _read_curve,
     curve_health,
@@ -108,30 +109,46 @@ def _progress(total: int, desc: str):
 def _run_all(executor, jobs, desc: str) -> list:
     bar = _progress(len(jobs), desc)
     results = []
-    for r in executor.run(jobs):
-        results.append(r)
+    try:
+        for r in executor.run(jobs):
+            results.append(r)
+            if bar is not None:
+                bar.update(1)
+    finally:  # also on an interrupt: the bar's last line before any message
         if bar is not None:
-            bar.update(1)
-    if bar is not None:
-        bar.close()
+            bar.close()
     return results
 
 
 def reproduce(cfg: ReproduceConfig, out: str | Path) -> dict:
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    """Run (or resume) the reproduction into ``out``, which this process holds meanwhile.
+    The wall time reported is that of every session of the run together."""
+    out = claim_output(out)
     t0 = time.perf_counter()
     stored = out / "reproduce.json"
+    prev: dict = {}
     if stored.exists():
-        prev = json.loads(stored.read_text()).get("config")
-        if prev and prev != asdict(cfg):
+        try:
+            prev = json.loads(stored.read_text())
+        except json.JSONDecodeError as exc:
+            raise ParameterError(f"{stored} is corrupt ({exc}); remove {out} to start "
+                                 "again") from None
+        if prev.get("config") and prev["config"] != asdict(cfg):
             raise ParameterError(f"{out} holds a reproduction with other settings; use a new "
                                  "--out or remove it")
-    write_json(stored, {"config": asdict(cfg), "finished": False})
+    # time of earlier, interrupted sessions (a finished run re-run only rewrites the report)
+    before = float(prev.get("wall_seconds", 0.0))
+    finished_before = bool(prev.get("finished"))
+
+    def spent() -> float:
+        return before + (0.0 if finished_before else time.perf_counter() - t0)
+
+    write_json(stored, {"config": asdict(cfg), "finished": finished_before,
+                        "wall_seconds": before})
     train_dir, run_dir = out / "train", out / "runs"
     profiles = {"constant": "constant", "varying": "varying"}
     executor = make_executor(cfg.executor, cfg.workers)
+    done = False
     try:
         phase1 = [(train_job, (a, s, cfg.train_steps, str(train_dir / f"{a}_seed{s}"),
                                "terrain-1", cfg.recipe))
@@ -151,8 +168,12 @@ def reproduce(cfg: ReproduceConfig, out: str | Path) -> dict:
                               str(run_dir / sc.name / f"{c}_seed{s}.json")))
                   for sc in SCENARIOS.values() for c in LEARNED for s in cfg.seed_list]
         res2 = _run_all(executor, phase2, "evaluate agents")
+        done = True
     finally:
         executor.close()
+        if not done:  # interrupted: keep the time this session took
+            write_json(stored, {"config": asdict(cfg), "finished": False,
+                                "wall_seconds": spent()})
     rows = [r for r in res1 + res2 if isinstance(r, dict) and "scenario" in r]
     # deterministic baselines: one run, a row per seed
     rows = [r for r in rows if r["controller"] in LEARNED] + [
@@ -161,7 +182,7 @@ def reproduce(cfg: ReproduceConfig, out: str | Path) -> dict:
     write_results(rows, out / "results.csv")
     motivating = {r["case"]: r for r in res1 if isinstance(r, dict) and "case" in r}
     training = [r for r in res1 if isinstance(r, dict) and "agent" in r]
-    wall = time.perf_counter() - t0
+    wall = spent()
     mpc_error = next(r["mpc_training_error_mps"] for r in res1
                      if isinstance(r, dict) and "mpc_training_error_mps" in r)
     write_summary(out, rows, motivating, training, cfg, wall, mpc_error)
@@ -181,9 +202,11 @@ def training_efficiency(train_dir: Path, mpc_error: float) -> list[dict]:
         agent, seed = d.name.rsplit("_seed", 1)
         curve = _read_curve(d / "training_curve.csv")
         s90, final = steps_to_fraction(curve)
+        summary = d / SUMMARY_FILE
+        resumed = json.loads(summary.read_text()).get("resumed_from", 0) if summary.exists() else 0
         out.append({"agent": agent, "seed": int(seed), "steps_to_90": s90,
                     "final_reward_20pct": final, "steps_to_mpc": steps_below(curve, mpc_error),
-                    **curve_health(curve)})
+                    "resumed_from": resumed, **curve_health(curve)})
     return out
 
 
@@ -306,6 +329,11 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
         *[_efficiency_row(e) for e in eff],
         "",
         f"AC²MPC: {health_counts(eff, 'ac2mpc')}. AC: {health_counts(eff, 'ac')}.",
+        "",
+        "Resumed training runs (an interrupted run resumes from its last checkpoint; its "
+        "random streams restart, so it is not bit-identical to an uninterrupted one): "
+        + (", ".join(f"{LABEL[e['agent']]} seed {e['seed']} from step {e['resumed_from']}"
+                     for e in eff if e["resumed_from"]) or "none") + ".",
         "",
         "## Motivating cases (MPC, constant 3.0 m/s, straight path)",
         "",
