@@ -1,4 +1,5 @@
-"""The command line: parses, calls the library, prints. Bad input exits with status 2."""
+"""The command line: parses, calls the library, prints. Bad input exits with status 2, a
+plant that left the physically possible exits with status 3, an interrupt with 130."""
 
 from __future__ import annotations
 
@@ -337,9 +338,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ParameterError as exc:
         print(f"ac2mpc: error: {exc}", file=sys.stderr)
         return 2
-    except DivergenceError as exc:
+    except DivergenceError as exc:  # physics, not usage: its own exit status
         print(f"ac2mpc: error: {exc}", file=sys.stderr)
-        return 1
+        return 3
 
 
 if __name__ == "__main__":

@@ -88,3 +88,14 @@ def test_episode_truncates_after_its_duration():
         if term or trunc:
             break
     assert trunc and not term and steps == 10 and "episode_v_rms" in info
+
+
+def test_render_mode_none_is_accepted_and_others_refused():
+    import gymnasium as gym
+
+    from ac2mpc.errors import ParameterError
+
+    env = gym.make("ac2mpc/SpeedTrackingAC-v0", render_mode=None)
+    assert env.unwrapped.render_mode is None
+    with pytest.raises(ParameterError, match="render_mode = 'rgb_array'.*allowed: None"):
+        gym.make("ac2mpc/SpeedTrackingAC-v0", render_mode="rgb_array")

@@ -351,3 +351,16 @@ def test_tensorboard_without_tensorboard_is_a_clear_error(tmp_path, monkeypatch)
     with pytest.raises(ParameterError, match="--tensorboard needs TensorBoard"):
         train(TrainConfig("ac", 300, envs=1, tensorboard=str(tmp_path / "tb"), **SMALL),
               tmp_path / "run")
+
+
+def test_a_non_ppo_policy_is_refused_clearly(tmp_path):
+    from stable_baselines3 import SAC
+
+    from ac2mpc.agents.policy import save_policy
+    from ac2mpc.envs.observations import ObservationBuilder
+
+    model = SAC("MlpPolicy", SpeedTrackingEnv("ac", episode_seconds=1.0), device="cpu")
+    path = save_policy(model, tmp_path / "sac.zip",
+                       {**ObservationBuilder("ac").metadata(), "agent": "ac"})
+    with pytest.raises(ParameterError, match="is not a PPO policy: only PPO policies"):
+        load_policy(path, "ac")

@@ -241,3 +241,25 @@ def test_an_interrupted_reproduction_stops_within_2_s_and_resumes(tmp_path, sig)
     summary = (out / "summary.md").read_text()
     for part in ("The paper's claims", "Across seeds", "Training runs", "Resumed training runs"):
         assert part in summary
+
+
+SOIL_TOML = ("bekker_kphi = {kphi}\nbekker_kc = 0\nbekker_n = {n}\nmohr_cohesion = 0\n"
+             "mohr_friction_deg = 30\njanosi_shear = 0.01\nelastic_stiffness = {ke}\n"
+             "damping = 0\n")
+
+
+def test_impossible_soil_exits_2_and_impossible_physics_exits_3(tmp_path):
+    huge = tmp_path / "hugekphi.toml"
+    huge.write_text(SOIL_TOML.format(kphi="1e15", n=1.1, ke=2e8))
+    for cmd in (["simulate", "--throttle", "0.6", "--duration", "5", "--out",
+                 str(tmp_path / "o")],
+                ["wheel-test", "--load", "6000", "--slip", "0.2"]):
+        res = run_cli(*cmd, "--terrain", str(huge))
+        assert res.returncode == 2 and "Traceback" not in res.stderr
+        assert "bekker_kphi = 1e+15 Pa/m^n is outside the allowed range [0, 1e+08]" in res.stderr
+    soft = tmp_path / "soft.toml"  # legal values, too soft to carry the vehicle
+    soft.write_text(SOIL_TOML.format(kphi="1e4", n=0.3, ke=0))
+    res = run_cli("simulate", "--throttle", "0.6", "--terrain", str(soft), "--duration", "5",
+                  "--out", str(tmp_path / "s"))
+    assert res.returncode == 3 and "Traceback" not in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and "wheel sinkage" in res.stderr

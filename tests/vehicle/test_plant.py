@@ -141,3 +141,61 @@ def test_soil_storage_grows_with_the_distance_driven_only():
     per_metre_2 = (tiles2 - tiles1) / (x2 - x1)
     assert per_metre_2 == pytest.approx(per_metre_1, rel=0.5)  # linear in distance
     assert per_metre_2 < 6.0  # four wheel tracks, 0.8 m tiles
+
+
+def _soil(**kw):
+    base = {"bekker_kphi": 2e6, "bekker_kc": 0.0, "bekker_n": 1.1, "mohr_cohesion": 0.0,
+            "mohr_friction_deg": 30.0, "janosi_shear": 0.01, "elastic_stiffness": 2e8,
+            "damping": 3e4}
+    return SoilParams(**{**base, **kw}, name="test")
+
+
+def test_soil_parameters_outside_their_physical_range_are_refused():
+    from ac2mpc.soil.params import SOIL_RANGES
+
+    for key, (low, high, _) in SOIL_RANGES.items():
+        with pytest.raises(ParameterError, match=f"{key} = .* is outside the allowed range"):
+            _soil(**{key: high * 10 if high else 1.0})
+    with pytest.raises(ParameterError, match=r"bekker_kphi = 1e\+15 Pa/m\^n is outside the "
+                                             r"allowed range \[0, 1e\+08\]"):
+        _soil(bekker_kphi=1e15)
+
+
+@pytest.mark.parametrize("damping", [0.0, 1e6])
+def test_a_stiff_but_legal_soil_runs(damping):
+    """Every parameter at its upper bound (K_e at 1e10, the integration's limit): the vehicle
+    drops onto it, drives, steers and brakes with wheel loads of a real vehicle. The bound,
+    4.5 times the static wheel load, is above the measured 4.3 (damping 1e6 at speed) and
+    far below the 20 to 25 times that stiffer soils gave."""
+    from ac2mpc.soil.params import SOIL_RANGES
+
+    hi = _soil(**{k: (h * 0.999 if k == "mohr_friction_deg" else h)
+                  for k, (_, h, _) in SOIL_RANGES.items()})
+    plant = Plant(hi)
+    plant.reset()
+    static = plant.vehicle.total_mass * 9.81 / 4
+    for k in range(100):
+        plant.step(1.0 if k < 70 else -1.0, 0.05)
+        assert max(plant.internals().normal_force) < 4.5 * static
+
+
+def test_a_soil_too_soft_to_carry_the_vehicle_is_reported_not_simulated():
+    """K_phi 1e4 with n 0.3 (below snow): the wheels sink past their hubs, where the vehicle
+    would rest on its chassis; the plant raises DivergenceError naming the quantity."""
+    plant = Plant(_soil(bekker_kphi=1e4, bekker_n=0.3, elastic_stiffness=0.0, damping=0.0))
+    plant.reset()
+    with pytest.raises(DivergenceError, match=r"wheel sinkage 0\.\d+ m at t = .* exceeds "
+                                              r"0\.467 m, the wheel's radius"):
+        for _ in range(100):
+            plant.step(0.6, 0.0)
+
+
+def test_an_implausible_speed_is_refused(monkeypatch):
+    from ac2mpc.vehicle import plant as plant_module
+
+    monkeypatch.setitem(plant_module.PLAUSIBLE, "speed_mps", 1.0)  # a low bound, to cross it
+    plant = Plant(PRESETS["terrain-1"])
+    plant.reset()
+    with pytest.raises(DivergenceError, match=r"speed 1\.\d+ m/s at t = .* exceeds 1 m/s"):
+        for _ in range(100):
+            plant.step(1.0, 0.0)

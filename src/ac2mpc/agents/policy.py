@@ -48,8 +48,12 @@ def read_metadata(path: str | Path) -> dict[str, Any]:
                 raise ParameterError(f"policy {str(p)!r} was not saved by ac2mpc "
                                      f"(no {META_NAME} inside)")
             meta = json.loads(zf.read(META_NAME))
+            data = json.loads(zf.read("data")) if "data" in zf.namelist() else {}
     except (zipfile.BadZipFile, json.JSONDecodeError, OSError) as exc:
         raise ParameterError(f"policy {str(p)!r} is corrupt: {exc}") from None
+    if "n_epochs" not in data or "clip_range" not in data:  # PPO's, no other SB3 algorithm's
+        raise ParameterError(f"policy {str(p)!r} is not a PPO policy: only PPO policies are "
+                             "supported")
     if meta.get("format") != FORMAT:
         raise ParameterError(f"policy {str(p)!r} has metadata format {meta.get('format')!r}; "
                              f"this version of ac2mpc reads format {FORMAT}: train it again")

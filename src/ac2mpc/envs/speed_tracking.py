@@ -76,8 +76,12 @@ class SpeedTrackingEnv(gym.Env):
         reward_weights: RewardWeights | None = None,
         max_lateral_error: float = 10.0,
         mpc_config=None,
+        render_mode: str | None = None,
     ) -> None:
-
+        if render_mode is not None:
+            raise ParameterError(f"render_mode = {render_mode!r}: this environment draws "
+                                 "nothing (allowed: None); plot its trace instead")
+        self.render_mode = None
         self.agent = check_agent(agent)
         self.terrain = resolve_terrain(terrain) if isinstance(terrain, str) else terrain
         self.fixed_profile = resolve_profile(profile) if isinstance(profile, str) else profile

@@ -9,13 +9,39 @@ from pathlib import Path
 
 from ac2mpc.errors import ParameterError, check_range
 
+SOIL_RANGES: dict[str, tuple[float, float, str]] = {
+    "bekker_kphi": (0.0, 1e8, "Pa/m^n"),
+    "bekker_kc": (0.0, 1e6, "Pa/m^(n-1)"),
+    "bekker_n": (0.0, 2.0, ""),
+    "mohr_cohesion": (0.0, 2e5, "Pa"),
+    "mohr_friction_deg": (0.0, 60.0, "deg"),
+    "janosi_shear": (1e-4, 0.5, "m"),
+    "elastic_stiffness": (0.0, 1e10, "Pa/m"),
+    "damping": (0.0, 1e6, "Pa s/m"),
+}
+"""The physical range of each soil parameter, checked on load. Measured soils (Wong, *Theory
+of Ground Vehicles*, tables of Bekker and Mohr-Coulomb parameters; Chrono's SCM demos and
+the terrains of docs/plant.md) lie well inside, with margin: K_phi 0.2-5.3 MN/m^(n+2) (snow to
+LETE sand; here up to 1e8, 20 times the stiffest), K_c up to about 0.1 MN (1e6), n 0.5-1.6
+(up to 2), cohesion up to 69 kPa (heavy clay; 2e5), friction angles 6-38 deg (up to 60),
+Janosi K 1 mm - 6 cm (0.1 mm - 0.5 m), K_e 2e7-4e8 in Chrono's demos (up to 1e10), damping
+3e4-5e4 (1e6). A soil at every upper bound at once still runs (``tests/vehicle/
+test_plant.py``: wheel loads at most 27 kN, 4 times the static load). The limits that the
+integration sets: K_e above about 1e10 rings at the 3 ms step (a vehicle at rest on K_e =
+3e10 saw 56 kN on a wheel, on 1e11 158 kN), and K_phi of 1e10-1e15 gave forces many times
+the vehicle's weight and speeds of hundreds of m/s. A soil too soft to carry the vehicle
+lets a wheel sink below its hub; the plant refuses that state (``PLAUSIBLE`` in
+:mod:`ac2mpc.vehicle.plant`)."""
+_OPEN_LOW = {"bekker_n", "mohr_friction_deg"}
+_OPEN_HIGH = {"mohr_friction_deg"}
+
 
 @dataclass(frozen=True)
 class SoilParams:
     """Parameters of the Soil Contact Model (SCM); SI units throughout.
 
-    Validated at construction: a bad value raises :class:`ParameterError` naming the field,
-    the value and the allowed range.
+    Validated at construction against :data:`SOIL_RANGES`: a value outside raises
+    :class:`ParameterError` naming the field, the value and the allowed range.
     """
 
     bekker_kphi: float
@@ -27,7 +53,7 @@ class SoilParams:
     mohr_cohesion: float
     """Mohr-Coulomb cohesion c [Pa]."""
     mohr_friction_deg: float
-    """Mohr-Coulomb internal friction angle phi [deg], in (0, 90)."""
+    """Mohr-Coulomb internal friction angle phi [deg]."""
     janosi_shear: float
     """Janosi-Hanamoto shear deformation modulus K [m]."""
     elastic_stiffness: float
@@ -38,15 +64,9 @@ class SoilParams:
     """Label only; not a physical parameter."""
 
     def __post_init__(self) -> None:
-        check_range("bekker_kphi", self.bekker_kphi, 0.0, None, unit="Pa/m^n")
-        check_range("bekker_kc", self.bekker_kc, 0.0, None, unit="Pa/m^(n-1)")
-        check_range("bekker_n", self.bekker_n, 0.0, 3.0, low_open=True)
-        check_range("mohr_cohesion", self.mohr_cohesion, 0.0, None, unit="Pa")
-        check_range("mohr_friction_deg", self.mohr_friction_deg, 0.0, 90.0, low_open=True,
-                    high_open=True, unit="deg")
-        check_range("janosi_shear", self.janosi_shear, 0.0, None, low_open=True, unit="m")
-        check_range("elastic_stiffness", self.elastic_stiffness, 0.0, None, unit="Pa/m")
-        check_range("damping", self.damping, 0.0, None, unit="Pa s/m")
+        for key, (low, high, unit) in SOIL_RANGES.items():
+            check_range(key, getattr(self, key), low, high, unit=unit,
+                        low_open=key in _OPEN_LOW, high_open=key in _OPEN_HIGH)
         if self.bekker_kphi == 0.0 and self.bekker_kc == 0.0:
             raise ParameterError(
                 "bekker_kphi = 0 and bekker_kc = 0: the soil would carry no load; "

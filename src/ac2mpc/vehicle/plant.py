@@ -26,6 +26,12 @@ WHEELS = ("FL", "FR", "RL", "RR")
 PLANT_DT = 0.003
 SUBSTEPS = 33
 CONTROL_PERIOD = PLANT_DT * SUBSTEPS
+PLAUSIBLE = {"speed_mps": 40.0, "normal_force_weights": 5.0, "sinkage_radii": 1.0}
+"""Bounds of a physically possible state, checked after every control step: speed twice the
+vehicle's top speed on level rigid ground (20.2 m/s at full throttle, docs/plant.md); a
+wheel's normal force five times the whole vehicle's weight (a wheel carries a quarter of it
+at rest, about twice that when the vehicle is dropped 2 cm onto hard ground); a wheel's
+lowest point deeper than its radius below the initial surface (the hub buried)."""
 """Duration of one control step [s]: 0.099 (a command is held for SUBSTEPS plant steps)."""
 
 
@@ -170,8 +176,31 @@ class Plant:
     def _control_step(self, throttle: float, brake: float, steer_rate: float) -> Measurement:
         u0 = self.state[S.U]
         self._advance(self.substeps, throttle, brake, steer_rate)
+        self._check_plausible()
         self._last_accel = float(self.state[S.U] - u0) / self.control_period
         return self.measurement()
+
+    def _check_plausible(self) -> None:
+        """Refuse states no real run reaches (bounds in PLAUSIBLE): an integration that went
+        wrong without going non-finite, as with soil far stiffer than any measured one."""
+        speed = math.hypot(self.state[S.U], self.state[S.V])
+        fz = float(self._wdiag[:, W.FZ].max())
+        sink = float(self._wdiag[:, W.SINK].max())
+        radius = self.vehicle.tyre.radius if self.rigid else self.vehicle.wheel.radius
+        weight = self.vehicle.total_mass * 9.81
+        for what, value, limit, unit, why in (
+                ("speed", speed, PLAUSIBLE["speed_mps"], "m/s",
+                 "twice the top speed: the integration went wrong"),
+                ("wheel normal force", fz, PLAUSIBLE["normal_force_weights"] * weight, "N",
+                 "five times the vehicle's weight: the integration went wrong"),
+                ("wheel sinkage", sink, PLAUSIBLE["sinkage_radii"] * radius, "m",
+                 "the wheel's radius: the vehicle would rest on its chassis, which the model "
+                 "does not include")):
+            if value > limit:
+                t = float(self.state[S.TIME])
+                raise DivergenceError(
+                    f"{what} {value:.4g} {unit} at t = {t:.3f} s on {self.terrain.name} "
+                    f"exceeds {limit:.4g} {unit}, {why}", t)
 
     def _advance(self, n: int, throttle: float, brake: float, steer_rate: float) -> None:
         # The kernel stops before a step that could exhaust the soil storage; grow, resume.
