@@ -153,7 +153,7 @@ def _soil(**kw):
 def test_soil_parameters_outside_their_physical_range_are_refused():
     from ac2mpc.soil.params import SOIL_RANGES
 
-    for key, (low, high, _) in SOIL_RANGES.items():
+    for key, (_, high, _) in SOIL_RANGES.items():
         with pytest.raises(ParameterError, match=f"{key} = .* is outside the allowed range"):
             _soil(**{key: high * 10 if high else 1.0})
     with pytest.raises(ParameterError, match=r"bekker_kphi = 1e\+15 Pa/m\^n is outside the "

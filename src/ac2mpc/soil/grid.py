@@ -105,19 +105,43 @@ def _rehash(old_keys, old_slots, keys, slots):
         slots[pos] = old_slots[p]
 
 
+MAX_SOIL_BYTES = 512 * 2**20
+"""Default bound of a grid's storage (node pool and hash table) [bytes]: 32,768 tiles of
+16 x 16 nodes, about 26 km of single-track driving on fresh soil. While the pool doubles,
+the old and the new pool exist together: at most 1.5 times this for a moment."""
+
+
 class SoilGrid:
-    """The touched part of an SCM node grid.
+    """The touched part of an SCM node grid, in storage that stays under ``max_bytes``.
 
     ``spacing`` is the node spacing delta [m] (Chrono's default for the HMMWV: 0.05 m).
+    The pool of tiles doubles as the vehicle touches new ground; when doubling would pass
+    ``max_bytes``, the tiles farthest from the vehicle are forgotten instead (half the
+    pool): their soil is fresh again if the vehicle ever comes back. Ruts near the vehicle,
+    where it may pass again, are kept (with the default bound, everything within about
+    13 km of track).
     """
 
-    def __init__(self, spacing: float = 0.05, initial_tiles: int = 64) -> None:
+    def __init__(self, spacing: float = 0.05, initial_tiles: int = 64,
+                 max_bytes: int = MAX_SOIL_BYTES) -> None:
         self.spacing = check_range("grid spacing", spacing, 0.005, 0.5, unit="m")
         self._initial_tiles = max(int(initial_tiles), 4)
+        # room for the pool to reach 128 tiles: eviction keeps half, leaving at least the
+        # 36 tiles that four wheels may need in one step
+        self.max_bytes = int(check_range("max_bytes", max_bytes,
+                                         self._bytes_for(max(128, 2 * self._initial_tiles)),
+                                         None, unit="bytes"))
+        self.evicted_tiles = 0
         self.reset()
+
+    @staticmethod
+    def _bytes_for(tiles: int) -> int:
+        """Storage of a pool of ``tiles`` tiles with its hash table (4 slots per tile)."""
+        return tiles * (TILE_NODES * N.SIZE * 8 + 4 * 16)
 
     def reset(self) -> None:
         """Forget every deformation: a fresh, flat soil."""
+        self.evicted_tiles = 0
         n = self._initial_tiles
         self.data = np.zeros((n, TILE_NODES, N.SIZE))
         cap = 1
@@ -149,6 +173,38 @@ class SoilGrid:
         """Grow until at least ``tiles`` more tiles can be allocated without growing."""
         while self.free_tiles() < tiles:
             self.grow()
+
+    def make_room(self, x: float, y: float) -> None:
+        """Room for new tiles near (x, y) [m], the vehicle: double the storage if that stays
+        within ``max_bytes``, else forget the half of the tiles farthest from (x, y)."""
+        if self._bytes_for(2 * self.data.shape[0]) <= self.max_bytes:
+            self.grow()
+        else:
+            self.evict_far(x, y, self.data.shape[0] // 2)
+
+    def evict_far(self, x: float, y: float, keep: int) -> None:
+        """Keep the ``keep`` tiles nearest to (x, y) [m] (compacted into the pool's first
+        slots, the hash table rebuilt) and forget the others."""
+        used = self.keys != EMPTY_KEY
+        keys, slots = self.keys[used], self.slots[used]
+        ti = keys >> 32
+        tj = (keys & 0xFFFFFFFF).astype(np.uint32).view(np.int32).astype(np.int64)
+        size = TILE * self.spacing
+        d2 = ((ti + 0.5) * size - x) ** 2 + ((tj + 0.5) * size - y) ** 2
+        order = np.argsort(d2, kind="stable")[:keep]
+        order = order[np.argsort(slots[order], kind="stable")]  # by pool slot, ascending
+        kept_keys, kept_slots = keys[order], slots[order]
+        # in place and forward: the i-th kept slot is >= i, so no tile is overwritten before
+        # it has moved (no temporary copy of the kept tiles)
+        for i, slot in enumerate(kept_slots.tolist()):
+            if slot != i:
+                self.data[i] = self.data[slot]
+        self.keys[:] = EMPTY_KEY
+        self.slots[:] = -1
+        _rehash(kept_keys, np.arange(len(order), dtype=np.int64), self.keys, self.slots)
+        self.evicted_tiles += len(keys) - len(order)
+        self.meta[META.TILES] = len(order)
+        self.meta[META.HASH_USED] = len(order)
 
     def grow(self) -> None:
         """Double the pool and the hash table (amortised O(1) per tile)."""

@@ -15,7 +15,7 @@ import numpy as np
 from ac2mpc.errors import DivergenceError, ParameterError, check_range
 from ac2mpc.signals import Measurement
 from ac2mpc.soil.contact import C, contact_buffers, pack_soil
-from ac2mpc.soil.grid import STATUS_GRID_FULL, SoilGrid
+from ac2mpc.soil.grid import MAX_SOIL_BYTES, STATUS_GRID_FULL, SoilGrid
 from ac2mpc.soil.params import RigidGround, SoilParams, Terrain
 from ac2mpc.vehicle.dynamics import STATUS_DIVERGED, D, S, W, advance, pack_vehicle
 from ac2mpc.vehicle.params import RPM, VehicleParams
@@ -107,6 +107,7 @@ class Plant:
         yaw_rate_noise: float = 0.0,
         drop_height: float = 0.02,
         lowering_time: float = 0.0,
+        max_soil_bytes: int = MAX_SOIL_BYTES,
     ) -> None:
         if not isinstance(terrain, (SoilParams, RigidGround)):
             raise ParameterError(f"terrain = {terrain!r} is not a SoilParams or RigidGround")
@@ -124,7 +125,7 @@ class Plant:
         self.lowering_time = check_range("lowering_time", lowering_time, 0.0, 60.0, unit="s")
         self.rigid = isinstance(terrain, RigidGround)
         friction = terrain.friction if isinstance(terrain, RigidGround) else 0.0
-        self.grid = SoilGrid(grid_spacing)
+        self.grid = SoilGrid(grid_spacing, max_bytes=max_soil_bytes)
         self._p, self._maps = pack_vehicle(self.vehicle, self.rigid, friction, grid_spacing,
                                            self.lowering_time)
         self._soil = np.zeros(8) if self.rigid else pack_soil(terrain)
@@ -213,7 +214,7 @@ class Plant:
                 self._ddiag, n - done, self.dt, throttle, brake, steer_rate)
             done += k
             if status == STATUS_GRID_FULL:
-                self.grid.grow()
+                self.grid.make_room(float(self.state[S.X]), float(self.state[S.Y]))
             elif status == STATUS_DIVERGED:
                 t = float(self.state[S.TIME])
                 raise DivergenceError(
