@@ -364,3 +364,18 @@ def test_a_non_ppo_policy_is_refused_clearly(tmp_path):
                        {**ObservationBuilder("ac").metadata(), "agent": "ac"})
     with pytest.raises(ParameterError, match="is not a PPO policy: only PPO policies"):
         load_policy(path, "ac")
+
+
+def test_a_corrupt_state_or_truncated_checkpoint_is_a_clear_error(tmp_path):
+    cfg = TrainConfig("ac", 300, envs=1, **SMALL)
+    train(cfg, tmp_path)
+    state = tmp_path / "train_state.json"
+    good = state.read_text()
+    state.write_text(good[: len(good) // 2])  # cut mid-write by hand
+    with pytest.raises(ParameterError, match="train_state.json is corrupt"):
+        train(cfg, tmp_path)
+    state.write_text(good.replace('"finished": true', '"finished": false'))
+    ckpt = tmp_path / "checkpoint.zip"
+    ckpt.write_bytes(ckpt.read_bytes()[:1000])
+    with pytest.raises(ParameterError, match="checkpoint.zip could not be loaded"):
+        train(TrainConfig("ac", 600, envs=1, **SMALL), tmp_path)

@@ -89,7 +89,7 @@ def test_bad_soil_file_exits_2(tmp_path):
                     "damping = 0\n")
     res = run_cli("simulate", "--terrain", str(soil), "--duration", "1", "--out",
                   str(tmp_path / "o"))
-    assert res.returncode == 2 and "bekker_n = 0 is outside the allowed range (0, 3]" in res.stderr
+    assert res.returncode == 2 and "bekker_n = 0 is outside the allowed range (0, 2]" in res.stderr
 
 
 @pytest.mark.parametrize("plant", ["kinematic", "vehicle"])
