@@ -43,8 +43,9 @@ RECIPES: dict[str, Recipe] = {
 """``robust`` departs from ``paper`` in four settings, chosen by experiment for both agents
 alike (``python benchmarks/collapse_rate.py --recipe R --seeds 20``: seeds 0-19 of both
 agents, 20,000 steps on terrain-1; collapsed: final 5-episode mean training reward below
-80% of its best, degraded: below 90%). With ``paper``, AC2MPC collapsed in 4 of 20 seeds and
-AC in 10 of 20. Every collapse of AC2MPC seen was the same: the policy learns to brake
+80% of its best, degraded: below 90%). With ``paper``, AC2MPC collapsed in 2 of 20 seeds and
+AC in 6 (on a plant that differed at rounding level, before the vehicle kernel was split:
+4 and 10 — which seeds collapse is luck). Every collapse of AC2MPC seen was the same: the policy learns to brake
 against the MPC and the vehicle stays in its settling hole, where the reward's low-speed
 term (W23: a positive correction below 1 m/s costs 0.5) makes every exploratory positive
 correction cost and a negative one free, and the exploration noise (std 0.05-0.1 by then)
@@ -66,7 +67,7 @@ in the variants below (17 and 10) trained healthy.
   judged alike.
 
 With the four together (this revision): AC2MPC 0 collapsed and 0 degraded in 20, median
-final reward 186.3 (``paper``: 183.8); AC 1 collapsed (seed 11) and 2 degraded. In-process
+final reward 186.3 (``paper``: 182.9); AC 1 collapsed (seed 11) and 2 degraded. In-process
 environments change what one update sees (4 episodes of 75 steps in each 300-step rollout
 instead of one and a half) and halve the wall time of the rollouts.
 """

@@ -88,7 +88,7 @@ class TrainConfig:
     * the Gaussian mean squashed into the action bounds by tanh;
     * the best-validated policy kept as the result.
 
-    ``paper``: AC2MPC collapsed in 4 of 20 seeds, AC in 10; ``robust``: AC2MPC 0 of 20
+    ``paper``: AC2MPC collapsed in 2 of 20 seeds, AC in 6; ``robust``: AC2MPC 0 of 20
     (and 0 degraded), AC 1 of 20.
     """
 
