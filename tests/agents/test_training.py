@@ -338,19 +338,13 @@ def test_training_leaves_nothing_in_the_temp_folder(tmp_path, monkeypatch):
 
 
 def test_tensorboard_without_tensorboard_is_a_clear_error(tmp_path, monkeypatch):
-    import builtins
+    import importlib.util
 
-    real_import = builtins.__import__
-
-    def no_tensorboard(name, *args, **kwargs):
-        if name == "tensorboard":
-            raise ImportError("No module named 'tensorboard'")
-        return real_import(name, *args, **kwargs)
-
-    monkeypatch.setattr(builtins, "__import__", no_tensorboard)
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "tensorboard" else real(name, *a))
     with pytest.raises(ParameterError, match="--tensorboard needs TensorBoard"):
-        train(TrainConfig("ac", 300, envs=1, tensorboard=str(tmp_path / "tb"), **SMALL),
-              tmp_path / "run")
+        TrainConfig("ac", 300, envs=1, tensorboard=str(tmp_path / "tb"), **SMALL)
 
 
 def test_a_non_ppo_policy_is_refused_clearly(tmp_path):

@@ -45,8 +45,8 @@ alike (``python benchmarks/collapse_rate.py --recipe R --seeds 20``: seeds 0-19 
 agents, 20,000 steps on terrain-1; collapsed: final 5-episode mean training reward below
 80% of its best, degraded: below 90%). With ``paper``, AC2MPC collapsed in 2 of 20 seeds and
 AC in 6 (on a plant that differed at rounding level, before the vehicle kernel was split:
-4 and 10 — which seeds collapse is luck). Every collapse of AC2MPC seen was the same: the policy learns to brake
-against the MPC and the vehicle stays in its settling hole, where the reward's low-speed
+4 and 10 — which seeds collapse is luck). Every collapse of AC2MPC seen was the same: the
+policy learns to brake against the MPC and the vehicle stays in its settling hole, where the reward's low-speed
 term (W23: a positive correction below 1 m/s costs 0.5) makes every exploratory positive
 correction cost and a negative one free, and the exploration noise (std 0.05-0.1 by then)
 is too small to climb out; with a constant learning rate 0.01 one update is enough to get

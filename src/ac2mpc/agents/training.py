@@ -25,6 +25,7 @@ identical to an uninterrupted one) and does nothing if training had finished.
 from __future__ import annotations
 
 import csv
+import importlib.util
 import json
 import math
 from dataclasses import asdict, dataclass, field
@@ -177,6 +178,9 @@ class TrainConfig:
         check_range("clip_range", self.clip_range, 0.0, 1.0, low_open=True)
         check_range("gamma", self.gamma, 0.0, 1.0, low_open=True)
         check_range("ent_coef", self.ent_coef, 0.0, 1.0)
+        if self.tensorboard is not None and importlib.util.find_spec("tensorboard") is None:
+            raise ParameterError("--tensorboard needs TensorBoard: pip install "
+                                 "'ac2mpc[tensorboard]'")
         check_range("validation_seconds", self.validation_seconds, 0.0, 3600.0, low_open=True,
                     unit="s")
         if self.target_kl is not None:
@@ -213,11 +217,6 @@ def _logger(cfg: TrainConfig):
 
     if cfg.tensorboard is None:
         return Logger(folder=None, output_formats=[])
-    try:
-        import tensorboard  # noqa: F401
-    except ImportError:
-        raise ParameterError("--tensorboard needs TensorBoard: pip install "
-                             "'ac2mpc[tensorboard]'") from None
     return configure(str(Path(cfg.tensorboard) / f"{cfg.agent}_seed{cfg.seed}"),
                      ["tensorboard"])
 
