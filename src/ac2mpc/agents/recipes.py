@@ -42,17 +42,17 @@ RECIPES: dict[str, Recipe] = {
 }
 """``robust`` departs from ``paper`` in four settings, chosen by experiment for both agents
 alike (``python benchmarks/collapse_rate.py --recipe R --seeds 20``: seeds 0-19 of both
-agents, 20,000 steps on terrain-1; collapsed: final 5-episode mean training reward below
-80% of its best, degraded: below 90%). With ``paper``, AC2MPC collapsed in 2 of 20 seeds and
-AC in 6 (on a plant that differed at rounding level, before the vehicle kernel was split:
-4 and 10 — which seeds collapse is luck). Every collapse of AC2MPC seen was the same: the
-policy learns to brake against the MPC and the vehicle stays in its settling hole, where the reward's low-speed
-term (W23: a positive correction below 1 m/s costs 0.5) makes every exploratory positive
-correction cost and a negative one free, and the exploration noise (std 0.05-0.1 by then)
-is too small to climb out; with a constant learning rate 0.01 one update is enough to get
-there (``benchmarks/policy_saturation.py``: the Gaussian mean far outside the bounds).
-Diagnosis, not a recipe (it changes the reward): with W23 = 0 the two seeds that collapsed
-in the variants below (17 and 10) trained healthy.
+agents, 20,000 steps on terrain-1; collapsed: final 5-episode mean training reward below 80%
+of its best, degraded: below 90%). With ``paper``, AC2MPC collapsed in 2 of 20 seeds and AC
+in 6 (on a plant that differed at rounding level, before the vehicle kernel was split: 4 and
+10 — which seeds collapse is luck). Every collapse of AC2MPC seen was the same: the policy
+learns to brake against the MPC and the vehicle stays in its settling hole, where the
+reward's low-speed term (W23: a positive correction below 1 m/s costs 0.5) makes every
+exploratory positive correction cost and a negative one free, and the exploration noise (std
+0.05-0.1 by then) is too small to climb out; with a constant learning rate 0.01 one update
+is enough to get there (``benchmarks/policy_saturation.py``: the Gaussian mean far outside
+the bounds). Diagnosis, not a recipe (it changes the reward): with W23 = 0 the two seeds
+that collapsed in the variants below (17 and 10) trained healthy.
 
 * ``lr_schedule="linear"`` (0.01 falling to 0) with ``envs=4``: AC2MPC 0 collapsed in 10
   seeds, 1 degraded; AC 1 collapsed;
