@@ -60,6 +60,12 @@ def _finite(name: str, low: float | None = None, high: float | None = None, **kw
                    else f"{name} = {text!r} is not a number")
             raise argparse.ArgumentTypeError(msg) from None
 
+    lo = "-inf" if low is None else f"{low:g}"
+    hi = "inf" if high is None else f"{high:g}"
+    left = "(" if kw.get("low_open") or low is None else "["
+    right = ")" if kw.get("high_open") or high is None else "]"
+    unit = f" {kw['unit']}" if kw.get("unit") else ""
+    parse.allowed = f"{left}{lo}, {hi}{right}{unit}"  # shown by --help
     return parse
 
 
@@ -68,10 +74,17 @@ class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     options whose default the library decides)."""
 
     def _get_help_string(self, action):
-        if action.required or action.default is None or action.default is False or (
-                action.help is None):
-            return action.help
-        return super()._get_help_string(action)
+        text = action.help or ""
+        allowed = getattr(action.type, "allowed", None)
+        if allowed and "allowed" not in text:
+            text = f"{text}; allowed {allowed}" if text else f"allowed {allowed}"
+        if action.required or action.default is None or action.default is False or not text:
+            return text or None
+        action_help, action.help = action.help, text
+        try:
+            return super()._get_help_string(action)
+        finally:
+            action.help = action_help
 
 
 class _Parser(argparse.ArgumentParser):
@@ -81,6 +94,13 @@ class _Parser(argparse.ArgumentParser):
     def __init__(self, *args, **kwargs) -> None:
         kwargs.setdefault("formatter_class", _HelpFormatter)
         super().__init__(*args, **kwargs)
+
+    def add_argument(self, *args, **kwargs):
+        action = super().add_argument(*args, **kwargs)
+        allowed = getattr(action.type, "allowed", None)
+        if action.help is None and allowed:  # argparse shows nothing for help=None
+            action.help = f"allowed {allowed}"
+        return action
 
     def error(self, message: str):  # type: ignore[override]
         if message.startswith("argument ") and ": " in message:
@@ -208,6 +228,7 @@ def _count(name: str, low: int = 1, high: int = 2**31 - 1):
                                              f"[{low}, {high}]")
         return v
 
+    parse.allowed = f"integers in [{low}, {high}]" if high < 2**31 - 1 else f"integers >= {low}"
     return parse
 
 
@@ -232,9 +253,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--qp-solver", choices=QP_SOLVERS,
                      default="daqp")
     sim.add_argument("--throttle", type=_finite("--throttle", 0.0, 1.0), default=0.0,
-                     help="open loop: throttle pedal in [0, 1]")
+                     help="open loop: throttle pedal")
     sim.add_argument("--brake", type=_finite("--brake", 0.0, 1.0), default=0.0,
-                     help="open loop: brake pedal in [0, 1]")
+                     help="open loop: brake pedal")
     sim.add_argument("--steer", type=_finite("--steer", -STEERING.max_angle,
                                              STEERING.max_angle, unit="rad"), default=0.0,
                      help="steering angle to drive to [rad]")

@@ -263,3 +263,13 @@ def test_impossible_soil_exits_2_and_impossible_physics_exits_3(tmp_path):
                   "--out", str(tmp_path / "s"))
     assert res.returncode == 3 and "Traceback" not in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1 and "wheel sinkage" in res.stderr
+
+
+def test_help_shows_defaults_ranges_and_choices():
+    res = run_cli("simulate", "--help")
+    assert res.returncode == 0
+    text = " ".join(res.stdout.split())
+    for part in ("--duration DURATION allowed (0, 86400] s", "allowed [0, 1] (default: 0.0)",
+                 "{open-loop,mpc,pid,ac,ac2mpc}", "(default: constant:3.0)",
+                 "allowed integers >= 0 (default: 0)"):
+        assert part in text, part
