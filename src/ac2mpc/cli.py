@@ -45,7 +45,6 @@ from ac2mpc.vehicle.params import STEERING
 
 
 def _terrain(spec: str):
-
     return resolve_terrain(spec)
 
 
@@ -145,7 +144,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_wheel_test(args: argparse.Namespace) -> int:
-
     terrain = _terrain(args.terrain)
     if not isinstance(terrain, SoilParams):
         raise ParameterError(
@@ -165,7 +163,6 @@ def cmd_wheel_test(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-
     resolve_terrain(args.terrain)  # fail early on a bad terrain
     overrides = {k: v for k, v in (("learning_rate", args.learning_rate),
                                    ("clip_range", args.clip_range),
@@ -190,7 +187,6 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-
     kw = {k: v for k, v in (("seeds", args.seeds), ("workers", args.workers),
                             ("executor", args.executor), ("recipe", args.recipe),
                             ("first_seed", args.first_seed)) if v is not None}
@@ -204,7 +200,6 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-
     controllers = (None if args.controllers is None
                    else [c.strip() for c in args.controllers.split(",") if c.strip()])
     rows = evaluate(args.policies, args.terrain, args.profile, args.path, controllers,

@@ -240,7 +240,6 @@ def write_curve(rows: list[list[float]], path: Path) -> None:
 
 
 def plot_curve(rows: list[list[float]], path: Path, title: str) -> None:
-
     a = np.array(rows) if rows else np.zeros((0, 5))
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     axes[0].plot(a[:, 1], a[:, 2], ".", alpha=0.4, label="episode")
@@ -266,7 +265,6 @@ def _validation_env(cfg: TrainConfig):
 
     def make(v: float):
         def build():
-
             return SpeedTrackingEnv(cfg.agent, cfg.terrain,
                                     profile=SpeedProfile.constant(round(float(v), 6)),
                                     episode_seconds=cfg.validation_seconds,

@@ -103,7 +103,6 @@ class SpeedTrackingEnv(gym.Env):
         self.profile = self.fixed_profile or SpeedProfile.constant(self.speed_range[0])
         self.tracker = PathTracker(self.path, self.profile)
         if self.agent == "ac2mpc":
-
             self.mpc = MPCController(self.path, self.profile, mpc_config,
                                      control_period=self.plant.control_period)
             self.steering = None

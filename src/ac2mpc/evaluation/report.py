@@ -382,7 +382,6 @@ def plot_undertrained(rows: list[dict], out: Path, scenarios=("1A", "1B")) -> Pa
 
 
 def plot_motivating(run_dir: Path, out: Path) -> Path:
-
     fig, axes = plt.subplots(1, 3, figsize=(15, 4), sharey=True)
     names = {"C1": "C1: MPC on its own model", "C2": "C2: vehicle, rigid ground",
              "C3": "C3: vehicle, terrain-1"}

@@ -81,7 +81,6 @@ class ReproduceConfig:
         return cls(**base)
 
     def __post_init__(self) -> None:
-
         if self.seeds < 1 or self.train_steps < 2000 or self.workers < 1:
             raise ParameterError(f"seeds = {self.seeds} >= 1, train_steps = "
                                  f"{self.train_steps} >= 2000, workers = {self.workers} >= 1")

@@ -79,14 +79,11 @@ def make_controller(setup: SimulationSetup, control_period: float):
     if setup.controller == "open-loop":
         return OpenLoop(**(setup.open_loop or {}), control_period=control_period)
     if setup.controller == "mpc":
-
         return MPCController(setup.path, setup.profile, MPCConfig(**(setup.mpc_options or {})),
                              control_period=control_period)
     if setup.controller == "pid":
-
         return PIDController(setup.path, setup.profile, PIDSpeed(dt=control_period))
     if setup.controller in ("ac", "ac2mpc"):
-
         if not setup.policy:
             raise ParameterError(f"--controller {setup.controller} needs --policy PATH")
         if setup.controller == "ac":
