@@ -120,7 +120,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         duration=args.duration, seed=args.seed,
         open_loop={"throttle": args.throttle, "brake": args.brake, "steer": args.steer,
                    "start_s": args.start},
-        mpc_options={"mode": args.mpc_mode, "qp_solver": args.qp_solver}, policy=args.policy)
+        mpc_options={"mode": args.mpc_mode, "qp_solver": args.qp_solver}, policy=args.policy,
+        model=args.model)
     if args.controller != "open-loop" and (args.throttle or args.brake or args.steer):
         raise ParameterError("--throttle/--brake/--steer apply to --controller open-loop only")
     if args.controller != "open-loop":
@@ -186,6 +187,18 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    from ac2mpc.agents.export import export_policy  # torch and onnxruntime: only here
+
+    rec = export_policy(args.policy, args.out)
+    out = Path(args.out)
+    print(f"{rec['agent']} policy exported: {out / rec['policy_file']}, "
+          f"{out / 'controller.json'}; ONNX and torch actions agree within "
+          f"{rec['check']['max_action_difference']:.2g} on {rec['check']['observations']} "
+          "observations")
+    return 0
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
     kw = {k: v for k, v in (("seeds", args.seeds), ("workers", args.workers),
                             ("executor", args.executor), ("recipe", args.recipe),
@@ -237,6 +250,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--controller", choices=CONTROLLERS,
                      default="open-loop")
     sim.add_argument("--policy", help="trained policy (.zip) for --controller ac|ac2mpc")
+    sim.add_argument("--model", help="exported controller folder for --controller deployed")
     sim.add_argument("--plant", choices=PLANTS, default="vehicle",
                      help="the high-fidelity vehicle, or the MPC's own kinematic model (C1)")
     sim.add_argument("--profile", default="constant:3.0",
@@ -293,6 +307,11 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     tr.set_defaults(func=cmd_train)
 
+    ex = sub.add_parser("export", help="export a trained policy to ONNX for deployment")
+    ex.add_argument("--policy", required=True, help="trained policy (.zip)")
+    ex.add_argument("--out", required=True, help="output folder: policy.onnx, controller.json")
+    ex.set_defaults(func=cmd_export)
+
     rp = sub.add_parser("reproduce", help="the paper's study over seeds: train, evaluate, "
                                           "report")
     rp.add_argument("--seeds", type=_count("--seeds"), help="training seeds [default 10]")
@@ -337,6 +356,10 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+EXTRA_OF = {"torch": "train", "stable_baselines3": "train", "onnxruntime": "deploy"}
+"""The optional packages (pyproject.toml's extras) a command may need."""
+
+
 def _terminate(signum, frame):
     raise KeyboardInterrupt
 
@@ -351,6 +374,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("ac2mpc: interrupted; re-run the same command to resume", file=sys.stderr)
         return 130
+    except ModuleNotFoundError as exc:
+        extra = EXTRA_OF.get((exc.name or "").split(".")[0])
+        if extra is None:
+            raise
+        print(f"ac2mpc: error: this needs {exc.name}: pip install 'ac2mpc[{extra}]'",
+              file=sys.stderr)
+        return 2
     except ParameterError as exc:
         print(f"ac2mpc: error: {exc}", file=sys.stderr)
         return 2

@@ -14,6 +14,7 @@ from ac2mpc.control.mpc import MPCConfig, MPCController
 from ac2mpc.control.open_loop import OpenLoop
 from ac2mpc.control.pid import PIDController, PIDSpeed
 from ac2mpc.control.reference import PathTracker, ReferencePath, SpeedProfile
+from ac2mpc.deploy import DeployedController
 from ac2mpc.errors import ParameterError
 from ac2mpc.evaluation.figures import plot_simulation
 from ac2mpc.evaluation.metrics import tracking_metrics
@@ -24,7 +25,7 @@ from ac2mpc.soil.params import Terrain
 from ac2mpc.vehicle.kinematic import KinematicPlant
 from ac2mpc.vehicle.plant import Plant
 
-CONTROLLERS = ("open-loop", "mpc", "pid", "ac", "ac2mpc")
+CONTROLLERS = ("open-loop", "mpc", "pid", "ac", "ac2mpc", "deployed")
 PLANTS = ("vehicle", "kinematic")
 MAX_START_OFFSET = 10.0
 """[m] The vehicle starts at (0, 0) heading +x; a path must pass this close to the start
@@ -65,6 +66,8 @@ class SimulationSetup:
     open_loop: dict[str, float] | None = None
     mpc_options: dict[str, Any] | None = None
     policy: str | None = None
+    model: str | None = None
+    """Folder of an exported controller (``ac2mpc export``), for ``deployed``."""
 
 
 def make_plant(kind: str, terrain: Terrain, seed: int):
@@ -91,6 +94,10 @@ def make_controller(setup: SimulationSetup, control_period: float):
 
         return AC2MPCController(setup.policy, setup.path, setup.profile,
                                 MPCConfig(**(setup.mpc_options or {})), control_period)
+    if setup.controller == "deployed":
+        if not setup.model:
+            raise ParameterError("--controller deployed needs --model DIR (from ac2mpc export)")
+        return DeployedController(setup.model, setup.path, setup.profile, control_period)
     raise ParameterError(f"controller = {setup.controller!r}; choose one of "
                          f"{', '.join(CONTROLLERS)}")
 
@@ -119,7 +126,7 @@ def simulate(setup: SimulationSetup, out: str | Path) -> dict[str, Any]:
     plant = make_plant(setup.plant, setup.terrain, setup.seed)
     controller = make_controller(setup, plant.control_period)
     warm_up()
-    if setup.controller in ("mpc", "ac2mpc"):  # load the compiled solver before timing
+    if setup.controller in ("mpc", "ac2mpc", "deployed"):  # load the solver before timing
         rollout(make_plant(setup.plant, setup.terrain, setup.seed), controller, 0.3)
     result, metrics = run_tracking(plant, controller, setup)
     out = Path(out)

@@ -1,0 +1,131 @@
+"""A trained compensator (or standalone agent) deployed without torch or stable-baselines3.
+
+``ac2mpc export --policy P --out DIR`` writes ``DIR/policy.onnx`` and ``DIR/controller.json``
+(:mod:`ac2mpc.agents.export`); :class:`DeployedController` rebuilds the controller from
+``DIR`` alone: the same ``reset()`` / ``act(measurement)`` interface and the same
+compensation step as the training environment (:class:`~ac2mpc.envs.compensation.
+CompensationStep`), the MPC from the stored configuration, the policy run by onnxruntime
+(imported here only, on one thread: ``pip install 'ac2mpc[deploy]'``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ac2mpc.control.mpc import MPCConfig, MPCController
+from ac2mpc.control.pid import ProportionalSteering
+from ac2mpc.control.reference import PathTracker, ReferencePath, SpeedProfile
+from ac2mpc.envs.compensation import CompensationStep
+from ac2mpc.envs.observations import AGENTS, ObservationBuilder
+from ac2mpc.errors import ParameterError
+from ac2mpc.signals import Command
+from ac2mpc.vehicle.plant import CONTROL_PERIOD
+
+FORMAT = 1
+"""Format of ``controller.json``."""
+CONTROLLER_FILE = "controller.json"
+POLICY_FILE = "policy.onnx"
+
+
+def read_controller(folder: str | Path) -> dict[str, Any]:
+    """``controller.json`` of an export, checked against this version of ac2mpc."""
+    d = Path(folder)
+    f = d / CONTROLLER_FILE
+    if not f.is_file():
+        raise ParameterError(f"--model = {str(d)!r} holds no {CONTROLLER_FILE} (write one with "
+                             "ac2mpc export)")
+    try:
+        rec = json.loads(f.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ParameterError(f"{f} is corrupt: {exc}") from None
+    if not isinstance(rec, dict) or rec.get("format") != FORMAT:
+        raise ParameterError(f"{f}: format {rec.get('format') if isinstance(rec, dict) else rec!r}"
+                             f"; this version of ac2mpc reads format {FORMAT}")
+    agent = rec.get("agent")
+    if agent not in AGENTS:
+        raise ParameterError(f"{f}: agent = {agent!r}; choose one of {', '.join(AGENTS)}")
+    expected = ObservationBuilder(agent).metadata()
+    if rec.get("observation") != expected:
+        raise ParameterError(f"{f}: observation layout {rec.get('observation')!r}, this "
+                             f"version of ac2mpc builds {expected!r}")
+    onnx_file = d / str(rec.get("policy_file", ""))
+    if not onnx_file.is_file():
+        raise ParameterError(f"{f}: its policy file {str(onnx_file)!r} does not exist")
+    if hashlib.sha256(onnx_file.read_bytes()).hexdigest() != rec.get("policy_sha256"):
+        raise ParameterError(f"{onnx_file} does not match {f} (hash differs): export again")
+    if agent == "ac2mpc":
+        try:
+            rec["mpc_config"] = MPCConfig(**{k: tuple(v) if isinstance(v, list) else v
+                                             for k, v in (rec.get("mpc") or {}).items()})
+        except TypeError as exc:
+            raise ParameterError(f"{f}: mpc: {exc}") from None
+    return rec
+
+
+class DeployedController:
+    """An exported policy as a controller: AC2MPC (MPC + correction) or AC."""
+
+    def __init__(self, folder: str | Path, path: ReferencePath, profile: SpeedProfile,
+                 control_period: float = CONTROL_PERIOD) -> None:
+        try:
+            import onnxruntime as ort
+        except ImportError:
+            raise ParameterError("a deployed controller needs onnxruntime: pip install "
+                                 "'ac2mpc[deploy]'") from None
+        self.record = read_controller(folder)
+        self.agent = self.name = self.record["agent"]
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = 1
+        options.inter_op_num_threads = 1
+        try:
+            self._session = ort.InferenceSession(str(Path(folder) / self.record["policy_file"]),
+                                                 options, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own kinds on a damaged file
+            raise ParameterError(f"{folder}: the ONNX policy could not be loaded: {exc}") \
+                from None
+        self._obs = np.zeros((1, ObservationBuilder(self.agent).size), np.float32)
+        self.tracker = PathTracker(path, profile)
+        self.compensation = CompensationStep(self.agent)
+        self.mpc = (MPCController(path, profile, self.record["mpc_config"],
+                                  control_period=control_period)
+                    if self.agent == "ac2mpc" else None)
+        self.steering = ProportionalSteering(path) if self.agent == "ac" else None
+        self.reset()
+
+    @property
+    def stats(self):
+        return self.mpc.stats if self.mpc is not None else None
+
+    def reset(self) -> None:
+        self.compensation.reset()
+        self.tracker.reset()
+        if self.mpc is not None:
+            self.mpc.reset()
+        if self.steering is not None:
+            self.steering.reset()
+
+    def _policy(self, obs: np.ndarray) -> float:
+        self._obs[0] = obs
+        return float(self._session.run(None, {"obs": self._obs})[0][0, 0])
+
+    def act(self, m) -> Command:
+        if self.steering is not None:
+            rate = self.steering(m)
+        v_ref, _ = self.tracker(m)
+        self.compensation.record(m.speed, v_ref)
+        if self.mpc is None:
+            obs = self.compensation.observe(m.speed, v_ref)
+            _, pedal = self.compensation.compose(self._policy(obs))
+            return Command(pedal, rate)
+        base = self.mpc.act(m)
+        obs = self.compensation.observe(m.speed, v_ref, base.pedal)
+        _, pedal = self.compensation.compose(self._policy(obs), base.pedal)
+        return Command(pedal, base.steer_rate)
+
+
+__all__ = ["CONTROLLER_FILE", "FORMAT", "POLICY_FILE", "DeployedController", "read_controller"]

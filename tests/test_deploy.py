@@ -1,0 +1,143 @@
+"""Export to ONNX and the torch-free deployed controller."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from ac2mpc.agents.training import TrainConfig, train
+from ac2mpc.errors import ParameterError
+
+SMALL = dict(episode_seconds=3.0, checkpoint_every=300, undertrained_steps=300,
+             validate_every=300, validation_seconds=3.0)
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    from ac2mpc.agents.export import export_policy
+
+    out = {}
+    for agent in ("ac2mpc", "ac"):
+        d = tmp_path_factory.mktemp(agent)
+        train(TrainConfig(agent, 600, seed=7, **SMALL), d / "train")
+        rec = export_policy(d / "train" / "policy_final.zip", d / "model")
+        out[agent] = (d, rec)
+    return out
+
+
+@pytest.mark.parametrize("agent", ["ac2mpc", "ac"])
+def test_export_round_trip_onnx_equals_torch(exported, agent):
+    import onnxruntime as ort
+
+    from ac2mpc.agents.policy import load_policy
+
+    d, rec = exported[agent]
+    assert rec["check"]["observations"] == 1000 and rec["check"]["max_action_difference"] <= 1e-6
+    model, _ = load_policy(d / "train" / "policy_final.zip", agent)
+    size = model.observation_space.shape[0]
+    obs = np.random.default_rng(3).uniform(-5, 5, (200, size)).astype(np.float32)
+    session = ort.InferenceSession(str(d / "model" / "policy.onnx"),
+                                   providers=["CPUExecutionProvider"])
+    onnx_actions = session.run(None, {"obs": obs})[0].reshape(-1)
+    torch_actions = model.predict(obs, deterministic=True)[0].reshape(-1)
+    # float32 networks evaluated by two libraries: agreement to a few float32 ulps
+    assert np.max(np.abs(onnx_actions - torch_actions)) <= 1e-6
+    assert np.all(np.abs(onnx_actions) <= 1.0)
+    saved = json.loads((d / "model" / "controller.json").read_text())
+    assert saved["agent"] == agent and saved["training"]["seed"] == 7
+    assert saved["recipe"] == "robust"
+
+
+DEPLOYED_RUN = """
+import sys
+from ac2mpc.deploy import DeployedController
+from ac2mpc.scenarios import s_curve_path, varying_profile
+from ac2mpc.soil.params import PRESETS
+from ac2mpc.vehicle.plant import Plant
+ctl = DeployedController(sys.argv[1], s_curve_path(), varying_profile())
+plant = Plant(PRESETS["terrain-1"])
+m = plant.reset()
+for _ in range(30):
+    c = ctl.act(m)
+    m = plant.step(c.pedal, c.steer_rate)
+heavy = [name for name in ("torch", "stable_baselines3") if name in sys.modules]
+print("speed", m.speed, "heavy", heavy)
+"""
+
+
+def test_the_deployed_path_imports_neither_torch_nor_sb3(exported):
+    d, _ = exported["ac2mpc"]
+    res = subprocess.run([sys.executable, "-c", DEPLOYED_RUN, str(d / "model")],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-500:]
+    speed, heavy = res.stdout.split("heavy")
+    assert heavy.strip() == "[]" and float(speed.split()[1]) > 0.1  # it drove
+
+
+def test_deployed_and_torch_controllers_agree_step_by_step(exported):
+    """Shadow mode: both controllers get the same measurements of one run (the torch one
+    drives); their commands differ by float32 rounding of the network at most."""
+    from ac2mpc.agents.controllers import AC2MPCController
+    from ac2mpc.deploy import DeployedController
+    from ac2mpc.scenarios import s_curve_path, varying_profile
+    from ac2mpc.soil.params import PRESETS
+    from ac2mpc.vehicle.plant import Plant
+
+    d, _ = exported["ac2mpc"]
+    path, profile = s_curve_path(), varying_profile()
+    torch_ctl = AC2MPCController(d / "train" / "policy_final.zip", path, profile)
+    deployed = DeployedController(d / "model", path, profile)
+    plant = Plant(PRESETS["terrain-3"])
+    m = plant.reset()
+    worst = 0.0
+    for _ in range(100):
+        a, b = torch_ctl.act(m), deployed.act(m)
+        worst = max(worst, abs(a.pedal - b.pedal), abs(a.steer_rate - b.steer_rate))
+        m = plant.step(a.pedal, a.steer_rate)
+    assert worst <= 1e-6
+
+
+def test_corrupt_or_mismatched_controller_json_is_a_clear_error(exported, tmp_path):
+    import shutil
+
+    from ac2mpc.deploy import read_controller
+
+    d, _ = exported["ac2mpc"]
+    model = tmp_path / "m"
+    shutil.copytree(d / "model", model)
+    good = (model / "controller.json").read_text()
+    with pytest.raises(ParameterError, match="holds no controller.json"):
+        read_controller(tmp_path)
+    cases = [
+        (good[:40], "is corrupt"),
+        (good.replace('"format": 1', '"format": 7'), "format 7; this version"),
+        (good.replace('"obs_size": 32', '"obs_size": 33'), "observation layout"),
+        (good.replace('"agent": "ac2mpc",\n  "observation"', '"agent": "sac",\n  "observation"'),
+         "agent = 'sac'"),
+    ]
+    for text, message in cases:
+        (model / "controller.json").write_text(text)
+        with pytest.raises(ParameterError, match=message):
+            read_controller(model)
+    (model / "controller.json").write_text(good)
+    (model / "policy.onnx").write_bytes(b"not the exported network")
+    with pytest.raises(ParameterError, match=r"does not match .*\(hash differs\)"):
+        read_controller(model)
+
+
+def test_simulate_with_the_deployed_controller(exported, tmp_path):
+    d, _ = exported["ac2mpc"]
+    res = subprocess.run([sys.executable, "-m", "ac2mpc.cli", "simulate", "--controller",
+                          "deployed", "--model", str(d / "model"), "--terrain", "terrain-1",
+                          "--duration", "3", "--out", str(tmp_path / "o"), "--json"],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-500:]
+    summary = json.loads(res.stdout)
+    assert summary["controller"] == "deployed" and summary["distance_m"] > 0.5
+    missing = subprocess.run([sys.executable, "-m", "ac2mpc.cli", "simulate", "--controller",
+                              "deployed", "--terrain", "terrain-1", "--duration", "3",
+                              "--out", str(tmp_path / "p")], capture_output=True, text=True,
+                             timeout=300)
+    assert missing.returncode == 2 and "needs --model DIR" in missing.stderr
