@@ -181,8 +181,14 @@ def test_a_path_far_from_the_start_is_refused(tmp_path):
     res = run_cli("simulate", "--controller", "mpc", "--terrain", "rigid", "--path", str(path),
                   "--duration", "2", "--out", str(tmp_path / "o"))
     assert res.returncode == 2 and "Traceback" not in res.stderr
-    assert "passes 1.41e+09 m from the vehicle's start at (0, 0)" in res.stderr
+    assert "passes 1e+09 m from the vehicle's start at (0, 0)" in res.stderr
     assert not (tmp_path / "o").exists()
+    # a path that starts ahead of the vehicle, in line with it, is fine: it drives onto it
+    ahead = tmp_path / "ahead.csv"
+    ahead.write_text("x_m,y_m\n20,0\n500,0\n")
+    res = run_cli("simulate", "--controller", "mpc", "--terrain", "rigid", "--path", str(ahead),
+                  "--duration", "2", "--out", str(tmp_path / "a"))
+    assert res.returncode == 0, res.stderr[-300:]
 
 
 def test_mpc_failures_are_reported(tmp_path, capsys, monkeypatch):

@@ -162,13 +162,6 @@ class ReferencePath:
     def length(self) -> float:
         return float(self.s[-1])
 
-    def distance_to(self, x: float, y: float) -> float:
-        """Distance [m] from (x, y) to the polyline itself (not its straight extensions)."""
-        rel = np.array([x, y]) - self.points[:-1]
-        along = np.clip(np.einsum("ij,ij->i", rel, self.seg_dir), 0.0, self.seg_len)
-        nearest = self.points[:-1] + along[:, None] * self.seg_dir
-        return float(np.min(np.hypot(*(np.array([x, y]) - nearest).T)))
-
     @classmethod
     def straight(cls, length: float = 10_000.0, heading: float = 0.0) -> ReferencePath:
         end = length * np.array([math.cos(heading), math.sin(heading)])

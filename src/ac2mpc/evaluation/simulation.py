@@ -36,12 +36,15 @@ steps is reported with a warning."""
 
 
 def check_path_start(path: ReferencePath) -> None:
-    d = path.distance_to(0.0, 0.0)
-    if d > MAX_START_OFFSET:
+    """Refuse a path the vehicle cannot start on: at its start (0, 0), the lateral error to
+    the path as the controllers see it (the path continues straight beyond its ends) must
+    be at most MAX_START_OFFSET."""
+    _, lateral = path.project(0.0, 0.0)
+    if abs(lateral) > MAX_START_OFFSET:
         x, y = path.points[0]
-        raise ParameterError(f"path {path.name!r} passes {d:.3g} m from the vehicle's start "
-                             f"at (0, 0) (it begins at ({x:.6g}, {y:.6g})); it must pass "
-                             f"within {MAX_START_OFFSET:g} m")
+        raise ParameterError(f"path {path.name!r} passes {abs(lateral):.3g} m from the "
+                             f"vehicle's start at (0, 0) (it begins at ({x:.6g}, {y:.6g})); "
+                             f"it must pass within {MAX_START_OFFSET:g} m")
 
 
 def fallback_warning(summary: dict[str, Any]) -> str | None:
