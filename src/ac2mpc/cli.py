@@ -174,7 +174,6 @@ def cmd_train(args: argparse.Namespace) -> int:
     cfg = TrainConfig(agent=args.controller, steps=args.steps, seed=args.seed, recipe=args.recipe,
                       terrain=args.terrain, envs=args.envs, tensorboard=args.tensorboard,
                       progress_bar=not args.no_progress, **overrides)
-    claim_output(args.out)
     r = train(cfg, args.out)
     s90, _ = steps_to_fraction(r.curve)
     what = f"resumed from step {r.resumed_from}" if r.resumed_from else "trained"
@@ -204,7 +203,6 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
                             ("executor", args.executor), ("recipe", args.recipe),
                             ("first_seed", args.first_seed)) if v is not None}
     cfg = ReproduceConfig.quick(**kw) if args.quick else ReproduceConfig(**kw)
-    claim_output(args.out)
     result = reproduce(cfg, args.out)
     out = Path(args.out)
     print(f"reproduction finished in {result['wall_seconds'] / 60:.1f} min: report "

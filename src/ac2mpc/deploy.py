@@ -17,13 +17,11 @@ from typing import Any
 
 import numpy as np
 
-from ac2mpc.control.mpc import MPCConfig, MPCController
-from ac2mpc.control.pid import ProportionalSteering
-from ac2mpc.control.reference import PathTracker, ReferencePath, SpeedProfile
-from ac2mpc.envs.compensation import CompensationStep
+from ac2mpc.control.mpc import MPCConfig
+from ac2mpc.control.reference import ReferencePath, SpeedProfile
+from ac2mpc.envs.compensation import CompensatedController
 from ac2mpc.envs.observations import AGENTS, ObservationBuilder
 from ac2mpc.errors import ParameterError
-from ac2mpc.signals import Command
 from ac2mpc.vehicle.plant import CONTROL_PERIOD
 
 FORMAT = 1
@@ -67,7 +65,7 @@ def read_controller(folder: str | Path) -> dict[str, Any]:
     return rec
 
 
-class DeployedController:
+class DeployedController(CompensatedController):
     """An exported policy as a controller: AC2MPC (MPC + correction) or AC."""
 
     def __init__(self, folder: str | Path, path: ReferencePath, profile: SpeedProfile,
@@ -78,7 +76,6 @@ class DeployedController:
             raise ParameterError("a deployed controller needs onnxruntime: pip install "
                                  "'ac2mpc[deploy]'") from None
         self.record = read_controller(folder)
-        self.agent = self.name = self.record["agent"]
         options = ort.SessionOptions()
         options.intra_op_num_threads = 1
         options.inter_op_num_threads = 1
@@ -88,44 +85,14 @@ class DeployedController:
         except Exception as exc:  # onnxruntime raises its own kinds on a damaged file
             raise ParameterError(f"{folder}: the ONNX policy could not be loaded: {exc}") \
                 from None
-        self._obs = np.zeros((1, ObservationBuilder(self.agent).size), np.float32)
-        self.tracker = PathTracker(path, profile)
-        self.compensation = CompensationStep(self.agent)
-        self.mpc = (MPCController(path, profile, self.record["mpc_config"],
-                                  control_period=control_period)
-                    if self.agent == "ac2mpc" else None)
-        self.steering = ProportionalSteering(path) if self.agent == "ac" else None
-        self.reset()
+        agent = self.record["agent"]
+        self._obs = np.zeros((1, ObservationBuilder(agent).size), np.float32)
+        super().__init__(agent, self._run, path, profile, self.record.get("mpc_config"),
+                         control_period)
 
-    @property
-    def stats(self):
-        return self.mpc.stats if self.mpc is not None else None
-
-    def reset(self) -> None:
-        self.compensation.reset()
-        self.tracker.reset()
-        if self.mpc is not None:
-            self.mpc.reset()
-        if self.steering is not None:
-            self.steering.reset()
-
-    def _policy(self, obs: np.ndarray) -> float:
+    def _run(self, obs: np.ndarray) -> float:
         self._obs[0] = obs
         return float(self._session.run(None, {"obs": self._obs})[0][0, 0])
-
-    def act(self, m) -> Command:
-        if self.steering is not None:
-            rate = self.steering(m)
-        v_ref, _ = self.tracker(m)
-        self.compensation.record(m.speed, v_ref)
-        if self.mpc is None:
-            obs = self.compensation.observe(m.speed, v_ref)
-            _, pedal = self.compensation.compose(self._policy(obs))
-            return Command(pedal, rate)
-        base = self.mpc.act(m)
-        obs = self.compensation.observe(m.speed, v_ref, base.pedal)
-        _, pedal = self.compensation.compose(self._policy(obs), base.pedal)
-        return Command(pedal, base.steer_rate)
 
 
 __all__ = ["CONTROLLER_FILE", "FORMAT", "POLICY_FILE", "DeployedController", "read_controller"]

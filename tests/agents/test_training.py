@@ -98,6 +98,19 @@ def test_env_and_deployed_controller_see_identical_observations(trained, agent):
     assert np.ptp(np.array(seen_env), axis=0).max() > 1e-2
 
 
+def _with_metadata(policy, out, edit):
+    """A copy of the policy zip ``policy`` at ``out`` with its ac2mpc metadata edited."""
+    import zipfile
+
+    with zipfile.ZipFile(policy) as src, zipfile.ZipFile(out, "w") as dst:
+        for item in src.namelist():
+            data = src.read(item)
+            if item == "ac2mpc.json":
+                data = json.dumps(edit(json.loads(data))).encode()
+            dst.writestr(item, data)
+    return out
+
+
 def test_mismatched_missing_and_corrupt_policies_are_clear_errors(trained, tmp_path):
     ac_policy = trained["ac"][0] / "policy_final.zip"
     with pytest.raises(ParameterError, match="trained for agent 'ac', not 'ac2mpc'"):
@@ -109,29 +122,13 @@ def test_mismatched_missing_and_corrupt_policies_are_clear_errors(trained, tmp_p
     with pytest.raises(ParameterError, match="not a policy file"):
         load_policy(bad, "ac")
     # a policy whose observation layout differs from this version's
-    import zipfile
-    tweaked = tmp_path / "tweaked.zip"
-    with zipfile.ZipFile(ac_policy) as src, zipfile.ZipFile(tweaked, "w") as dst:
-        for item in src.namelist():
-            data = src.read(item)
-            if item == "ac2mpc.json":
-                meta = json.loads(data)
-                meta["obs_size"] = 13
-                data = json.dumps(meta).encode()
-            dst.writestr(item, data)
+    tweaked = _with_metadata(ac_policy, tmp_path / "tweaked.zip", lambda m: {**m, "obs_size": 13})
     with pytest.raises(ParameterError, match="obs_size = 13"):
         load_policy(tweaked, "ac")
     # a policy saved by an older version (metadata format 1, the agent called "mode")
-    old = tmp_path / "old.zip"
-    with zipfile.ZipFile(ac_policy) as src, zipfile.ZipFile(old, "w") as dst:
-        for item in src.namelist():
-            data = src.read(item)
-            if item == "ac2mpc.json":
-                meta = json.loads(data)
-                meta["format"] = 1
-                meta["mode"] = meta.pop("agent")
-                data = json.dumps(meta).encode()
-            dst.writestr(item, data)
+    old = _with_metadata(ac_policy, tmp_path / "old.zip",
+                         lambda m: {**{k: v for k, v in m.items() if k != "agent"},
+                                    "format": 1, "mode": m["agent"]})
     with pytest.raises(ParameterError, match="metadata format 1; .* reads format 2"):
         load_policy(old, "ac")
 

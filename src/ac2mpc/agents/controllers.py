@@ -1,8 +1,7 @@
 """Trained policies under the controller interface: AC (standalone) and AC2MPC.
 
-Both run the training environment's own compensation step
-(:class:`~ac2mpc.envs.compensation.CompensationStep`, also used by
-:class:`~ac2mpc.envs.speed_tracking.SpeedTrackingEnv`), act deterministically (the mean of
+Both are :class:`~ac2mpc.envs.compensation.CompensatedController` (the training
+environment's own compensation step) with the SB3 policy acting deterministically (the mean of
 the policy's Gaussian, saturated to [-1, 1]) and send the plant:
 
 * AC: throttle = the agent's action; steering = the proportional path controller;
@@ -16,81 +15,36 @@ from pathlib import Path
 import numpy as np
 
 from ac2mpc.agents.policy import load_policy
-from ac2mpc.control.mpc import MPCController
-from ac2mpc.control.pid import ProportionalSteering
-from ac2mpc.control.reference import PathTracker, ReferencePath, SpeedProfile
-from ac2mpc.envs.compensation import CompensationStep
-from ac2mpc.signals import Command
+from ac2mpc.control.reference import ReferencePath, SpeedProfile
+from ac2mpc.envs.compensation import CompensatedController
 from ac2mpc.vehicle.plant import CONTROL_PERIOD
 
 
-class _PolicyController:
-    agent = ""
+def _deterministic(model):
+    """The SB3 model's deterministic action (its Gaussian mean, saturated) as a function."""
 
-    def __init__(self, policy: str | Path, path: ReferencePath, profile: SpeedProfile) -> None:
-        self.model, self.metadata = load_policy(policy, self.agent)
-        self.policy_path = str(policy)
-        self.path, self.profile = path, profile
-        self.tracker = PathTracker(path, profile)
-        self.compensation = CompensationStep(self.agent)
-
-    def reset(self) -> None:
-        self.compensation.reset()
-        self.tracker.reset()
-
-    def _policy(self, obs: np.ndarray) -> float:
-        action, _ = self.model.predict(obs, deterministic=True)
+    def act(obs: np.ndarray) -> float:
+        action, _ = model.predict(obs, deterministic=True)
         return float(np.asarray(action).reshape(-1)[0])
 
+    return act
 
-class ACController(_PolicyController):
+
+class ACController(CompensatedController):
     """The standalone agent: throttle from the policy, proportional steering."""
 
-    name = "ac"
-    agent = "ac"
-
-    def __init__(self, policy, path: ReferencePath, profile: SpeedProfile) -> None:
-        super().__init__(policy, path, profile)
-        self.steering = ProportionalSteering(path)
-        self.reset()
-
-    def reset(self) -> None:
-        super().reset()
-        self.steering.reset()
-
-    def act(self, m) -> Command:
-        rate = self.steering(m)
-        v_ref, _ = self.tracker(m)
-        self.compensation.record(m.speed, v_ref)
-        obs = self.compensation.observe(m.speed, v_ref)
-        _, pedal = self.compensation.compose(self._policy(obs))
-        return Command(pedal, rate)
+    def __init__(self, policy: str | Path, path: ReferencePath, profile: SpeedProfile) -> None:
+        self.model, self.metadata = load_policy(policy, "ac")
+        self.policy_path = str(policy)
+        super().__init__("ac", _deterministic(self.model), path, profile)
 
 
-class AC2MPCController(_PolicyController):
+class AC2MPCController(CompensatedController):
     """The MPC with the policy's throttle correction added (the MPC also steers)."""
 
-    name = "ac2mpc"
-    agent = "ac2mpc"
-
-    def __init__(self, policy, path: ReferencePath, profile: SpeedProfile, mpc_config=None,
-                 control_period: float = CONTROL_PERIOD) -> None:
-        super().__init__(policy, path, profile)
-        self.mpc = MPCController(path, profile, mpc_config, control_period=control_period)
-        self.reset()
-
-    @property
-    def stats(self):
-        return self.mpc.stats
-
-    def reset(self) -> None:
-        super().reset()
-        self.mpc.reset()
-
-    def act(self, m) -> Command:
-        v_ref, _ = self.tracker(m)
-        self.compensation.record(m.speed, v_ref)
-        base = self.mpc.act(m)
-        obs = self.compensation.observe(m.speed, v_ref, base.pedal)
-        _, pedal = self.compensation.compose(self._policy(obs), base.pedal)
-        return Command(pedal, base.steer_rate)
+    def __init__(self, policy: str | Path, path: ReferencePath, profile: SpeedProfile,
+                 mpc_config=None, control_period: float = CONTROL_PERIOD) -> None:
+        self.model, self.metadata = load_policy(policy, "ac2mpc")
+        self.policy_path = str(policy)
+        super().__init__("ac2mpc", _deterministic(self.model), path, profile, mpc_config,
+                         control_period)

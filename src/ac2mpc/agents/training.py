@@ -98,7 +98,7 @@ class TrainConfig:
     steps: int
     seed: int = 0
     recipe: str = "robust"
-    """A name of :data:`RECIPES`; fixes ``lr_schedule`` and ``envs`` unless given."""
+    """A name of :data:`RECIPES`; fixes the recipe's fields unless given."""
     terrain: str = "terrain-1"
     envs: int | None = None
     lr_schedule: str | None = None
@@ -199,8 +199,6 @@ class TrainConfig:
 
 def _make_env(cfg: TrainConfig, rank: int):
     def make():
-        import ac2mpc  # noqa: F401  (registers the environments)
-
         env = SpeedTrackingEnv(cfg.agent, cfg.terrain, speed_range=cfg.speed_range,
                                episode_seconds=cfg.episode_seconds,
                                reward_weights=cfg.reward_weights)
@@ -261,7 +259,6 @@ def plot_curve(rows: list[list[float]], path: Path, title: str) -> None:
 
 def _validation_env(cfg: TrainConfig):
     from stable_baselines3.common.vec_env import DummyVecEnv
-
 
     def make(v: float):
         def build():
@@ -377,6 +374,7 @@ def _train(cfg: TrainConfig, out: Path) -> TrainResult:
     # What may change between an interrupted run and its resumption: how long, how shown.
     volatile = ("steps", "progress_bar", "tensorboard")
     fixed = {k: v for k, v in json.loads(json.dumps(config_dict)).items() if k not in volatile}
+    state: dict[str, Any] = {}
     if state_file.exists():
         try:
             state = json.loads(state_file.read_text())
@@ -415,8 +413,7 @@ def _train(cfg: TrainConfig, out: Path) -> TrainResult:
                                  "to start again") from None
         resumed_from = int(model.num_timesteps)
         rows = [r for r in rows if r[1] <= resumed_from]  # episodes after it are replayed
-        validation = [v for v in json.loads(state_file.read_text()).get("validation", [])
-                      if v[0] <= resumed_from]
+        validation = [v for v in state.get("validation", []) if v[0] <= resumed_from]
     else:
         from ac2mpc.agents.networks import BoundedMeanPolicy
 
@@ -493,15 +490,12 @@ def _train(cfg: TrainConfig, out: Path) -> TrainResult:
     if cfg.keep_best:
         # the best-validated policy is the result; the last one is kept beside it
         save_policy(model, last_file, {**meta, "steps": steps, "health": health})
-        from stable_baselines3 import PPO as _PPO
-
-        best = _PPO.load(str(best_file), device="cpu", custom_objects={"learning_rate": 0.0})
+        best = PPO.load(str(best_file), device="cpu", custom_objects={"learning_rate": 0.0})
         save_policy(best, final, {**meta, "steps": health["final_policy_steps"],
                                   "trained_steps": steps, "health": health})
     else:
         save_policy(model, final, {**meta, "steps": steps, "health": health})
     save_policy(model, checkpoint, {**meta, "steps": steps})
-    write_curve(rows, curve_file)
     wall = time.perf_counter() - t_start
     write_json(summary_file, {"agent": cfg.agent, "seed": cfg.seed,
                               "recipe": cfg.recipe, "steps": steps, "episodes": len(rows),
@@ -550,7 +544,6 @@ def mpc_reference_error(cfg: TrainConfig, speeds: int = 11) -> float:
     error of the AC2MPC environment with zero correction over ``speeds`` constant speeds
     evenly spread over ``cfg.speed_range`` (training draws them uniformly from it), on the
     training terrain and episode length. The yardstick of :func:`steps_below`."""
-
     errors = []
     zero = np.zeros(1, np.float32)
     for v in np.linspace(*cfg.speed_range, speeds):

@@ -16,9 +16,16 @@ The observation layout is :mod:`ac2mpc.envs.observations`.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
+from ac2mpc.control.mpc import MPCConfig, MPCController
+from ac2mpc.control.pid import ProportionalSteering
+from ac2mpc.control.reference import PathTracker, ReferencePath, SpeedProfile
 from ac2mpc.envs.observations import ObservationBuilder, check_agent
+from ac2mpc.signals import Command
+from ac2mpc.vehicle.plant import CONTROL_PERIOD
 
 
 def saturate(u: float) -> float:
@@ -69,4 +76,53 @@ class CompensationStep:
         return self.observations.action_std()
 
 
-__all__ = ["CompensationStep", "saturate"]
+class CompensatedController:
+    """A policy under the controller interface, run as the training environment runs it:
+    AC (the policy's action is the throttle; proportional steering) or AC2MPC (the MPC's
+    throttle plus the policy's correction; the MPC steers). ``policy`` maps an observation
+    to an action; the torch controllers (:mod:`ac2mpc.agents.controllers`) and the exported
+    one (:mod:`ac2mpc.deploy`) differ only in it."""
+
+    def __init__(self, agent: str, policy: Callable[[np.ndarray], float], path: ReferencePath,
+                 profile: SpeedProfile, mpc_config: MPCConfig | None = None,
+                 control_period: float = CONTROL_PERIOD) -> None:
+        self.agent = self.name = check_agent(agent)
+        self._policy = policy
+        self.path, self.profile = path, profile
+        self.tracker = PathTracker(path, profile)
+        self.compensation = CompensationStep(agent)
+        self.mpc = (MPCController(path, profile, mpc_config, control_period=control_period)
+                    if agent == "ac2mpc" else None)
+        self.steering = ProportionalSteering(path) if agent == "ac" else None
+        self.reset()
+
+    @property
+    def stats(self):
+        """The MPC's statistics (AC2MPC), else None."""
+        return self.mpc.stats if self.mpc is not None else None
+
+    def reset(self) -> None:
+        self.compensation.reset()
+        self.tracker.reset()
+        if self.mpc is not None:
+            self.mpc.reset()
+        if self.steering is not None:
+            self.steering.reset()
+
+    def act(self, m) -> Command:
+        if self.mpc is None:
+            rate = self.steering(m)
+            v_ref, _ = self.tracker(m)
+            self.compensation.record(m.speed, v_ref)
+            obs = self.compensation.observe(m.speed, v_ref)
+            _, pedal = self.compensation.compose(self._policy(obs))
+            return Command(pedal, rate)
+        v_ref, _ = self.tracker(m)
+        self.compensation.record(m.speed, v_ref)
+        base = self.mpc.act(m)
+        obs = self.compensation.observe(m.speed, v_ref, base.pedal)
+        _, pedal = self.compensation.compose(self._policy(obs), base.pedal)
+        return Command(pedal, base.steer_rate)
+
+
+__all__ = ["CompensatedController", "CompensationStep", "saturate"]

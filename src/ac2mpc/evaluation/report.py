@@ -295,7 +295,6 @@ def plot_scenarios(run_dir: Path, scenarios: list[str], controllers: list[str],
                    out: Path, name: str, title: str) -> Path:
     """Speed tracking (top, each controller against its own reference, dashed) and control
     effort (bottom) per scenario; lines are means over seeds, bands min-max."""
-
     colours = {"mpc": "tab:blue", "pid": "tab:gray", "ac": "tab:orange", "ac2mpc": "tab:green",
                "u-ac": "tab:red", "u-ac2mpc": "tab:olive"}
     fig, axes = plt.subplots(2, len(scenarios), figsize=(6 * len(scenarios), 7), sharex=True,
@@ -328,7 +327,6 @@ def plot_training(train_dir: Path, out: Path, bin_steps: int = 1000) -> Path:
     """Episode reward against training steps, mean over seeds with a min-max band (7a);
     bins of ``bin_steps`` that no seed finished an episode in are left out (with several
     environments per rollout, episodes end in groups)."""
-
     fig, ax = plt.subplots(figsize=(8, 4.5))
     for agent, colour in (("ac", "tab:orange"), ("ac2mpc", "tab:green")):
         curves = [np.array(_read_curve(p / "training_curve.csv"))
@@ -361,7 +359,6 @@ def plot_training(train_dir: Path, out: Path, bin_steps: int = 1000) -> Path:
 
 def plot_undertrained(rows: list[dict], out: Path, scenarios=("1A", "1B")) -> Path:
     """dV_rms of the under-trained (2,000 steps) against the trained agents and MPC (7b)."""
-
     cells = _by_cell(rows, "v_rms_error_mps")
     controllers = ["mpc", "u-ac", "u-ac2mpc", "ac", "ac2mpc"]
     fig, ax = plt.subplots(figsize=(8, 4.5))

@@ -194,16 +194,17 @@ def training_efficiency(train_dir: Path, mpc_error: float) -> list[dict]:
     reward, the mean of the last 20% of episodes), steps until its training speed error
     falls below ``mpc_error`` (the MPC's on the training references: a yardstick common to
     both agents), and :func:`~ac2mpc.agents.training.curve_health`."""
-
-    out = []
-    for d in sorted(train_dir.glob("*_seed*"), key=lambda d: (d.name.rsplit("_seed", 1)[0],
-                                                              int(d.name.rsplit("_seed", 1)[1]))):
+    runs = []
+    for d in train_dir.glob("*_seed*"):
         agent, seed = d.name.rsplit("_seed", 1)
+        runs.append((agent, int(seed), d))
+    out = []
+    for agent, seed, d in sorted(runs):
         curve = _read_curve(d / "training_curve.csv")
         s90, final = steps_to_fraction(curve)
         summary = d / SUMMARY_FILE
         resumed = json.loads(summary.read_text()).get("resumed_from", 0) if summary.exists() else 0
-        out.append({"agent": agent, "seed": int(seed), "steps_to_90": s90,
+        out.append({"agent": agent, "seed": seed, "steps_to_90": s90,
                     "final_reward_20pct": final, "steps_to_mpc": steps_below(curve, mpc_error),
                     "resumed_from": resumed, **curve_health(curve)})
     return out
@@ -352,7 +353,6 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
 
 def find_policies(folder: Path) -> dict[str, dict[int, Path]]:
     """Policies under ``folder``: a ``train`` output or a ``reproduce`` output."""
-
     found: dict[str, dict[int, Path]] = {}
     for final in sorted(Path(folder).rglob(FINAL_POLICY)):
         meta = read_metadata(final)

@@ -41,7 +41,6 @@ def base_controller(name: str) -> str:
 def train_job(agent: str, seed: int, steps: int, out: str, terrain: str = "terrain-1",
               recipe: str = "robust", overrides: dict | None = None) -> dict:
     """Train one agent; ``overrides`` are further :class:`TrainConfig` fields (experiments)."""
-
     overrides = dict(overrides or {})
     if isinstance(overrides.get("reward_weights"), dict):
         overrides["reward_weights"] = RewardWeights(**overrides["reward_weights"])

@@ -137,6 +137,16 @@ class Plant:
         self.state = np.zeros(S.SIZE)
         self._wdiag = np.zeros((4, W.SIZE))
         self._ddiag = np.zeros(D.SIZE)
+        radius = self.vehicle.tyre.radius if self.rigid else self.vehicle.wheel.radius
+        weight = self.vehicle.total_mass * 9.81
+        self._plausible = (
+            ("speed", PLAUSIBLE["speed_mps"], "m/s",
+             "twice the top speed: the integration went wrong"),
+            ("wheel normal force", PLAUSIBLE["normal_force_weights"] * weight, "N",
+             "five times the vehicle's weight: the integration went wrong"),
+            ("wheel sinkage", PLAUSIBLE["sinkage_radii"] * radius, "m",
+             "the wheel's radius: the vehicle would rest on its chassis, which the model "
+             "does not include"))
         self.reset()
 
     @property
@@ -182,21 +192,12 @@ class Plant:
         return self.measurement()
 
     def _check_plausible(self) -> None:
-        """Refuse states no real run reaches (bounds in PLAUSIBLE): an integration that went
-        wrong without going non-finite, as with soil far stiffer than any measured one."""
-        speed = math.hypot(self.state[S.U], self.state[S.V])
-        fz = float(self._wdiag[:, W.FZ].max())
-        sink = float(self._wdiag[:, W.SINK].max())
-        radius = self.vehicle.tyre.radius if self.rigid else self.vehicle.wheel.radius
-        weight = self.vehicle.total_mass * 9.81
-        for what, value, limit, unit, why in (
-                ("speed", speed, PLAUSIBLE["speed_mps"], "m/s",
-                 "twice the top speed: the integration went wrong"),
-                ("wheel normal force", fz, PLAUSIBLE["normal_force_weights"] * weight, "N",
-                 "five times the vehicle's weight: the integration went wrong"),
-                ("wheel sinkage", sink, PLAUSIBLE["sinkage_radii"] * radius, "m",
-                 "the wheel's radius: the vehicle would rest on its chassis, which the model "
-                 "does not include")):
+        """Refuse states no real run reaches (bounds ``self._plausible``, from PLAUSIBLE): an
+        integration that went wrong without going non-finite, as with soil far stiffer than
+        any measured one."""
+        values = (math.hypot(self.state[S.U], self.state[S.V]),
+                  float(self._wdiag[:, W.FZ].max()), float(self._wdiag[:, W.SINK].max()))
+        for value, (what, limit, unit, why) in zip(values, self._plausible, strict=True):
             if value > limit:
                 t = float(self.state[S.TIME])
                 raise DivergenceError(
