@@ -56,3 +56,14 @@ def test_iqm_difference_against_a_deterministic_baseline():
     assert d == -2.5 and (lo, hi) == pytest.approx((alo - 5, ahi - 5))
     with pytest.raises(ValueError, match="same tasks"):
         iqm_difference_ci([[1]], [[1], [2]])
+
+
+def test_the_two_sides_of_a_difference_are_resampled_independently():
+    # Two controllers trained apart whose runs happen to hold the same values: resampled
+    # together (paired) the difference would be 0 in every resample; independently it
+    # spreads around 0.
+    runs = [[float(k) for k in range(10)]]
+    d, lo, hi = iqm_difference_ci(runs, runs)
+    assert d == 0.0 and lo < -0.5 and hi > 0.5
+    p, plo, phi = probability_of_improvement(runs, runs)
+    assert p == 0.5 and plo < 0.4 and phi > 0.6
