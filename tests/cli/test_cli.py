@@ -224,9 +224,12 @@ def test_an_interrupted_reproduction_stops_within_2_s_and_resumes(tmp_path, sig)
     import time
 
     out = tmp_path / "rq"
+    # as from a terminal: a test runner started in the background (CI) ignores SIGINT, and
+    # its children would inherit that
     proc = subprocess.Popen([sys.executable, "-m", "ac2mpc.cli", "reproduce", "--quick",
                              "--out", str(out)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 120
     # interrupt once the first training has written a checkpoint (mid-way, jobs queued)
     while not list(out.glob("train/*/checkpoint.zip")) and time.monotonic() < deadline:
