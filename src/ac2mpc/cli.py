@@ -22,6 +22,7 @@ from ac2mpc.agents.training import (
     steps_to_fraction,
     train,
 )
+from ac2mpc.control.bases import BASES, DEFAULT_BASE
 from ac2mpc.control.mpc import MODES as MPC_MODES
 from ac2mpc.control.mpc import QP_SOLVERS
 from ac2mpc.envs.observations import AGENTS
@@ -172,13 +173,15 @@ def cmd_train(args: argparse.Namespace) -> int:
                                    ("n_epochs", args.epochs),
                                    ("log_std_init", args.log_std_init)) if v is not None}
     cfg = TrainConfig(agent=args.controller, steps=args.steps, seed=args.seed, recipe=args.recipe,
-                      terrain=args.terrain, envs=args.envs, tensorboard=args.tensorboard,
-                      progress_bar=not args.no_progress, **overrides)
+                      base=args.base, terrain=args.terrain, envs=args.envs,
+                      tensorboard=args.tensorboard, progress_bar=not args.no_progress,
+                      **overrides)
     r = train(cfg, args.out)
     s90, _ = steps_to_fraction(r.curve)
     what = f"resumed from step {r.resumed_from}" if r.resumed_from else "trained"
     out = Path(args.out)
-    print(f"{args.controller} (recipe {cfg.recipe}): {what} to {r.steps} steps, {r.episodes} "
+    on = f" on {cfg.base}" if cfg.agent == "ac2mpc" else ""
+    print(f"{args.controller}{on} (recipe {cfg.recipe}): {what} to {r.steps} steps, {r.episodes} "
           f"episodes in {r.wall_seconds:.1f} s; 90% of the final reward at step {s90:.0f}")
     print(f"wrote {out / UNDERTRAINED_POLICY}, {out / FINAL_POLICY}, {out / CURVE_FILE}, "
           f"{out / SUMMARY_FILE}, {out / 'training_curve.png'}")
@@ -285,6 +288,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--seed", type=_count("--seed", 0), default=0, help="training seed")
     tr.add_argument("--recipe", choices=list(RECIPES), default="robust",
                     help="training recipe: robust, or the paper's exact settings")
+    tr.add_argument("--base", choices=BASES, default=DEFAULT_BASE,
+                    help="ac2mpc: the base controller whose throttle the agent corrects "
+                         "(the paper: mpc)")
     tr.add_argument("--out", required=True, help="output folder (re-use it to resume)")
     tr.add_argument("--terrain", default="terrain-1", help="training terrain")
     tr.add_argument("--envs", type=_count("--envs"),

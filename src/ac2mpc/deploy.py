@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from ac2mpc.control.bases import BASES, DEFAULT_BASE
 from ac2mpc.control.mpc import MPCConfig
 from ac2mpc.control.reference import ReferencePath, SpeedProfile
 from ac2mpc.envs.compensation import CompensatedController
@@ -57,6 +58,9 @@ def read_controller(folder: str | Path) -> dict[str, Any]:
     if hashlib.sha256(onnx_file.read_bytes()).hexdigest() != rec.get("policy_sha256"):
         raise ParameterError(f"{onnx_file} does not match {f} (hash differs): export again")
     if agent == "ac2mpc":
+        base = rec.setdefault("base", DEFAULT_BASE)  # exports from before --base: the MPC
+        if base not in BASES:
+            raise ParameterError(f"{f}: base = {base!r}; choose one of {', '.join(BASES)}")
         try:
             rec["mpc_config"] = MPCConfig(**{k: tuple(v) if isinstance(v, list) else v
                                              for k, v in (rec.get("mpc") or {}).items()})
@@ -66,7 +70,7 @@ def read_controller(folder: str | Path) -> dict[str, Any]:
 
 
 class DeployedController(CompensatedController):
-    """An exported policy as a controller: AC2MPC (MPC + correction) or AC."""
+    """An exported policy as a controller: AC2MPC (its base controller + correction) or AC."""
 
     def __init__(self, folder: str | Path, path: ReferencePath, profile: SpeedProfile,
                  control_period: float = CONTROL_PERIOD) -> None:
@@ -88,7 +92,7 @@ class DeployedController(CompensatedController):
         agent = self.record["agent"]
         self._obs = np.zeros((1, ObservationBuilder(agent).size), np.float32)
         super().__init__(agent, self._run, path, profile, self.record.get("mpc_config"),
-                         control_period)
+                         control_period, base=self.record.get("base") or DEFAULT_BASE)
 
     def _run(self, obs: np.ndarray) -> float:
         self._obs[0] = obs

@@ -370,3 +370,73 @@ def test_a_corrupt_state_or_truncated_checkpoint_is_a_clear_error(tmp_path):
     ckpt.write_bytes(ckpt.read_bytes()[:1000])
     with pytest.raises(ParameterError, match="checkpoint.zip could not be loaded"):
         train(TrainConfig("ac", 600, envs=1, **SMALL), tmp_path)
+
+
+@pytest.mark.parametrize("recipe", ["robust", "paper"])
+def test_a_fallen_validation_rolls_back_to_the_best_policy_where_the_recipe_says(
+        tmp_path, monkeypatch, recipe):
+    from stable_baselines3 import PPO
+
+    from ac2mpc.agents import training
+
+    scores = iter([5.0, 1.0, 4.5])  # after 300, 600, 900 steps: 600 is below 80% of 5.0
+    monkeypatch.setattr(training, "validate", lambda model, env: (next(scores), 0.5))
+    loaded = []
+    original = PPO.set_parameters
+
+    def record(self, load_path_or_dict, *args, **kwargs):
+        if isinstance(load_path_or_dict, str):  # PPO.load passes a dict: not a rollback
+            loaded.append((int(self.num_timesteps), load_path_or_dict))
+        return original(self, load_path_or_dict, *args, **kwargs)
+
+    monkeypatch.setattr(PPO, "set_parameters", record)
+    cfg = TrainConfig("ac", 900, seed=6, recipe=recipe, validate_every=300, **SMALL)
+    r = train(cfg, tmp_path)
+    summary = json.loads((tmp_path / "training_summary.json").read_text())
+    if recipe == "robust":
+        assert r.health["rollbacks"] == [600] and summary["rollbacks"] == [600]
+        # carried out once, at the start of the next rollout (75 steps per environment
+        # later at most), from the best-validated policy
+        assert len(loaded) == 1 and loaded[0][1].endswith("policy_best.zip")
+        assert 600 <= loaded[0][0] <= 600 + cfg.rollout_steps
+        assert read_metadata(tmp_path / "policy_final.zip")["rollback"] is True
+    else:
+        assert r.health["rollbacks"] == [] and loaded == []
+
+
+def test_rollback_needs_the_best_policy_kept():
+    with pytest.raises(ParameterError, match="rollback = true needs keep_best"):
+        TrainConfig("ac", 100, recipe="paper", rollback=True)
+
+
+def test_base_controller_round_trips_and_a_policy_refuses_another_base(tmp_path, capsys):
+    from ac2mpc.cli import main
+    from ac2mpc.control.offset_free import OffsetFreeMPCController
+    from ac2mpc.control.pid import PIDController
+
+    assert main(["train", "--controller", "ac2mpc", "--base", "offset-free-mpc", "--steps",
+                 "300", "--seed", "2", "--out", str(tmp_path / "of"), "--no-progress"]) == 0
+    assert "ac2mpc on offset-free-mpc" in capsys.readouterr().out
+    policy = tmp_path / "of" / "policy_final.zip"
+    assert read_metadata(policy)["base"] == "offset-free-mpc"
+    assert read_metadata(tmp_path / "of" / "policy_undertrained.zip")["base"] == "offset-free-mpc"
+    ctl = AC2MPCController(policy, ReferencePath.straight(), SpeedProfile.constant(3.0))
+    assert isinstance(ctl.base, OffsetFreeMPCController)
+    with pytest.raises(ParameterError, match="trained on base controller 'offset-free-mpc', "
+                                             "not 'mpc'"):
+        AC2MPCController(policy, ReferencePath.straight(), SpeedProfile.constant(3.0),
+                         base="mpc")
+    # the training environment runs the base inside step
+    env = SpeedTrackingEnv("ac2mpc", base="pid")
+    assert isinstance(env.base, PIDController)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.zeros(1, np.float32))
+    assert info["u_mpc"] > 0.0  # the PID's throttle from rest
+    with pytest.raises(ParameterError, match="standalone agent"):
+        TrainConfig("ac", 100, base="pid")
+    with pytest.raises(ParameterError, match="base = 'lqr'"):
+        TrainConfig("ac2mpc", 100, base="lqr")
+    # simulate runs a policy on its own base
+    assert main(["simulate", "--controller", "ac2mpc", "--policy", str(policy), "--plant",
+                 "vehicle", "--terrain", "terrain-1", "--profile", "constant:3", "--duration",
+                 "2", "--out", str(tmp_path / "sim"), "--json"]) == 0

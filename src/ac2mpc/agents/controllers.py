@@ -5,7 +5,8 @@ environment's own compensation step) with the SB3 policy acting deterministicall
 the policy's Gaussian, saturated to [-1, 1]) and send the plant:
 
 * AC: throttle = the agent's action; steering = the proportional path controller;
-* AC2MPC: throttle = clip(MPC throttle + agent's correction); steering = the MPC's.
+* AC2MPC: throttle = clip(base throttle + agent's correction); steering = the base's (the
+  base: the MPC, or the controller the policy was trained on, ``--base``).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ac2mpc.agents.policy import load_policy
+from ac2mpc.agents.policy import load_policy, policy_base
 from ac2mpc.control.reference import ReferencePath, SpeedProfile
 from ac2mpc.envs.compensation import CompensatedController
 from ac2mpc.vehicle.plant import CONTROL_PERIOD
@@ -40,11 +41,15 @@ class ACController(CompensatedController):
 
 
 class AC2MPCController(CompensatedController):
-    """The MPC with the policy's throttle correction added (the MPC also steers)."""
+    """The base controller the policy was trained on (the MPC unless its metadata says
+    otherwise) with the policy's throttle correction added (the base also steers).
+    ``base``, if given, must be the policy's (a policy corrects the controller it learned
+    on, no other)."""
 
     def __init__(self, policy: str | Path, path: ReferencePath, profile: SpeedProfile,
-                 mpc_config=None, control_period: float = CONTROL_PERIOD) -> None:
-        self.model, self.metadata = load_policy(policy, "ac2mpc")
+                 mpc_config=None, control_period: float = CONTROL_PERIOD,
+                 base: str | None = None) -> None:
+        self.model, self.metadata = load_policy(policy, "ac2mpc", base)
         self.policy_path = str(policy)
         super().__init__("ac2mpc", _deterministic(self.model), path, profile, mpc_config,
-                         control_period)
+                         control_period, base=policy_base(self.metadata))

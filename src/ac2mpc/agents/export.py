@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from ac2mpc.agents.controllers import AC2MPCController, ACController
-from ac2mpc.agents.policy import load_policy, read_metadata
+from ac2mpc.agents.policy import load_policy, policy_base, read_metadata
 from ac2mpc.control.mpc import MPCConfig
 from ac2mpc.control.reference import ReferencePath, SpeedProfile
 from ac2mpc.deploy import CONTROLLER_FILE, FORMAT, POLICY_FILE
@@ -106,6 +106,7 @@ def export_policy(policy: str | Path, out: str | Path) -> dict[str, Any]:
         raise
     record = {
         "format": FORMAT, "agent": agent, "observation": ObservationBuilder(agent).metadata(),
+        "base": policy_base(meta),
         "mpc": asdict(MPCConfig()) if agent == "ac2mpc" else None,
         "recipe": meta.get("recipe"),
         "training": {k: meta.get(k) for k in ("seed", "steps", "terrain", "recipe",

@@ -11,6 +11,7 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
+from ac2mpc.control.bases import DEFAULT_BASE, check_base
 from ac2mpc.envs.observations import OBS_SIZE, ObservationBuilder, check_agent
 from ac2mpc.errors import ParameterError
 
@@ -64,13 +65,27 @@ def _zero(_progress: float) -> float:
     return 0.0
 
 
-def load_policy(path: str | Path, agent: str):
-    """Load a PPO policy for ``agent`` ('ac' or 'ac2mpc'), refusing a mismatched one."""
+def policy_base(meta: dict[str, Any]) -> str | None:
+    """The base controller an AC2MPC policy was trained on (None for AC); policies from
+    before ``--base`` existed were all trained on the MPC."""
+    if meta.get("agent") != "ac2mpc":
+        return None
+    return meta.get("base", DEFAULT_BASE)
+
+
+def load_policy(path: str | Path, agent: str, base: str | None = None):
+    """Load a PPO policy for ``agent`` ('ac' or 'ac2mpc'), refusing a mismatched one; for
+    AC2MPC with ``base`` given, refusing one trained on another base controller."""
     check_agent(agent)
     meta = read_metadata(path)
     if meta.get("agent") != agent:
         raise ParameterError(f"policy {str(path)!r} was trained for agent {meta.get('agent')!r}, "
                              f"not {agent!r}")
+    if agent == "ac2mpc" and base is not None and policy_base(meta) != check_base(base):
+        raise ParameterError(f"policy {str(path)!r} was trained on base controller "
+                             f"{policy_base(meta)!r}, not {base!r}: a compensator corrects "
+                             "the controller it learned on (train one with --base "
+                             f"{base})")
     expected = ObservationBuilder(agent).metadata()
     for key, value in expected.items():
         if meta.get(key) != value:

@@ -32,13 +32,17 @@ class Recipe:
     """``policy_final.zip`` is the best-validated policy (the last is ``policy_last.zip``);
     else the last. Every recipe validates (``TrainConfig.validate_every``), so that runs of
     all recipes are judged alike."""
+    rollback: bool = False
+    """When a validation scores below ``COLLAPSE_FRACTION`` (80%) of the best so far, training
+    goes on from the best-validated policy (its weights and optimiser state) instead of the
+    fallen one; every rollback is recorded (``training_summary.json``). Needs ``keep_best``."""
 
 
 RECIPES: dict[str, Recipe] = {
     "paper": Recipe(lr_schedule="constant", envs=1, bounded_mean=False, target_kl=None,
                     keep_best=False),
     "robust": Recipe(lr_schedule="linear", envs=4, bounded_mean=True, target_kl=None,
-                     keep_best=True),
+                     keep_best=True, rollback=True),
 }
 """``robust`` departs from ``paper`` in four settings, chosen by experiment for both agents
 alike (``python benchmarks/collapse_rate.py --recipe R --seeds 20``: seeds 0-19 of both

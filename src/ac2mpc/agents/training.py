@@ -36,6 +36,7 @@ import numpy as np
 
 from ac2mpc.agents.policy import save_policy
 from ac2mpc.agents.recipes import LR_SCHEDULES, RECIPES
+from ac2mpc.control.bases import DEFAULT_BASE, check_base
 from ac2mpc.control.reference import SpeedProfile
 from ac2mpc.envs.observations import ObservationBuilder, check_agent
 from ac2mpc.envs.rewards import RewardWeights
@@ -99,6 +100,9 @@ class TrainConfig:
     seed: int = 0
     recipe: str = "robust"
     """A name of :data:`RECIPES`; fixes the recipe's fields unless given."""
+    base: str = DEFAULT_BASE
+    """AC2MPC: the base controller whose throttle the agent corrects
+    (:data:`~ac2mpc.control.bases.BASES`; the paper's MPC by default). AC has none."""
     terrain: str = "terrain-1"
     envs: int | None = None
     lr_schedule: str | None = None
@@ -136,12 +140,17 @@ class TrainConfig:
     validation_speeds: int = 4
     validation_seconds: float = 10.0
     keep_best: bool | None = None
+    rollback: bool | None = None
     reward_weights: RewardWeights = field(default_factory=RewardWeights)
     tensorboard: str | None = None
     progress_bar: bool = False
 
     def __post_init__(self) -> None:
         check_agent(self.agent)
+        check_base(self.base)
+        if self.agent == "ac" and self.base != DEFAULT_BASE:
+            raise ParameterError(f"base = {self.base!r}: the standalone agent (ac) runs on no "
+                                 "base controller; --base is for ac2mpc")
         if self.recipe not in RECIPES:
             raise ParameterError(f"recipe = {self.recipe!r}; choose one of "
                                  f"{', '.join(RECIPES)}")
@@ -154,6 +163,11 @@ class TrainConfig:
             object.__setattr__(self, "bounded_mean", recipe.bounded_mean)
         if self.keep_best is None:
             object.__setattr__(self, "keep_best", recipe.keep_best)
+        if self.rollback is None:
+            object.__setattr__(self, "rollback", recipe.rollback)
+        if self.rollback and not self.keep_best:
+            raise ParameterError("rollback = true needs keep_best = true (it goes back to the "
+                                 "best-validated policy)")
         if self.target_kl == "recipe":
             object.__setattr__(self, "target_kl", recipe.target_kl)
         if self.lr_schedule not in LR_SCHEDULES:
@@ -201,7 +215,7 @@ def _make_env(cfg: TrainConfig, rank: int):
     def make():
         env = SpeedTrackingEnv(cfg.agent, cfg.terrain, speed_range=cfg.speed_range,
                                episode_seconds=cfg.episode_seconds,
-                               reward_weights=cfg.reward_weights)
+                               reward_weights=cfg.reward_weights, base=cfg.base)
         env.reset(seed=cfg.seed * 1000 + rank)
         return env
 
@@ -265,7 +279,7 @@ def _validation_env(cfg: TrainConfig):
             return SpeedTrackingEnv(cfg.agent, cfg.terrain,
                                     profile=SpeedProfile.constant(round(float(v), 6)),
                                     episode_seconds=cfg.validation_seconds,
-                                    reward_weights=cfg.reward_weights)
+                                    reward_weights=cfg.reward_weights, base=cfg.base)
 
         return build
 
@@ -396,11 +410,13 @@ def _train(cfg: TrainConfig, out: Path) -> TrainResult:
     vec = DummyVecEnv([_make_env(cfg, k) for k in range(cfg.envs)])
     meta = {"agent": cfg.agent, **ObservationBuilder(cfg.agent).metadata(),
             "terrain": cfg.terrain, "seed": cfg.seed, "recipe": cfg.recipe,
+            **({"base": cfg.base} if cfg.agent == "ac2mpc" else {}),
             "lr_schedule": cfg.lr_schedule, "envs": cfg.envs, "bounded_mean": cfg.bounded_mean,
-            "target_kl": cfg.target_kl, "keep_best": cfg.keep_best,
+            "target_kl": cfg.target_kl, "keep_best": cfg.keep_best, "rollback": cfg.rollback,
             "reward_weights": cfg.reward_weights.to_dict()}
     rows = _read_curve(curve_file)
     validation: list[list[float]] = []
+    rollbacks: list[int] = []
     resumed_from = 0
     schedule = cfg.learning_rate_schedule()
     best_file, last_file = out / BEST_POLICY, out / LAST_POLICY
@@ -414,6 +430,7 @@ def _train(cfg: TrainConfig, out: Path) -> TrainResult:
         resumed_from = int(model.num_timesteps)
         rows = [r for r in rows if r[1] <= resumed_from]  # episodes after it are replayed
         validation = [v for v in state.get("validation", []) if v[0] <= resumed_from]
+        rollbacks = [k for k in state.get("rollbacks", []) if k <= resumed_from]
     else:
         from ac2mpc.agents.networks import BoundedMeanPolicy
 
@@ -431,22 +448,33 @@ def _train(cfg: TrainConfig, out: Path) -> TrainResult:
 
     val_env = _validation_env(cfg)
 
-    def run_validation(steps: int) -> None:
+    def run_validation(steps: int, last: bool = False) -> None:
         score, error = validate(model, val_env)
-        if cfg.keep_best and (not validation or score > max(v[1] for v in validation)):
+        best = max((v[1] for v in validation), default=-math.inf)
+        if cfg.keep_best and score > best:
             save_policy(model, best_file, {**meta, "steps": steps, "validation_score": score})
         validation.append([steps, score, error])
+        if cfg.rollback and not last and 0.0 < best and score < COLLAPSE_FRACTION * best:
+            rollbacks.append(steps)  # carried out when the next rollout starts
 
     def save_state(steps: int, finished: bool) -> None:
         write_curve(rows, curve_file)
         write_json(state_file, {"config": config_dict, "steps": steps, "finished": finished,
-                                "validation": validation})
+                                "validation": validation, "rollbacks": rollbacks})
 
     class Recorder(BaseCallback):
         def __init__(self) -> None:
             super().__init__()
             self.ep_reward = np.zeros(cfg.envs)
             self.undertrained_saved = undertrained.exists()
+            self.rolled_back_at = max(rollbacks, default=-1)
+
+        def _on_rollout_start(self) -> None:
+            # a rollback goes on from the best-validated policy (weights and Adam's moments),
+            # at a rollout's start so that every rollout is collected by one policy
+            if rollbacks and rollbacks[-1] > self.rolled_back_at:
+                self.model.set_parameters(str(best_file), exact_match=True, device="cpu")
+                self.rolled_back_at = rollbacks[-1]
 
         def _on_step(self) -> bool:
             rewards = self.locals["rewards"]
@@ -485,8 +513,9 @@ def _train(cfg: TrainConfig, out: Path) -> TrainResult:
     if not undertrained.exists():  # training shorter than undertrained_steps
         save_policy(model, undertrained, {**meta, "steps": steps})
     if not validation or validation[-1][0] < steps:
-        run_validation(steps)
-    health = {**curve_health(rows), **validation_health(validation, cfg.keep_best)}
+        run_validation(steps, last=True)
+    health = {**curve_health(rows), **validation_health(validation, cfg.keep_best),
+              "rollbacks": rollbacks}
     if cfg.keep_best:
         # the best-validated policy is the result; the last one is kept beside it
         save_policy(model, last_file, {**meta, "steps": steps, "health": health})

@@ -339,17 +339,25 @@ class BicycleMPC:
         self.u_lo = np.tile([-cfg.max_accel, -cfg.max_steer_rate], n)
         self.u_hi = np.tile([cfg.max_accel, cfg.max_steer_rate], n)
         self._warm = False
+        self._accel_offset = 0.0
 
     def reset(self) -> None:
         """Forget the previous solution: the next solve is a cold start."""
         self._warm = False
 
     def solve(self, x0: np.ndarray, ref: np.ndarray, mu: np.ndarray,
-              shift: float = 0.198) -> MPCSolution:
+              shift: float = 0.198, accel_offset: float = 0.0) -> MPCSolution:
         """Solve from the measured state ``x0`` with references (NX, N+1) and (NU, N).
 
         ``shift``: time since the previous solve in stages (control period / stage length),
-        by which the warm start is advanced.
+        by which the warm start is advanced. ``accel_offset``: a known constant acceleration
+        input ``d / 5`` added to the model's (``v' = 5 (a + accel_offset)``, the offset-free
+        MPC's disturbance estimate). The problem is solved in the shifted input
+        ``a' = a + accel_offset``, in which the model is the nominal one: the bounds on
+        ``a'`` move by the offset and the feedforward ``mu`` stays the acceleration the
+        reference needs, so ``a = mu - accel_offset`` is the steady-state target (the
+        target calculation of offset-free MPC). The solution's controls are the plant's
+        ``a`` (the warm start keeps ``a'``).
         """
         t0 = time.perf_counter()
         cfg = self.config
@@ -358,6 +366,10 @@ class BicycleMPC:
         x0[2] = ref[2, 0] + math.remainder(x0[2] - ref[2, 0], 2 * math.pi)
         self.ref[:, :] = ref
         self.mu[:, :] = mu
+        if accel_offset != self._accel_offset:
+            self._accel_offset = float(accel_offset)
+            self.u_lo[0::NU] = -cfg.max_accel + self._accel_offset
+            self.u_hi[0::NU] = cfg.max_accel + self._accel_offset
         warm = self._warm
         _start(self.xb, self.ub, self.ref, self.mu, x0, warm, cfg.max_steer, shift)
         if not warm:
@@ -388,9 +400,10 @@ class BicycleMPC:
             if (cfg.mode == "sqp" or not warm) and step < cfg.sqp_tol:
                 break
         self._warm = ok
-        u0 = self.ub[:, 0].copy() if ok else np.full(NU, np.nan)
-        return MPCSolution(u0, self.xb.copy(), self.ub.copy(), done,
-                           time.perf_counter() - t0, ok)
+        controls = self.ub.copy()
+        controls[0, :] -= self._accel_offset
+        u0 = controls[:, 0].copy() if ok else np.full(NU, np.nan)
+        return MPCSolution(u0, self.xb.copy(), controls, done, time.perf_counter() - t0, ok)
 
 
 class ConvergedReference:
@@ -407,21 +420,25 @@ class ConvergedReference:
         x0 = ca.SX.sym("x0", NX)
         ref = ca.SX.sym("ref", NX, n + 1)
         mu = ca.SX.sym("mu", NU, n)
+        off = ca.SX.sym("off")  # the disturbance d / 5, as an acceleration input
         X = [w[k * (NX + NU):k * (NX + NU) + NX] for k in range(n + 1)]
         U = [w[k * (NX + NU) + NX:(k + 1) * (NX + NU)] for k in range(n)]
         q, r, p = (ca.DM(list(v)) for v in (cfg.q, cfg.r, cfg.p))
         cost = 0
         g = [X[0] - x0]
         for k in range(n):
+            # the model with the disturbance, v' = 5 (a + off); the input's target is the
+            # feedforward less the disturbance (mu - off)
+            ud = U[k] + ca.vertcat(off, 0)
             if k > 0:
                 cost += ca.sumsqr(ca.sqrt(q) * (X[k] - ref[:, k]))
                 g.append(_stage_constraints(X[k], cfg))
-            cost += ca.sumsqr(ca.sqrt(r) * (U[k] - mu[:, k]))
-            g.append(F(X[k], U[k]) - X[k + 1])
+            cost += ca.sumsqr(ca.sqrt(r) * (ud - mu[:, k]))
+            g.append(F(X[k], ud) - X[k + 1])
         cost += ca.sumsqr(ca.sqrt(p) * (X[n] - ref[:, n]))
         g.append(_stage_constraints(X[n], cfg))
         self._nlp = ca.nlpsol("ac2mpc_reference", "ipopt",
-                              {"x": w, "p": ca.vertcat(x0, ca.vec(ref), ca.vec(mu)),
+                              {"x": w, "p": ca.vertcat(x0, ca.vec(ref), ca.vec(mu), off),
                                "f": cost, "g": ca.vertcat(*g)},
                               {"ipopt": {"tol": 1e-12, "acceptable_tol": 1e-12,
                                          "print_level": 0, "max_iter": 500,
@@ -448,7 +465,9 @@ class ConvergedReference:
         self._lbw, self._ubw = lbw, ubw
 
     def solve(self, x0: np.ndarray, ref: np.ndarray, mu: np.ndarray,
-              guess: MPCSolution | None = None) -> MPCSolution:
+              guess: MPCSolution | None = None, accel_offset: float = 0.0) -> MPCSolution:
+        """The converged solution; ``accel_offset`` as in :meth:`BicycleMPC.solve` (here
+        literally: the model's ``v' = 5 (a + accel_offset)``, bounds on ``a`` itself)."""
         cfg = self.config
         n = cfg.stages
         t0 = time.perf_counter()
@@ -461,7 +480,8 @@ class ConvergedReference:
             if k < n:
                 w0[o + NX:o + NX + NU] = guess.controls[:, k] if guess is not None else mu[:, k]
         w0[:NX] = x0
-        sol = self._nlp(x0=w0, p=np.concatenate([x0, ref.ravel(order="F"), mu.ravel(order="F")]),
+        sol = self._nlp(x0=w0, p=np.concatenate([x0, ref.ravel(order="F"), mu.ravel(order="F"),
+                                                 [accel_offset]]),
                         lbg=self._lbg, ubg=self._ubg, lbx=self._lbw, ubx=self._ubw)
         w = np.array(sol["x"]).ravel()
         ok = bool(self._nlp.stats()["success"])
@@ -476,7 +496,8 @@ class MPCStats:
     """What the MPC did over a run (exposed to logs and results)."""
 
     solve_times_s: list[float] = field(default_factory=list)
-    """Wall time of each MPC solve (start, linearisation, QP, expansion)."""
+    """Wall time of each MPC solve (start, linearisation, QP, expansion; the offset-free
+    MPC's disturbance estimate included)."""
     step_times_s: list[float] = field(default_factory=list)
     """Wall time of each control step: references, solve and fallback logic."""
     fallbacks: int = 0
@@ -546,11 +567,13 @@ class MPCController:
         m = measurement
         x0 = np.array([m.x, m.y, m.yaw, m.steer, m.speed], dtype=float)
         u = None
+        offset = self._accel_offset(m)
+        estimation = time.perf_counter() - t0  # counted with the solve
         if np.all(np.isfinite(x0)):
             try:
                 refs = self.references(m.x, m.y)
-                sol = self.mpc.solve(x0, refs.states, refs.controls, self.shift)
-                self.stats.solve_times_s.append(sol.solve_time_s)
+                sol = self.mpc.solve(x0, refs.states, refs.controls, self.shift, offset)
+                self.stats.solve_times_s.append(sol.solve_time_s + estimation)
                 self.last_references, self.last_solution = refs, sol
                 if sol.ok and np.all(np.isfinite(sol.u0)):
                     u = sol.u0
@@ -560,7 +583,22 @@ class MPCController:
         if u is None:
             self.stats.failures += 1
             u = self._fallback()
-        self.stats.step_times_s.append(time.perf_counter() - t0)
         a = float(np.clip(u[0], -cfg.max_accel, cfg.max_accel))
         w = float(np.clip(u[1], -cfg.max_steer_rate, cfg.max_steer_rate))
+        self._sent(a)
+        self.stats.step_times_s.append(time.perf_counter() - t0)
         return Command(a, w)
+
+    def set_profile(self, profile) -> None:
+        """Follow another speed profile from the next reset on (the training environments
+        draw one per episode)."""
+        self.references.profile = profile
+
+    # Hooks of the offset-free MPC (:mod:`ac2mpc.control.offset_free`): the plain MPC's model
+    # has no disturbance.
+    def _accel_offset(self, measurement) -> float:
+        """The disturbance input ``d / 5`` the model adds to the acceleration command."""
+        return 0.0
+
+    def _sent(self, accel: float) -> None:
+        """The acceleration command this step sends (after saturation)."""

@@ -95,9 +95,16 @@ class PIDController:
         self.speed = speed or PIDSpeed()
         self.steering = steering or ProportionalSteering(path)
 
+    stats = None
+    """No solver statistics (the MPCs have them)."""
+
     def reset(self) -> None:
         self.speed.reset()
         self.steering.reset()
+
+    def set_profile(self, profile: SpeedProfile) -> None:
+        """Follow another speed profile from the next reset on."""
+        self.profile = profile
 
     def act(self, m) -> Command:
         rate = self.steering(m)

@@ -6,10 +6,11 @@ Per control step, after the plant has moved:
 
 1. :meth:`CompensationStep.record`: push the correction (AC: the throttle) applied in the
    step that just ended and the speed error the vehicle now has into the histories;
-2. AC2MPC: the base controller (the MPC) solves from the new measurement;
-   :meth:`CompensationStep.observe` pushes its throttle and writes the observation;
+2. AC2MPC: the base controller (the MPC, or another of :data:`~ac2mpc.control.bases.BASES`)
+   acts on the new measurement; :meth:`CompensationStep.observe` pushes its throttle and
+   writes the observation;
 3. the policy acts; :meth:`CompensationStep.compose` saturates its action to [-1, 1] and
-   composes the pedal command: ``clip(u_mpc + u_rl, -1, 1)`` (AC2MPC) or ``u_rl`` (AC).
+   composes the pedal command: ``clip(u_base + u_rl, -1, 1)`` (AC2MPC) or ``u_rl`` (AC).
 
 The observation layout is :mod:`ac2mpc.envs.observations`.
 """
@@ -20,7 +21,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ac2mpc.control.mpc import MPCConfig, MPCController
+from ac2mpc.control.bases import DEFAULT_BASE, check_base, make_base
+from ac2mpc.control.mpc import MPCConfig
 from ac2mpc.control.pid import ProportionalSteering
 from ac2mpc.control.reference import PathTracker, ReferencePath, SpeedProfile
 from ac2mpc.envs.observations import ObservationBuilder, check_agent
@@ -78,39 +80,41 @@ class CompensationStep:
 
 class CompensatedController:
     """A policy under the controller interface, run as the training environment runs it:
-    AC (the policy's action is the throttle; proportional steering) or AC2MPC (the MPC's
-    throttle plus the policy's correction; the MPC steers). ``policy`` maps an observation
+    AC (the policy's action is the throttle; proportional steering) or AC2MPC (the base
+    controller's throttle plus the policy's correction; the base steers). ``policy`` maps an
+    observation
     to an action; the torch controllers (:mod:`ac2mpc.agents.controllers`) and the exported
     one (:mod:`ac2mpc.deploy`) differ only in it."""
 
     def __init__(self, agent: str, policy: Callable[[np.ndarray], float], path: ReferencePath,
                  profile: SpeedProfile, mpc_config: MPCConfig | None = None,
-                 control_period: float = CONTROL_PERIOD) -> None:
+                 control_period: float = CONTROL_PERIOD, base: str = DEFAULT_BASE) -> None:
         self.agent = self.name = check_agent(agent)
+        self.base_name = check_base(base)
         self._policy = policy
         self.path, self.profile = path, profile
         self.tracker = PathTracker(path, profile)
         self.compensation = CompensationStep(agent)
-        self.mpc = (MPCController(path, profile, mpc_config, control_period=control_period)
-                    if agent == "ac2mpc" else None)
+        self.base = (make_base(base, path, profile, mpc_config, control_period)
+                     if agent == "ac2mpc" else None)
         self.steering = ProportionalSteering(path) if agent == "ac" else None
         self.reset()
 
     @property
     def stats(self):
-        """The MPC's statistics (AC2MPC), else None."""
-        return self.mpc.stats if self.mpc is not None else None
+        """The base MPC's statistics (AC2MPC on an MPC), else None."""
+        return self.base.stats if self.base is not None else None
 
     def reset(self) -> None:
         self.compensation.reset()
         self.tracker.reset()
-        if self.mpc is not None:
-            self.mpc.reset()
+        if self.base is not None:
+            self.base.reset()
         if self.steering is not None:
             self.steering.reset()
 
     def act(self, m) -> Command:
-        if self.mpc is None:
+        if self.base is None:
             rate = self.steering(m)
             v_ref, _ = self.tracker(m)
             self.compensation.record(m.speed, v_ref)
@@ -119,7 +123,7 @@ class CompensatedController:
             return Command(pedal, rate)
         v_ref, _ = self.tracker(m)
         self.compensation.record(m.speed, v_ref)
-        base = self.mpc.act(m)
+        base = self.base.act(m)
         obs = self.compensation.observe(m.speed, v_ref, base.pedal)
         _, pedal = self.compensation.compose(self._policy(obs), base.pedal)
         return Command(pedal, base.steer_rate)

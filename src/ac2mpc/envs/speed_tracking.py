@@ -1,9 +1,10 @@
 """Gymnasium environment: speed tracking on deformable soil by a throttle agent.
 
 ``agent='ac'``: the agent's action is the throttle/brake command; steering is the
-proportional controller on the path error. ``agent='ac2mpc'``: the MPC runs inside ``step``,
-the agent's action is a correction added to the MPC's throttle, ``u = clip(u_mpc + u_rl)``;
-the MPC also steers.
+proportional controller on the path error. ``agent='ac2mpc'``: the base controller (``base``:
+the MPC by default, as in the paper, or one of :data:`~ac2mpc.control.bases.BASES`) runs inside
+``step``, the agent's action is a correction added to its throttle,
+``u = clip(u_base + u_rl)``; the base also steers.
 
 Observation space
     ``Box(-5, 5, (12,))`` for AC, ``Box(-5, 5, (32,))`` for AC2MPC; the layout, units and
@@ -28,7 +29,8 @@ Reference
     per episode uniformly from ``speed_range`` with ``self.np_random``.
 
 Version history
-    v0: first version.
+    v0: first version. (The ``base`` argument, default the MPC, changes nothing for v0's
+    users.)
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from ac2mpc.control.mpc import MPCController
+from ac2mpc.control.bases import DEFAULT_BASE, check_base, make_base
 from ac2mpc.control.pid import ProportionalSteering
 from ac2mpc.control.reference import PathTracker, ReferencePath, SpeedProfile
 from ac2mpc.envs.compensation import CompensationStep
@@ -77,12 +79,14 @@ class SpeedTrackingEnv(gym.Env):
         max_lateral_error: float = 10.0,
         mpc_config=None,
         render_mode: str | None = None,
+        base: str = DEFAULT_BASE,
     ) -> None:
         if render_mode is not None:
             raise ParameterError(f"render_mode = {render_mode!r}: this environment draws "
                                  "nothing (allowed: None); plot its trace instead")
         self.render_mode = None
         self.agent = check_agent(agent)
+        self.base_name = check_base(base)
         self.terrain = resolve_terrain(terrain) if isinstance(terrain, str) else terrain
         self.fixed_profile = resolve_profile(profile) if isinstance(profile, str) else profile
         lo, hi = speed_range
@@ -103,11 +107,11 @@ class SpeedTrackingEnv(gym.Env):
         self.profile = self.fixed_profile or SpeedProfile.constant(self.speed_range[0])
         self.tracker = PathTracker(self.path, self.profile)
         if self.agent == "ac2mpc":
-            self.mpc = MPCController(self.path, self.profile, mpc_config,
-                                     control_period=self.plant.control_period)
+            self.base = make_base(self.base_name, self.path, self.profile, mpc_config,
+                                  self.plant.control_period)
             self.steering = None
         else:
-            self.mpc = None
+            self.base = None
             self.steering = ProportionalSteering(self.path)
         self.max_steps = int(round(self.episode_seconds / self.plant.control_period))
 
@@ -119,9 +123,9 @@ class SpeedTrackingEnv(gym.Env):
             self.profile = SpeedProfile.constant(round(v, 6))
         self.tracker.profile = self.profile
         self.tracker.reset()
-        if self.mpc is not None:
-            self.mpc.references.profile = self.profile
-            self.mpc.reset()
+        if self.base is not None:
+            self.base.set_profile(self.profile)
+            self.base.reset()
         if self.steering is not None:
             self.steering.reset()
         self.compensation.reset()
@@ -130,8 +134,8 @@ class SpeedTrackingEnv(gym.Env):
         self._steps = 0
         self._sq_err = 0.0
         self._u_mpc = (0.0, 0.0)
-        if self.mpc is not None:
-            c = self.mpc.act(self._m)
+        if self.base is not None:
+            c = self.base.act(self._m)
             self._u_mpc = (c.pedal, c.steer_rate)
             obs = self.compensation.observe(self._m.speed, self._v_ref, c.pedal)
         else:
@@ -143,7 +147,7 @@ class SpeedTrackingEnv(gym.Env):
         if a.shape != (1,) or not np.isfinite(a[0]):
             raise ParameterError(f"action = {action!r} must be one finite number")
         u_rl, pedal = self.compensation.compose(float(a[0]), self._u_mpc[0])
-        if self.mpc is not None:
+        if self.base is not None:
             steer_rate = self._u_mpc[1]
         else:
             steer_rate = self.steering(self._m)
@@ -169,8 +173,8 @@ class SpeedTrackingEnv(gym.Env):
             terms["early_end"] = -best * (self.max_steps - self._steps)
         reward = float(sum(terms.values()))
         u_mpc_applied = self._u_mpc[0]
-        if self.mpc is not None and not (terminated or truncated):
-            c = self.mpc.act(m)
+        if self.base is not None and not (terminated or truncated):
+            c = self.base.act(m)
             self._u_mpc = (c.pedal, c.steer_rate)
             obs = self.compensation.observe(m.speed, self._v_ref, c.pedal)
         else:  # AC, or the episode is over: no new MPC command
@@ -182,8 +186,8 @@ class SpeedTrackingEnv(gym.Env):
         })
         if terminated or truncated:
             info["episode_v_rms"] = math.sqrt(self._sq_err / self._steps)
-            if self.mpc is not None:
-                info["mpc_fallbacks"] = self.mpc.stats.fallbacks
+            if self.base is not None and self.base.stats is not None:
+                info["mpc_fallbacks"] = self.base.stats.fallbacks
         if not np.all(np.isfinite(obs)):
             obs = np.zeros(self.observation_space.shape, np.float32)
         return obs, reward, terminated, truncated, info

@@ -23,8 +23,11 @@ from ac2mpc.plotting import plt, save_figure
 
 RESULT_COLUMNS = ["scenario", "controller", "seed", "v_rms_error_mps", "jerk_rms_mps3",
                   "max_lateral_error_m", "mpc_fallbacks"]
-LABEL = {"mpc": "MPC", "pid": "PID", "ac": "AC", "ac2mpc": "AC²MPC", "u-ac": "u-AC",
-         "u-ac2mpc": "u-AC²MPC"}
+LABEL = {"mpc": "MPC", "offset-free-mpc": "OF-MPC", "pid": "PID", "ac": "AC", "ac2mpc": "AC²MPC",
+         "ac2mpc-of": "AC²MPC/OF", "ac2mpc-pid": "AC²MPC/PID", "u-ac": "u-AC",
+         "u-ac2mpc": "u-AC²MPC", "custom": "custom"}
+"""Row labels: OF-MPC is the offset-free MPC, AC²MPC/OF the compensator trained and run on it,
+AC²MPC/PID on the PID."""
 
 #: The paper's single runs (docs/method.md, The paper's published results): (dV_rms, jerk)
 #: per scenario and controller.
@@ -267,6 +270,37 @@ def claims_text(scenarios: list[str], iqm_v: dict, imp_v: dict, iqm_j: dict, imp
     return out
 
 
+def base_claims_text(scenarios: list[str], iqm_v: dict, imp_of: dict,
+                     imp_ofb: dict) -> list[str]:
+    """What learning adds on a better base: the offset-free MPC against MPC and PID, and the
+    compensator on it (AC2MPC/OF) against it, against PID and against AC2MPC on the MPC."""
+    n = len(scenarios)
+    if not all((sc, "offset-free-mpc") in iqm_v for sc in scenarios):
+        return []
+    out = []
+    for other in ("mpc", "pid"):
+        k = sum(1 for sc in scenarios if (sc, other) in iqm_v
+                and iqm_v[(sc, "offset-free-mpc")][0] < iqm_v[(sc, other)][0])
+        out.append(f"Offset-free MPC (not in the paper) below {LABEL[other]}'s tracking error "
+                   f"in {k} of {n} scenarios.")
+    if not all((sc, "ac2mpc-of") in iqm_v for sc in scenarios):
+        return out
+    for other in ("offset-free-mpc", "pid", "ac2mpc"):
+        if ("all", other) not in imp_of:
+            continue
+        below = sum(1 for sc in scenarios if imp_of[(sc, other)]["difference"][2] < 0)
+        above = sum(1 for sc in scenarios if imp_of[(sc, other)]["difference"][1] > 0)
+        per = ", ".join(f"{sc} {imp_of[(sc, other)]['probability'][0]:.2f}" for sc in scenarios)
+        d = imp_of[("all", other)]["difference"]
+        out.append(
+            f"The compensator on the offset-free MPC (AC²MPC/OF) against {LABEL[other]}: IQM "
+            f"difference CI below 0 in {below} of {n} scenarios, above 0 in {above}; "
+            f"P(AC²MPC/OF < {LABEL[other]}) per scenario {per}; over all "
+            f"{_interval(*imp_of[('all', other)]['probability'], digits=2)}, IQM difference "
+            f"{d[0]:+.3f} [{d[1]:+.3f}, {d[2]:+.3f}] m/s.")
+    return out
+
+
 def _grid(traces: list[dict[str, np.ndarray]], column: str):
     t = traces[0]["t_s"]
     values = np.array([np.interp(t, tr["t_s"], tr[column]) for tr in traces])
@@ -295,8 +329,9 @@ def plot_scenarios(run_dir: Path, scenarios: list[str], controllers: list[str],
                    out: Path, name: str, title: str) -> Path:
     """Speed tracking (top, each controller against its own reference, dashed) and control
     effort (bottom) per scenario; lines are means over seeds, bands min-max."""
-    colours = {"mpc": "tab:blue", "pid": "tab:gray", "ac": "tab:orange", "ac2mpc": "tab:green",
-               "u-ac": "tab:red", "u-ac2mpc": "tab:olive"}
+    colours = {"mpc": "tab:blue", "offset-free-mpc": "tab:cyan", "pid": "tab:gray",
+               "ac": "tab:orange", "ac2mpc": "tab:green", "ac2mpc-of": "tab:purple",
+               "ac2mpc-pid": "tab:brown", "u-ac": "tab:red", "u-ac2mpc": "tab:olive"}
     fig, axes = plt.subplots(2, len(scenarios), figsize=(6 * len(scenarios), 7), sharex=True,
                              squeeze=False)
     for j, sc in enumerate(scenarios):

@@ -1,11 +1,12 @@
 """``ac2mpc reproduce``: the paper's study with seeds, and ``ac2mpc evaluate``.
 
-Reproduction: the motivating cases C1-C3; AC and AC2MPC trained with one recipe for K seeds
-(``first_seed`` onwards) on terrain-1 with constant references (keeping the 2,000-step
-checkpoints); MPC, PID, AC, AC2MPC, u-AC and u-AC2MPC evaluated on scenarios 1A-3B (every
-seed's policies); ``results.csv``, ``summary.md`` and figures. Each job writes its own files
-atomically and is skipped when they exist: re-running resumes. MPC and PID are
-deterministic, so they run once per scenario and their row is repeated for every seed.
+Reproduction: the motivating cases C1-C3; AC, AC2MPC and AC2MPC on the offset-free MPC
+trained with one recipe for K seeds (``first_seed`` onwards) on terrain-1 with constant
+references (keeping the 2,000-step checkpoints); MPC, offset-free MPC, PID, AC, AC2MPC,
+AC2MPC/OF, u-AC and u-AC2MPC evaluated on scenarios 1A-3B (every seed's policies);
+``results.csv``, ``summary.md`` and figures. Each job writes its own files atomically and is
+skipped when they exist: re-running resumes. The classical baselines are deterministic, so
+they run once per scenario and their row is repeated for every seed.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from ac2mpc.agents.policy import read_metadata
+from ac2mpc.agents.policy import policy_base, read_metadata
 from ac2mpc.agents.recipes import RECIPES
 from ac2mpc.agents.training import (
     COLLAPSE_FRACTION,
@@ -34,6 +35,7 @@ from ac2mpc.errors import ParameterError
 from ac2mpc.evaluation.executors import make_executor
 from ac2mpc.evaluation.report import (
     LABEL,
+    base_claims_text,
     claims_text,
     findings_text,
     improvement_table,
@@ -47,11 +49,15 @@ from ac2mpc.evaluation.report import (
     write_results,
 )
 from ac2mpc.evaluation.runs import (
+    BASELINES,
     CONTROLLER_POLICY,
     EVALUATED,
     LEARNED,
+    REPRODUCED,
+    REPRODUCED_RUNS,
     eval_job,
     motivating_job,
+    run_name,
     train_job,
     yardstick_job,
 )
@@ -59,7 +65,8 @@ from ac2mpc.files import claim_output, write_atomic, write_json
 from ac2mpc.scenarios import SCENARIOS, resolve_path, resolve_profile
 from ac2mpc.soil.params import resolve_terrain
 
-SUMMARY_CONTROLLERS = ["mpc", "pid", "ac", "ac2mpc", "u-ac", "u-ac2mpc"]
+SUMMARY_CONTROLLERS = ["mpc", "offset-free-mpc", "pid", "ac", "ac2mpc", "ac2mpc-of", "u-ac",
+                       "u-ac2mpc"]
 
 
 @dataclass(frozen=True)
@@ -151,21 +158,22 @@ def reproduce(cfg: ReproduceConfig, out: str | Path) -> dict:
     try:
         phase1 = [(train_job, (a, s, cfg.train_steps, str(train_dir / f"{a}_seed{s}"),
                                "terrain-1", cfg.recipe))
-                  for s in cfg.seed_list for a in ("ac2mpc", "ac")]
+                  for s in cfg.seed_list for a in REPRODUCED_RUNS]
         phase1.append((yardstick_job, (str(out / "mpc_training_error.json"),)))
         phase1 += [(motivating_job, (c, cfg.eval_seconds, str(run_dir / "motivating" /
                                                                 f"{c}.json")))
                    for c in ("C1", "C2", "C3")]
         phase1 += [(eval_job, (sc.name, c, 0, sc.terrain, profiles[sc.reference], cfg.path,
                                cfg.eval_seconds, None, str(run_dir / sc.name / f"{c}_seed0.json")))
-                   for sc in SCENARIOS.values() for c in ("mpc", "pid")]
+                   for sc in SCENARIOS.values() for c in BASELINES]
         res1 = _run_all(executor, phase1, "train + baselines")
         phase2 = [(eval_job, (sc.name, c, s, sc.terrain, profiles[sc.reference], cfg.path,
                               cfg.eval_seconds,
-                              str(train_dir / f"{c.removeprefix('u-')}_seed{s}" /
-                                  CONTROLLER_POLICY[c]),
+                              str(train_dir / f"{CONTROLLER_POLICY[c][0]}_seed{s}" /
+                                  CONTROLLER_POLICY[c][1]),
                               str(run_dir / sc.name / f"{c}_seed{s}.json")))
-                  for sc in SCENARIOS.values() for c in LEARNED for s in cfg.seed_list]
+                  for sc in SCENARIOS.values() for c in LEARNED if c in REPRODUCED
+                  for s in cfg.seed_list]
         res2 = _run_all(executor, phase2, "evaluate agents")
         done = True
     finally:
@@ -239,7 +247,8 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
     scenarios = list(SCENARIOS)
     figures = out / "figures"
     for i in (1, 2, 3):
-        plot_scenarios(out / "runs", [f"{i}A", f"{i}B"], ["mpc", "ac", "ac2mpc"], figures,
+        plot_scenarios(out / "runs", [f"{i}A", f"{i}B"],
+                       ["mpc", "offset-free-mpc", "ac", "ac2mpc", "ac2mpc-of"], figures,
                        f"fig{3 + i}_terrain-{i}", f"terrain-{i}: speed tracking and control "
                                                  "effort")
     plot_training(out / "train", figures)
@@ -253,6 +262,10 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
                                           ["mpc", "pid", "ac"], scenarios)
     imp_j, imp_j_data = improvement_table(rows, "jerk_rms_mps3", "ac2mpc", ["mpc", "pid", "ac"],
                                           scenarios)
+    imp_of, imp_of_data = improvement_table(rows, "v_rms_error_mps", "ac2mpc-of",
+                                            ["offset-free-mpc", "pid", "ac2mpc"], scenarios)
+    imp_ofb, imp_ofb_data = improvement_table(rows, "v_rms_error_mps", "offset-free-mpc",
+                                              ["mpc", "pid"], scenarios)
     seeds = f"seeds {cfg.first_seed}-{cfg.first_seed + cfg.seeds - 1}"
     lines = [
         "# AC²MPC reproduction",
@@ -268,6 +281,8 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
         "",
         *[f"- {s}" for s in claims_text(scenarios, iqm_v_data, imp_v_data, iqm_j_data,
                                         imp_j_data, eff)],
+        *[f"- {s}" for s in base_claims_text(scenarios, iqm_v_data, imp_of_data,
+                                             imp_ofb_data)],
         "",
         "## Across seeds (Agarwal et al. 2021)",
         "",
@@ -283,6 +298,16 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
         "of improvement P(AC²MPC < X) [95% CI]",
         "",
         imp_v,
+        "",
+        "### The compensator on the offset-free MPC (AC²MPC/OF) on δV_rms: IQM difference "
+        "[95% CI] and P(AC²MPC/OF < X) [95% CI]",
+        "",
+        imp_of,
+        "",
+        "### The offset-free MPC against the MPC and the PID on δV_rms (deterministic: one run "
+        "each, so P is 0 or 1)",
+        "",
+        imp_ofb,
         "",
         "### RMS jerk [m/s³], IQM [95% CI]",
         "",
@@ -328,7 +353,8 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
         "|---|---|---|---|---|---|---|",
         *[_efficiency_row(e) for e in eff],
         "",
-        f"AC²MPC: {health_counts(eff, 'ac2mpc')}. AC: {health_counts(eff, 'ac')}.",
+        f"AC²MPC: {health_counts(eff, 'ac2mpc')}. AC: {health_counts(eff, 'ac')}. "
+        f"AC²MPC/OF: {health_counts(eff, 'ac2mpc-of')}.",
         "",
         "Resumed training runs (an interrupted run resumes from its last checkpoint; its "
         "random streams restart, so it is not bit-identical to an uninterrupted one): "
@@ -356,8 +382,11 @@ def find_policies(folder: Path) -> dict[str, dict[int, Path]]:
     found: dict[str, dict[int, Path]] = {}
     for final in sorted(Path(folder).rglob(FINAL_POLICY)):
         meta = read_metadata(final)
-        for name, file in ((meta["agent"], FINAL_POLICY),
-                           (f"u-{meta['agent']}", UNDERTRAINED_POLICY)):
+        run = run_name(meta["agent"], policy_base(meta))
+        files = [(run, FINAL_POLICY)]
+        if run in ("ac", "ac2mpc"):
+            files.append((f"u-{run}", UNDERTRAINED_POLICY))
+        for name, file in files:
             p = final.parent / file
             if p.exists():
                 found.setdefault(name, {})[int(meta.get("seed", 0))] = p
@@ -376,7 +405,7 @@ def evaluate(policies: str | Path, terrain: str, profile: str, path: str,
     resolve_path(path)
     if controllers is None:
         found = find_policies(Path(policies))
-        controllers = ["mpc", "pid", *(c for c in LEARNED if c in found)]
+        controllers = [*BASELINES, *(c for c in LEARNED if c in found)]
     for c in controllers:
         if c not in EVALUATED:
             raise ParameterError(f"controller {c!r}; choose from {', '.join(EVALUATED)}")

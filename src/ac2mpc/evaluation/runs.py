@@ -26,27 +26,49 @@ from ac2mpc.files import write_json
 from ac2mpc.scenarios import constant_profile, resolve_path, resolve_profile
 from ac2mpc.soil.params import PRESETS, RigidGround, resolve_terrain
 
-CONTROLLER_POLICY = {"ac": FINAL_POLICY, "ac2mpc": FINAL_POLICY,
-                     "u-ac": UNDERTRAINED_POLICY, "u-ac2mpc": UNDERTRAINED_POLICY}
-"""Which file of a training run each learned row of a reproduction runs."""
+RUNS = {"ac": ("ac", "mpc"), "ac2mpc": ("ac2mpc", "mpc"),
+        "ac2mpc-of": ("ac2mpc", "offset-free-mpc"), "ac2mpc-pid": ("ac2mpc", "pid")}
+"""Training runs by name: (agent, base controller). A reproduction trains
+:data:`REPRODUCED_RUNS`; ``evaluate`` finds any of them."""
+REPRODUCED_RUNS = ("ac2mpc", "ac", "ac2mpc-of")
+CONTROLLER_POLICY = {"ac": ("ac", FINAL_POLICY), "ac2mpc": ("ac2mpc", FINAL_POLICY),
+                     "u-ac": ("ac", UNDERTRAINED_POLICY),
+                     "u-ac2mpc": ("ac2mpc", UNDERTRAINED_POLICY),
+                     "ac2mpc-of": ("ac2mpc-of", FINAL_POLICY),
+                     "ac2mpc-pid": ("ac2mpc-pid", FINAL_POLICY)}
+"""Which training run and which of its files each learned row runs (u-: the policy at 2,000
+steps; -of / -pid: the compensator trained on the offset-free MPC / the PID)."""
 LEARNED = tuple(CONTROLLER_POLICY)
-EVALUATED = ("mpc", "pid", *LEARNED)
-"""The rows of a reproduction or evaluation (u-: the under-trained policy)."""
+BASELINES = ("mpc", "offset-free-mpc", "pid")
+EVALUATED = (*BASELINES, *LEARNED)
+"""The rows of a reproduction or evaluation."""
+REPRODUCED = (*BASELINES, *(c for c in LEARNED if CONTROLLER_POLICY[c][0] in REPRODUCED_RUNS))
+
+
+def run_name(agent: str, base: str | None) -> str:
+    """The training run's name of a policy trained for ``agent`` on ``base``."""
+    return next(name for name, (a, b) in RUNS.items()
+                if a == agent and (agent == "ac" or b == base))
 
 
 def base_controller(name: str) -> str:
-    return name.removeprefix("u-")
+    """The simulation controller that runs a row (a learned row: its agent)."""
+    if name in CONTROLLER_POLICY:
+        return RUNS[CONTROLLER_POLICY[name][0]][0]
+    return name
 
 
-def train_job(agent: str, seed: int, steps: int, out: str, terrain: str = "terrain-1",
+def train_job(run: str, seed: int, steps: int, out: str, terrain: str = "terrain-1",
               recipe: str = "robust", overrides: dict | None = None) -> dict:
-    """Train one agent; ``overrides`` are further :class:`TrainConfig` fields (experiments)."""
+    """Train one run of :data:`RUNS` (or an agent, on the MPC); ``overrides`` are further
+    :class:`TrainConfig` fields (experiments)."""
+    agent, base = RUNS[run]
     overrides = dict(overrides or {})
     if isinstance(overrides.get("reward_weights"), dict):
         overrides["reward_weights"] = RewardWeights(**overrides["reward_weights"])
-    r = train(TrainConfig(agent, steps, seed=seed, terrain=terrain, recipe=recipe, **overrides),
-              out)
-    return {"agent": agent, "seed": seed, "recipe": recipe, "steps": r.steps,
+    r = train(TrainConfig(agent, steps, seed=seed, terrain=terrain, recipe=recipe, base=base,
+                          **overrides), out)
+    return {"agent": run, "seed": seed, "recipe": recipe, "steps": r.steps,
             "episodes": r.episodes, "wall_seconds": r.wall_seconds, **r.health}
 
 

@@ -11,6 +11,7 @@ import numpy as np
 
 from ac2mpc.agents.controllers import AC2MPCController, ACController
 from ac2mpc.control.mpc import MPCConfig, MPCController
+from ac2mpc.control.offset_free import OffsetFreeMPCController
 from ac2mpc.control.open_loop import OpenLoop
 from ac2mpc.control.pid import PIDController, PIDSpeed
 from ac2mpc.control.reference import PathTracker, ReferencePath, SpeedProfile
@@ -25,7 +26,7 @@ from ac2mpc.soil.params import Terrain
 from ac2mpc.vehicle.kinematic import KinematicPlant
 from ac2mpc.vehicle.plant import Plant
 
-CONTROLLERS = ("open-loop", "mpc", "pid", "ac", "ac2mpc", "deployed")
+CONTROLLERS = ("open-loop", "mpc", "offset-free-mpc", "pid", "ac", "ac2mpc", "deployed")
 PLANTS = ("vehicle", "kinematic")
 MAX_START_OFFSET = 10.0
 """[m] The vehicle starts at (0, 0) heading +x; a path must pass this close to the start
@@ -87,6 +88,10 @@ def make_controller(setup: SimulationSetup, control_period: float):
     if setup.controller == "mpc":
         return MPCController(setup.path, setup.profile, MPCConfig(**(setup.mpc_options or {})),
                              control_period=control_period)
+    if setup.controller == "offset-free-mpc":
+        return OffsetFreeMPCController(setup.path, setup.profile,
+                                       MPCConfig(**(setup.mpc_options or {})),
+                                       control_period=control_period)
     if setup.controller == "pid":
         return PIDController(setup.path, setup.profile, PIDSpeed(dt=control_period))
     if setup.controller in ("ac", "ac2mpc"):
@@ -129,7 +134,7 @@ def simulate(setup: SimulationSetup, out: str | Path) -> dict[str, Any]:
     plant = make_plant(setup.plant, setup.terrain, setup.seed)
     controller = make_controller(setup, plant.control_period)
     warm_up()
-    if setup.controller in ("mpc", "ac2mpc", "deployed"):  # load the solver before timing
+    if setup.controller in ("mpc", "offset-free-mpc", "ac2mpc", "deployed"):  # load the solver
         rollout(make_plant(setup.plant, setup.terrain, setup.seed), controller, 0.3)
     result, metrics = run_tracking(plant, controller, setup)
     out = Path(out)

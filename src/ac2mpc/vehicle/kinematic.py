@@ -3,6 +3,8 @@ with RK4 at the plant step, behind the same interface as :class:`~ac2mpc.vehicle
 
 The normalised command is the bicycle's acceleration input (1.0 = 5 m/s^2, braking included);
 the speed cannot become negative; steering rate and angle saturate at the MPC's limits.
+``accel_bias`` adds a constant acceleration [m/s^2] the model does not have (a negative one
+is a known constant resistance: the tests of the offset-free MPC).
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import math
 import numpy as np
 
 from ac2mpc.bicycle import ACCEL_GAIN, REAR_AXLE, WHEELBASE, rhs_numpy
-from ac2mpc.errors import DivergenceError
+from ac2mpc.errors import DivergenceError, check_range
 from ac2mpc.signals import Measurement
 from ac2mpc.vehicle.params import STEERING
 from ac2mpc.vehicle.plant import PLANT_DT, SUBSTEPS, Internals, check_pedals
@@ -26,8 +28,10 @@ class KinematicPlant:
     def __init__(self, seed: int = 0, *, dt: float = PLANT_DT, substeps: int = SUBSTEPS,
                  wheelbase: float = WHEELBASE, rear: float = REAR_AXLE,
                  max_steer: float = STEERING.max_angle,
-                 max_steer_rate: float = STEERING.max_rate) -> None:
+                 max_steer_rate: float = STEERING.max_rate, accel_bias: float = 0.0) -> None:
         self.seed = seed
+        self.accel_bias = check_range("accel_bias", accel_bias, -ACCEL_GAIN, ACCEL_GAIN,
+                                      unit="m/s^2")
         self.dt, self.substeps = dt, substeps
         self.wheelbase, self.rear = wheelbase, rear
         self.max_steer, self.max_steer_rate = max_steer, max_steer_rate
@@ -58,10 +62,10 @@ class KinematicPlant:
         h = self.dt
         for _ in range(self.substeps):
             x = self.x
-            k1 = rhs_numpy(x, u, self.wheelbase, self.rear)
-            k2 = rhs_numpy(x + h / 2 * k1, u, self.wheelbase, self.rear)
-            k3 = rhs_numpy(x + h / 2 * k2, u, self.wheelbase, self.rear)
-            k4 = rhs_numpy(x + h * k3, u, self.wheelbase, self.rear)
+            k1 = self._rhs(x, u)
+            k2 = self._rhs(x + h / 2 * k1, u)
+            k3 = self._rhs(x + h / 2 * k2, u)
+            k4 = self._rhs(x + h * k3, u)
             self.x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
             self.x[3] = max(-self.max_steer, min(self.max_steer, self.x[3]))
             self.x[4] = max(self.x[4], 0.0)
@@ -71,6 +75,11 @@ class KinematicPlant:
                                   self.t)
         self._accel = (self.x[4] - v0) / self.control_period
         return self.measurement()
+
+    def _rhs(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        dx = rhs_numpy(x, u, self.wheelbase, self.rear)
+        dx[4] += self.accel_bias
+        return dx
 
     def measurement(self) -> Measurement:
         x = self.x

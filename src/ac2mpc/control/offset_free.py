@@ -1,0 +1,165 @@
+"""Offset-free MPC: the MPC with an estimated longitudinal acceleration disturbance.
+
+The MPC's kinematic model knows nothing of rolling resistance, grade or the powertrain, so
+it holds a constant reference with a steady offset (about 0.4 m/s low at 3 m/s on
+terrain-1). The standard remedy (Pannocchia & Rawlings 2003; Maeder, Borrelli & Morari 2009)
+augments the prediction model with a disturbance state and estimates it online:
+
+    v_{k+1} = v_k + T (5 a_k + d_k)        d_{k+1} = d_k + w_k        y_k = v_k + e_k
+
+with ``T`` the control period, ``a`` the normalised acceleration command the MPC sent, ``d``
+[m/s^2] everything the model misses along the speed (soil, slope, drivetrain) as one slowly
+varying acceleration, ``w`` its random walk (standard deviation ``disturbance_walk`` per
+control step) and ``e`` the speed measurement's noise (``speed_noise``). The estimate comes
+from the steady-state Kalman filter of this model (gain from the discrete Riccati equation,
+computed once); the MPC then predicts with ``v' = 5 (a + d / 5)`` over the horizon (``d``
+held constant) and its input target becomes ``mu - d / 5``
+(:meth:`~ac2mpc.control.mpc.BicycleMPC.solve`'s ``accel_offset``): the same solver, QP and
+constraints as the MPC, and no knowledge of the soil beyond the measured speed.
+
+Anti-windup: while the sent command sits at a bound, the disturbance estimate does not move
+in the direction that would push the command further into it (conditional integration, as
+the PID's). At the start of a run the vehicle sits in its settling hole under full throttle;
+without this the estimate would wind down to "the throttle does nothing" and the launch
+overshoot. The estimate is also limited to ``max_disturbance``.
+
+The MPC is unaware of anything added to its command (the AC2MPC compensator included): the
+filter predicts with the command the MPC itself sent, so a steady correction added by
+someone else is estimated as part of the disturbance and, in steady state, cancelled.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import solve_discrete_are
+
+from ac2mpc.bicycle import ACCEL_GAIN
+from ac2mpc.control.mpc import MPCConfig, MPCController
+from ac2mpc.errors import check_range
+from ac2mpc.vehicle.plant import CONTROL_PERIOD
+
+
+@dataclass(frozen=True)
+class ObserverConfig:
+    """Tuning of the disturbance observer.
+
+    Only the ratio ``disturbance_walk / speed_noise`` sets the filter's gain (its bandwidth),
+    so ``speed_noise`` is fixed at 0.02 m/s and ``disturbance_walk`` was chosen once, by the
+    grid of ``benchmarks/tune_baselines.py`` on the agents' training data (terrain-1,
+    constant references 1.5-4.0 m/s, straight path, the vehicle plant, 20 s from rest; never
+    the evaluation scenarios): the lowest mean speed RMS error among the values whose mean
+    jerk stays within 1.2x the MPC's. Measured there: walk 0.001 / 0.002 / 0.005 / 0.01 /
+    0.02 m/s^2 gave dV_rms 0.418 / 0.414 / 0.420 / 0.442 / 0.448 m/s and jerk 2.65 / 2.69 /
+    2.97 / 3.71 / 4.54 m/s^3 (MPC: 0.597, 2.68): a faster estimate passes the soil's speed
+    ripple into the command. With 0.002 the estimate's error decays at about 0.7 1/s.
+    """
+
+    speed_noise: float = 0.02
+    """[m/s] Standard deviation of the speed measurement's noise."""
+    disturbance_walk: float = 0.002
+    """[m/s^2] Standard deviation of the disturbance's change per control step."""
+    max_disturbance: float = ACCEL_GAIN
+    """[m/s^2] Bound on the estimate's magnitude: the actuator's own authority (a larger
+    disturbance could not be compensated anyway)."""
+
+    def __post_init__(self) -> None:
+        check_range("speed_noise", self.speed_noise, 0.0, None, low_open=True, unit="m/s")
+        check_range("disturbance_walk", self.disturbance_walk, 0.0, None, low_open=True,
+                    unit="m/s^2")
+        check_range("max_disturbance", self.max_disturbance, 0.0, None, low_open=True,
+                    unit="m/s^2")
+
+
+class DisturbanceObserver:
+    """Steady-state Kalman filter on the augmented speed model [v, d] (module docstring)."""
+
+    def __init__(self, config: ObserverConfig | None = None, period: float = CONTROL_PERIOD,
+                 accel_gain: float = ACCEL_GAIN, max_command: float = 1.0) -> None:
+        self.config = cfg = config or ObserverConfig()
+        self.period = check_range("period", period, 0.0, None, low_open=True, unit="s")
+        self.accel_gain = accel_gain
+        self.max_command = max_command
+        a = np.array([[1.0, period], [0.0, 1.0]])
+        c = np.array([[1.0, 0.0]])
+        q = np.diag([0.0, cfg.disturbance_walk ** 2])
+        r = np.array([[cfg.speed_noise ** 2]])
+        # prediction covariance of the filter (the dual of the control Riccati equation)
+        p = solve_discrete_are(a.T, c.T, q, r)
+        gain = p @ c.T / (c @ p @ c.T + r)
+        self.gain = (float(gain[0, 0]), float(gain[1, 0]))
+        """(speed, disturbance) gains of the innovation (measured minus predicted speed)."""
+        self.reset()
+
+    def reset(self) -> None:
+        self.speed: float | None = None
+        self.disturbance = 0.0
+        self._command = 0.0
+
+    def update(self, speed: float) -> float:
+        """Correct with the speed measured at the end of a control step; returns the
+        disturbance estimate [m/s^2]. The first call only initialises the speed."""
+        if not math.isfinite(speed):
+            return self.disturbance
+        if self.speed is None:
+            self.speed = float(speed)
+            return self.disturbance
+        predicted = self.speed + self.period * (self.accel_gain * self._command
+                                                + self.disturbance)
+        innovation = speed - predicted
+        self.speed = predicted + self.gain[0] * innovation
+        step = self.gain[1] * innovation
+        # conditional integration: no winding further into a saturated command (a lower d
+        # asks for more throttle)
+        at_top = self._command >= self.max_command - 1e-9
+        at_bottom = self._command <= -self.max_command + 1e-9
+        if not ((at_top and step < 0.0) or (at_bottom and step > 0.0)):
+            bound = self.config.max_disturbance
+            self.disturbance = min(bound, max(-bound, self.disturbance + step))
+        return self.disturbance
+
+    def sent(self, command: float) -> None:
+        """The normalised acceleration command sent for the coming control step."""
+        self._command = float(command)
+
+    def bandwidth(self) -> float:
+        """[1/s] The slower pole's rate of the filter's error dynamics (how fast the estimate
+        follows a step in the disturbance)."""
+        a = np.array([[1.0, self.period], [0.0, 1.0]])
+        k = np.array([[self.gain[0]], [self.gain[1]]])
+        poles = np.linalg.eigvals(a - k @ np.array([[1.0, 0.0]]) @ a)
+        return float(-math.log(max(abs(poles))) / self.period)
+
+
+class OffsetFreeMPCController(MPCController):
+    """The MPC (:class:`~ac2mpc.control.mpc.MPCController`, same constraints, horizon and
+    solver) predicting with the observer's disturbance estimate."""
+
+    name = "offset-free-mpc"
+
+    def __init__(self, path, profile, config: MPCConfig | None = None,
+                 observer: ObserverConfig | None = None, brake_command: float = -0.5,
+                 control_period: float = CONTROL_PERIOD) -> None:
+        cfg = config or MPCConfig()
+        self.observer = DisturbanceObserver(observer, control_period,
+                                            max_command=cfg.max_accel)
+        super().__init__(path, profile, cfg, brake_command, control_period)
+
+    def reset(self) -> None:
+        super().reset()
+        self.observer.reset()
+        self.disturbances: list[float] = []
+        """The estimate used at each control step [m/s^2]."""
+
+    def _accel_offset(self, measurement) -> float:
+        d = self.observer.update(measurement.speed)
+        self.disturbances.append(d)
+        return d / self.observer.accel_gain
+
+    def _sent(self, accel: float) -> None:
+        self.observer.sent(accel)
+
+
+__all__ = ["DisturbanceObserver", "ObserverConfig", "OffsetFreeMPCController"]

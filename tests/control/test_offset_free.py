@@ -1,0 +1,122 @@
+"""The offset-free MPC: its disturbance observer, offset removal on a plant with a known
+resistance, and its real-time iteration against a converged solve of the augmented problem."""
+
+import numpy as np
+import pytest
+
+from ac2mpc.bicycle import ACCEL_GAIN
+from ac2mpc.control.bases import BASES, make_base
+from ac2mpc.control.mpc import ConvergedReference, MPCController
+from ac2mpc.control.offset_free import DisturbanceObserver, ObserverConfig, OffsetFreeMPCController
+from ac2mpc.control.reference import ReferencePath, SpeedProfile
+from ac2mpc.errors import ParameterError
+from ac2mpc.scenarios import s_curve_path
+from ac2mpc.vehicle.kinematic import KinematicPlant
+
+
+def drive(controller, plant, steps):
+    m = plant.reset()
+    controller.reset()
+    speeds = []
+    for _ in range(steps):
+        c = controller.act(m)
+        m = plant.step(c.pedal, c.steer_rate)
+        speeds.append(m.speed)
+    return np.array(speeds)
+
+
+def test_observer_converges_to_a_constant_injected_acceleration_bias():
+    # the augmented model itself, with a constant command and a bias of -0.8 m/s^2: the
+    # estimate must settle on the injected value (the filter's error dynamics are stable, so
+    # the answer is exact up to the decay of the initial error)
+    obs = DisturbanceObserver(ObserverConfig(), period=0.1)
+    bias, command, v = -0.8, 0.3, 0.0
+    obs.update(v)
+    for _ in range(400):  # 40 s, about 28 time constants at the default 0.71 1/s
+        obs.sent(command)
+        v += 0.1 * (ACCEL_GAIN * command + bias)
+        d = obs.update(v)
+    assert d == pytest.approx(bias, abs=1e-6)
+    assert obs.bandwidth() > 0.0
+
+
+def test_observer_does_not_wind_up_against_a_saturated_command():
+    # full throttle and the vehicle does not move (stuck in its settling hole): a lower
+    # estimate would only ask for more throttle, which there is not
+    obs = DisturbanceObserver(ObserverConfig(), period=0.1)
+    obs.update(0.0)
+    for _ in range(50):
+        obs.sent(1.0)
+        d = obs.update(0.0)
+    assert d == 0.0
+    # below the bound the same innovation does move it
+    obs.sent(0.5)
+    assert obs.update(0.0) < 0.0
+
+
+@pytest.mark.parametrize("bias", [-0.8, -0.3, 0.4])
+def test_offset_free_mpc_removes_the_offset_of_a_known_constant_resistance(bias):
+    path, profile = ReferencePath.straight(), SpeedProfile.constant(3.0)
+    plain = drive(MPCController(path, profile), KinematicPlant(accel_bias=bias), 400)
+    of = drive(OffsetFreeMPCController(path, profile), KinematicPlant(accel_bias=bias), 400)
+    # the MPC alone holds an offset proportional to the resistance (its input weight against
+    # its speed weight), the offset-free one none: 1e-3 m/s after 30 s, as the issue asks
+    assert abs(plain[-1] - 3.0) > 0.05
+    assert np.max(np.abs(of[300:] - 3.0)) < 1e-3
+
+
+def test_offset_free_mpc_without_disturbance_is_the_mpc():
+    # on its own model the estimate stays at zero and the commands are the MPC's
+    path, profile = s_curve_path(), SpeedProfile.constant(4.0)
+    a = drive(MPCController(path, profile), KinematicPlant(), 150)
+    of = OffsetFreeMPCController(path, profile)
+    b = drive(of, KinematicPlant(), 150)
+    assert np.max(np.abs(np.array(of.disturbances))) < 1e-9
+    assert np.max(np.abs(a - b)) < 1e-9
+
+
+def test_rti_of_the_augmented_problem_matches_a_converged_solve():
+    # the RTI solves the augmented problem in the shifted input a' = a + d/5; the converged
+    # reference has the disturbance literally in its dynamics and cost (mpc.ConvergedReference)
+    path = s_curve_path()
+    ctl = OffsetFreeMPCController(path, SpeedProfile.constant(4.0))
+    reference = ConvergedReference(ctl.config)
+    plant = KinematicPlant(accel_bias=-0.6)
+    m = plant.reset()
+    ctl.reset()
+    devs = []
+    for k in range(150):
+        c = ctl.act(m)
+        if k >= 5:
+            r = ctl.last_references
+            x0 = np.array([m.x, m.y, m.yaw, m.steer, m.speed])
+            offset = ctl.disturbances[-1] / ACCEL_GAIN
+            conv = reference.solve(x0, r.states, r.controls, accel_offset=offset)
+            assert conv.ok
+            devs.append(float(np.max(np.abs(conv.u0 - np.array([c.pedal, c.steer_rate])))))
+        m = plant.step(c.pedal, c.steer_rate)
+    assert min(ctl.disturbances[100:]) < -0.5  # the estimate is active, not near zero
+    # RTI against converged, as for the MPC itself (test_mpc: 1e-3)
+    assert max(devs) < 1e-3
+
+
+def test_observer_settings_are_checked():
+    with pytest.raises(ParameterError, match="disturbance_walk"):
+        ObserverConfig(disturbance_walk=0.0)
+    with pytest.raises(ParameterError, match="speed_noise"):
+        ObserverConfig(speed_noise=-1.0)
+
+
+@pytest.mark.parametrize("base", BASES)
+def test_every_base_follows_a_new_profile(base):
+    path = ReferencePath.straight()
+    ctl = make_base(base, path, SpeedProfile.constant(1.0))
+    ctl.set_profile(SpeedProfile.constant(3.0))
+    v = drive(ctl, KinematicPlant(accel_bias=-0.3), 300)
+    # 3 m/s, not 1: within the MPC's steady offset (0.3 m/s for this resistance)
+    assert abs(v[-1] - 3.0) < 0.35
+
+
+def test_unknown_base_is_a_clear_error():
+    with pytest.raises(ParameterError, match="base = 'lqr'"):
+        make_base("lqr", ReferencePath.straight(), SpeedProfile.constant(1.0))
