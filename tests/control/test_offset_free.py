@@ -120,3 +120,28 @@ def test_every_base_follows_a_new_profile(base):
 def test_unknown_base_is_a_clear_error():
     with pytest.raises(ParameterError, match="base = 'lqr'"):
         make_base("lqr", ReferencePath.straight(), SpeedProfile.constant(1.0))
+
+
+def lateral_errors(controller, plant, path, steps):
+    m = plant.reset()
+    controller.reset()
+    s, errors = None, []
+    for _ in range(steps):
+        c = controller.act(m)
+        m = plant.step(c.pedal, c.steer_rate)
+        s, e = path.project(m.x, m.y, s)
+        errors.append(abs(e))
+    return np.array(errors)
+
+
+def test_steering_gain_is_estimated_and_removes_the_understeer_error():
+    # a kinematic plant that turns with atan(0.8 tan(theta)): the estimate must find 0.8
+    # (exact data, so to within the prior's pull, 1%) and the lateral error on the S-curve
+    # must drop well below the plain MPC's, which steers for a vehicle that turns more
+    path, profile = s_curve_path(), SpeedProfile.constant(3.0)
+    plain = lateral_errors(MPCController(path, profile), KinematicPlant(steer_gain=0.8), path,
+                           300)
+    of = OffsetFreeMPCController(path, profile)
+    errors = lateral_errors(of, KinematicPlant(steer_gain=0.8), path, 300)
+    assert of.steer_gains[-1] == pytest.approx(0.8, rel=0.01)
+    assert np.max(errors[100:]) < 0.5 * np.max(plain[100:])

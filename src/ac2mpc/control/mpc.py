@@ -340,13 +340,15 @@ class BicycleMPC:
         self.u_hi = np.tile([cfg.max_accel, cfg.max_steer_rate], n)
         self._warm = False
         self._accel_offset = 0.0
+        self._steer_gain = 1.0
 
     def reset(self) -> None:
         """Forget the previous solution: the next solve is a cold start."""
         self._warm = False
 
     def solve(self, x0: np.ndarray, ref: np.ndarray, mu: np.ndarray,
-              shift: float = 0.198, accel_offset: float = 0.0) -> MPCSolution:
+              shift: float = 0.198, accel_offset: float = 0.0,
+              steer_gain: float = 1.0) -> MPCSolution:
         """Solve from the measured state ``x0`` with references (NX, N+1) and (NU, N).
 
         ``shift``: time since the previous solve in stages (control period / stage length),
@@ -356,8 +358,13 @@ class BicycleMPC:
         ``a' = a + accel_offset``, in which the model is the nominal one: the bounds on
         ``a'`` move by the offset and the feedforward ``mu`` stays the acceleration the
         reference needs, so ``a = mu - accel_offset`` is the steady-state target (the
-        target calculation of offset-free MPC). The solution's controls are the plant's
-        ``a`` (the warm start keeps ``a'``).
+        target calculation of offset-free MPC). ``steer_gain`` k: the vehicle turns as the
+        model would with the steering angle ``theta' = atan(k tan(theta))`` (k < 1:
+        understeer); solved in ``theta'``, whose rate is ``f(theta) omega`` with
+        ``f = k sec^2(theta) / (1 + k^2 tan^2(theta))`` (taken at the measured angle over the
+        horizon), so the steering bounds become ``atan(k tan(0.57))`` and ``f 0.05``. The
+        solution's controls and states are the plant's ``a``, ``omega`` and ``theta`` (the
+        warm start keeps the shifted ones).
         """
         t0 = time.perf_counter()
         cfg = self.config
@@ -370,8 +377,23 @@ class BicycleMPC:
             self._accel_offset = float(accel_offset)
             self.u_lo[0::NU] = -cfg.max_accel + self._accel_offset
             self.u_hi[0::NU] = cfg.max_accel + self._accel_offset
+        max_steer = cfg.max_steer
+        rate_factor = 1.0
+        if steer_gain != 1.0 or self._steer_gain != 1.0:
+            k = float(steer_gain)
+            if not 0.0 < k <= 10.0:
+                raise ParameterError(f"steer_gain = {k!r} must lie in (0, 10]")
+            tan0 = math.tan(x0[3])
+            rate_factor = k * (1.0 + tan0 * tan0) / (1.0 + k * k * tan0 * tan0)
+            x0[3] = math.atan(k * tan0)
+            max_steer = math.atan(k * math.tan(cfg.max_steer))
+            self.c_lo[1::3] = -max_steer
+            self.c_hi[1::3] = max_steer
+            self.u_lo[1::NU] = -rate_factor * cfg.max_steer_rate
+            self.u_hi[1::NU] = rate_factor * cfg.max_steer_rate
+            self._steer_gain = k
         warm = self._warm
-        _start(self.xb, self.ub, self.ref, self.mu, x0, warm, cfg.max_steer, shift)
+        _start(self.xb, self.ub, self.ref, self.mu, x0, warm, max_steer, shift)
         if not warm:
             # Cold start on a dynamically consistent guess: the model driven by the
             # feedforward controls (linearising around the references themselves, far from
@@ -402,8 +424,12 @@ class BicycleMPC:
         self._warm = ok
         controls = self.ub.copy()
         controls[0, :] -= self._accel_offset
+        states = self.xb.copy()
+        if self._steer_gain != 1.0:
+            controls[1, :] /= rate_factor
+            states[3, :] = np.arctan(np.tan(states[3, :]) / self._steer_gain)
         u0 = controls[:, 0].copy() if ok else np.full(NU, np.nan)
-        return MPCSolution(u0, self.xb.copy(), controls, done, time.perf_counter() - t0, ok)
+        return MPCSolution(u0, states, controls, done, time.perf_counter() - t0, ok)
 
 
 class ConvergedReference:
@@ -567,12 +593,13 @@ class MPCController:
         m = measurement
         x0 = np.array([m.x, m.y, m.yaw, m.steer, m.speed], dtype=float)
         u = None
-        offset = self._accel_offset(m)
+        offset, steer_gain = self._model_correction(m)
         estimation = time.perf_counter() - t0  # counted with the solve
         if np.all(np.isfinite(x0)):
             try:
                 refs = self.references(m.x, m.y)
-                sol = self.mpc.solve(x0, refs.states, refs.controls, self.shift, offset)
+                sol = self.mpc.solve(x0, refs.states, refs.controls, self.shift, offset,
+                                     steer_gain)
                 self.stats.solve_times_s.append(sol.solve_time_s + estimation)
                 self.last_references, self.last_solution = refs, sol
                 if sol.ok and np.all(np.isfinite(sol.u0)):
@@ -596,9 +623,11 @@ class MPCController:
 
     # Hooks of the offset-free MPC (:mod:`ac2mpc.control.offset_free`): the plain MPC's model
     # has no disturbance.
-    def _accel_offset(self, measurement) -> float:
-        """The disturbance input ``d / 5`` the model adds to the acceleration command."""
-        return 0.0
+    def _model_correction(self, measurement) -> tuple[float, float]:
+        """(``accel_offset``, ``steer_gain``) of :meth:`BicycleMPC.solve`: the disturbance
+        input ``d / 5`` the model adds to the acceleration command, and the gain of the
+        steering's effect on the path."""
+        return 0.0, 1.0
 
     def _sent(self, accel: float) -> None:
         """The acceleration command this step sends (after saturation)."""

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
-from ac2mpc.bicycle import ACCEL_GAIN
+from ac2mpc.bicycle import ACCEL_GAIN, REAR_AXLE, WHEELBASE
 from ac2mpc.control.mpc import MPCConfig, MPCController
 from ac2mpc.errors import check_range
 from ac2mpc.vehicle.plant import CONTROL_PERIOD
@@ -133,6 +133,50 @@ class DisturbanceObserver:
         return float(-math.log(max(abs(poles))) / self.period)
 
 
+class SteeringGainEstimator:
+    """The steering's effect on the path, as a gain: the vehicle turns as the kinematic
+    bicycle would with ``tan(theta_eff) = k tan(theta)``, where ``theta_eff`` follows from the
+    measured yaw rate r and speed v (``sin(beta) = r L_r / v``,
+    ``tan(theta_eff) = (L / L_r) tan(beta)``). On soft soil the tyres slip sideways and k < 1
+    (understeer: about 0.82 on terrain-1 at 3 m/s on the S-curve). Estimated by exponentially
+    weighted least squares (memory ``memory_s``) from the steps at speeds above ``min_speed``,
+    starting from k = 1 with the weight of one second of steering at ``min_steer``; limited to
+    ``gain_range``.
+
+    Not tuned on data: the agents' training path is straight and has no curve to tune on.
+    The memory (5 s) is a quarter of the S-curve's half-period; the thresholds keep the
+    ratio away from 0/0 (below 1 m/s and 0.01 rad the yaw rate is mostly noise).
+    """
+
+    def __init__(self, period: float = CONTROL_PERIOD, wheelbase: float = WHEELBASE,
+                 rear_axle: float = REAR_AXLE, memory_s: float = 5.0, min_speed: float = 1.0,
+                 min_steer: float = 0.01, gain_range: tuple[float, float] = (0.3, 1.5)) -> None:
+        self.forget = math.exp(-period / check_range("memory_s", memory_s, 0.0, None,
+                                                     low_open=True, unit="s"))
+        self.wheelbase, self.rear_axle = wheelbase, rear_axle
+        self.min_speed, self.min_steer = min_speed, min_steer
+        self.gain_range = gain_range
+        self.prior = min_steer ** 2 / period  # one second of steering at min_steer
+        self.reset()
+
+    def reset(self) -> None:
+        self.sxx = 0.0
+        self.sxy = 0.0
+        self.gain = 1.0
+
+    def update(self, speed: float, yaw_rate: float, steer: float) -> float:
+        """One control step's measurement; returns the estimate of k."""
+        if speed > self.min_speed and abs(steer) > self.min_steer and math.isfinite(yaw_rate):
+            sin_beta = min(1.0, max(-1.0, yaw_rate * self.rear_axle / speed))
+            y = self.wheelbase / self.rear_axle * math.tan(math.asin(sin_beta))
+            x = math.tan(steer)
+            self.sxx = self.forget * self.sxx + x * x
+            self.sxy = self.forget * self.sxy + x * y
+            k = (self.sxy + self.prior) / (self.sxx + self.prior)
+            self.gain = min(self.gain_range[1], max(self.gain_range[0], k))
+        return self.gain
+
+
 class OffsetFreeMPCController(MPCController):
     """The MPC (:class:`~ac2mpc.control.mpc.MPCController`, same constraints, horizon and
     solver) predicting with the observer's disturbance estimate."""
@@ -141,25 +185,37 @@ class OffsetFreeMPCController(MPCController):
 
     def __init__(self, path, profile, config: MPCConfig | None = None,
                  observer: ObserverConfig | None = None, brake_command: float = -0.5,
-                 control_period: float = CONTROL_PERIOD) -> None:
+                 control_period: float = CONTROL_PERIOD, steering: bool = True) -> None:
         cfg = config or MPCConfig()
         self.observer = DisturbanceObserver(observer, control_period,
                                             max_command=cfg.max_accel)
+        self.steering = (SteeringGainEstimator(control_period, cfg.wheelbase, cfg.rear_axle)
+                         if steering else None)
+        """The steering-gain estimate (None: the speed disturbance only)."""
         super().__init__(path, profile, cfg, brake_command, control_period)
 
     def reset(self) -> None:
         super().reset()
         self.observer.reset()
+        if self.steering is not None:
+            self.steering.reset()
         self.disturbances: list[float] = []
-        """The estimate used at each control step [m/s^2]."""
+        """The speed disturbance estimate used at each control step [m/s^2]."""
+        self.steer_gains: list[float] = []
+        """The steering gain used at each control step."""
 
-    def _accel_offset(self, measurement) -> float:
-        d = self.observer.update(measurement.speed)
+    def _model_correction(self, measurement) -> tuple[float, float]:
+        m = measurement
+        d = self.observer.update(m.speed)
+        k = 1.0 if self.steering is None else self.steering.update(m.speed, m.yaw_rate,
+                                                                   m.steer)
         self.disturbances.append(d)
-        return d / self.observer.accel_gain
+        self.steer_gains.append(k)
+        return d / self.observer.accel_gain, k
 
     def _sent(self, accel: float) -> None:
         self.observer.sent(accel)
 
 
-__all__ = ["DisturbanceObserver", "ObserverConfig", "OffsetFreeMPCController"]
+__all__ = ["DisturbanceObserver", "ObserverConfig", "OffsetFreeMPCController",
+           "SteeringGainEstimator"]

@@ -380,11 +380,11 @@ def _scan(data, rows, work, need_patch, i0, i1, j0, nrows, ti0, tj0, spacing, in
 
 
 @inline_kernel
-def _update_nodes(work, soil, n, zc, v_l, v_a, v_z, omega, yaw_rate, dt, kb, area, eps2):
-    """Phase B: the SCM update of the ``n`` loaded nodes in ``work`` (sinkage, shear
-    displacement, elastic/plastic pressure, damping, Mohr-Coulomb-Janosi shear) and the sums
-    over the patch. Returns (f_l, f_a, f_z, m_l, m_a, m_z, s0, s1, s2, spin damping sum,
-    stiffness sum, work sum)."""
+def _update_nodes(work, soil, q0, n, zc, v_l, v_a, v_z, omega, yaw_rate, dt, kb, area, eps2):
+    """Phase B: the SCM update of the loaded nodes ``q0 .. n-1`` in ``work`` (sinkage, shear
+    displacement, elastic/plastic pressure, damping, Mohr-Coulomb-Janosi shear), all on the
+    soil ``soil``, and the sums over them. Returns (f_l, f_a, f_z, m_l, m_a, m_z, s0, s1, s2,
+    spin damping sum, stiffness sum, work sum)."""
     n_exp = soil[SOIL.N]
     coh = soil[SOIL.COH]
     tanphi = soil[SOIL.TANPHI]
@@ -400,7 +400,7 @@ def _update_nodes(work, soil, n, zc, v_l, v_a, v_z, omega, yaw_rate, dt, kb, are
     inv_fine_step = 1.0 / FINE_TABLE_STEP
     inv_jan_step = 1.0 / JANOSI_TABLE_STEP
     jan_last = soil[SOIL.JAN_N] - 2.0
-    for q in range(n):
+    for q in range(q0, n):
         d = work[WK.D, q]
         lat = work[WK.LAT, q]
         h = work[WK.H, q]
@@ -420,7 +420,7 @@ def _update_nodes(work, soil, n, zc, v_l, v_a, v_z, omega, yaw_rate, dt, kb, are
     pow0 = int(soil[SOIL.POW0])
     fine0 = int(soil[SOIL.FINE0])
     jan0 = int(soil[SOIL.JAN0])
-    for q in range(n):
+    for q in range(q0, n):
         f = work[WK.BEKKER, q]
         k = int(f)
         f -= k
@@ -445,7 +445,7 @@ def _update_nodes(work, soil, n, zc, v_l, v_a, v_z, omega, yaw_rate, dt, kb, are
     spin_damp = 0.0
     kz = 0.0
     wk = 0.0
-    for q in range(n):
+    for q in range(q0, n):
         d = work[WK.D, q]
         lat = work[WK.LAT, q]
         h = work[WK.H, q]
@@ -502,8 +502,45 @@ def _scatter(data, work, n):
 
 
 @inline_kernel
+def _partition(work, n, xc, cos_h, sin_h, boundary):
+    """Reorder the loaded nodes 0..n-1 of ``work`` so that those whose grid x lies below
+    ``boundary`` come first; returns their count."""
+    lo = 0
+    hi = n - 1
+    while lo <= hi:
+        x_lo = xc + work[WK.D, lo] * cos_h - work[WK.LAT, lo] * sin_h
+        if x_lo < boundary:
+            lo += 1
+            continue
+        x_hi = xc + work[WK.D, hi] * cos_h - work[WK.LAT, hi] * sin_h
+        if x_hi >= boundary:
+            hi -= 1
+            continue
+        for row in range(work.shape[0]):
+            tmp = work[row, lo]
+            work[row, lo] = work[row, hi]
+            work[row, hi] = tmp
+        lo += 1
+        hi -= 1
+    return lo
+
+
+@inline_kernel
 def scm_wheel_contact(
     keys, slots, data, meta, soil, spacing,
+    xc, yc, zc, cos_h, sin_h, radius, width,
+    v_l, v_a, v_z, omega, yaw_rate, dt, inv_b,
+    rows, work, out, wi,
+):
+    """:func:`scm_wheel_contact_mixed` on one soil."""
+    return scm_wheel_contact_mixed(keys, slots, data, meta, soil, soil, math.inf, spacing,
+                                   xc, yc, zc, cos_h, sin_h, radius, width, v_l, v_a, v_z,
+                                   omega, yaw_rate, dt, inv_b, rows, work, out, wi)
+
+
+@inline_kernel
+def scm_wheel_contact_mixed(
+    keys, slots, data, meta, soil, soil_hi, boundary, spacing,
     xc, yc, zc, cos_h, sin_h, radius, width,
     v_l, v_a, v_z, omega, yaw_rate, dt, inv_b,
     rows, work, out, wi,
@@ -513,8 +550,11 @@ def scm_wheel_contact(
     (xc, yc, zc): wheel centre [m]; (cos_h, sin_h): heading of the wheel plane; (v_l, v_a, v_z):
     centre velocity in the wheel frame [m/s]; omega: spin [rad/s], positive rolling forward;
     yaw_rate [rad/s]; inv_b: 1/b of this wheel's patch at the previous step [1/m].
-    Updates the touched nodes and writes the results into row ``wi`` of ``out`` (columns of
-    the layout ``C``; ``C.INV_B`` is this step's patch, for the next step). Returns
+    Nodes at grid x below ``boundary`` are on ``soil``, the others on ``soil_hi`` (location-
+    dependent soil, node by node as Chrono's; ``boundary`` = inf: one soil; the patch size b
+    is the whole patch's). Updates the touched nodes and writes the results into row ``wi`` of
+    ``out`` (columns of the layout ``C``; ``C.INV_B`` is this step's patch, for the next
+    step). Returns
     STATUS_GRID_FULL, before changing any node, if a tile could not be allocated; the caller
     grows the grid and repeats the call. Phases: :func:`_scan` (which nodes), then
     :func:`_update_nodes` (SCM), then :func:`_scatter` (back into the grid).
@@ -523,7 +563,8 @@ def scm_wheel_contact(
         out[wi, c] = 0.0
     if zc - radius > RAY_UP:
         return STATUS_OK  # levels never rise above the initial surface z = 0
-    need_patch = soil[SOIL.KC] > 0.0
+    mixed = boundary < math.inf
+    need_patch = soil[SOIL.KC] > 0.0 or (mixed and soil_hi[SOIL.KC] > 0.0)
     # Only nodes whose ray hits the wheel matter: the wheel surface must be within RAY_UP of
     # the node level (<= 0). Without cohesive modulus the patch is irrelevant and only nodes
     # below the initial surface can carry load.
@@ -575,8 +616,28 @@ def scm_wheel_contact(
 
     n, nhit = _scan(data, rows, work, need_patch, i0, i1, j0, nrows, ti0, tj0, spacing, inv_d,
                     xc, yc, zc, cos_h, sin_h, radius, half_len, half_w)
+    n_lo = _partition(work, n, xc, cos_h, sin_h, boundary) if mixed else n
     (fl, fa, fz, ml, ma, mz, s0, s1, s2, spin_damp, kz, wk) = _update_nodes(
-        work, soil, n, zc, v_l, v_a, v_z, omega, yaw_rate, dt, kb, area, eps2)
+        work, soil, 0, n_lo, zc, v_l, v_a, v_z, omega, yaw_rate, dt, kb, area, eps2)
+    spin_hi = 0.0
+    cz = area * damp * n_lo
+    if n_lo < n:
+        kb_hi = soil_hi[SOIL.KC] * inv_b + soil_hi[SOIL.KPHI]
+        (fl2, fa2, fz2, ml2, ma2, mz2, s02, s12, s22, spin2, kz2, wk2) = _update_nodes(
+            work, soil_hi, n_lo, n, zc, v_l, v_a, v_z, omega, yaw_rate, dt, kb_hi, area, eps2)
+        fl += fl2
+        fa += fa2
+        fz += fz2
+        ml += ml2
+        ma += ma2
+        mz += mz2
+        s0 += s02
+        s1 += s12
+        s2 += s22
+        spin_hi = area * soil_hi[SOIL.DAMP] * spin2
+        kz += kz2
+        wk += wk2
+        cz += area * soil_hi[SOIL.DAMP] * (n - n_lo)
     new_touched = _scatter(data, work, n)
     loaded = n
     work_done = wk
@@ -587,7 +648,6 @@ def scm_wheel_contact(
     sink_centre = 0.0
     if sc >= 0:
         sink_centre = -data[sc, ((ic & TILE_MASK) << TILE_BITS) | (jc & TILE_MASK), N.LEVEL]
-    cz = area * damp * loaded
     meta[META.TOUCHED] += new_touched
     out[wi, C.FL] = fl
     out[wi, C.FA] = fa
@@ -598,7 +658,7 @@ def scm_wheel_contact(
     out[wi, C.S0] = s0
     out[wi, C.S1] = s1
     out[wi, C.S2] = s2
-    out[wi, C.SPIN_DAMP] = area * damp * spin_damp
+    out[wi, C.SPIN_DAMP] = area * damp * spin_damp + spin_hi
     out[wi, C.KZ] = area * kz
     out[wi, C.CZ] = cz
     out[wi, C.HITS] = nhit

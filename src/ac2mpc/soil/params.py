@@ -150,13 +150,20 @@ def load_soil_toml(path: str | Path) -> SoilParams:
     return SoilParams(**{k: float(data[k]) for k in SOIL_KEYS}, name=p.stem)
 
 
-def resolve_terrain(spec: str) -> Terrain:
-    """A terrain from a preset name (``terrain-1/2/3``, ``rigid``) or a TOML file path."""
+def resolve_terrain(spec: str):
+    """A terrain from a preset name (``terrain-1/2/3``, ``rigid``) or a TOML file path: a
+    soil file (the eight soil keys) or a course file (``[[segment]]`` tables,
+    :mod:`ac2mpc.soil.course`)."""
     if spec in PRESETS:
         return PRESETS[spec]
     if spec == "rigid":
         return RigidGround()
     if spec.endswith(".toml") or Path(spec).is_file():
+        from ac2mpc.soil.course import parse_course, read_toml
+
+        data = read_toml(spec)
+        if "segment" in data:
+            return parse_course(data, Path(spec))
         return load_soil_toml(spec)
     raise ParameterError(
         f"terrain = {spec!r} is neither a preset ({', '.join(TERRAIN_NAMES)}) nor a .toml file"

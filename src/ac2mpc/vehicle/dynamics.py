@@ -45,11 +45,14 @@ import math
 import numpy as np
 
 from ac2mpc.jit import inline_kernel, kernel, layout
-from ac2mpc.soil.contact import C, scm_wheel_contact
+from ac2mpc.soil.contact import C, scm_wheel_contact_mixed
 from ac2mpc.soil.grid import META, STATUS_GRID_FULL
 from ac2mpc.vehicle.params import RPM, VehicleParams
 
 G = 9.81
+STICK_SPEED = 0.05
+"""[m/s] Sliding speed of the tyre on rigid ground below which its friction rises from the
+sliding value to the peak (static friction; :func:`tyre_contact`)."""
 
 # --- state (the table in the module docstring) ------------------------------------------
 S = layout("State", "X", "Y", "Z", "YAW", "PITCH", "ROLL", "U", "V", "W", "P", "Q", "R",
@@ -81,6 +84,11 @@ W = layout("WheelDiagnostics", "SINK", "SINK_SCM", "SLIP", "FZ", "FL", "FA", "TO
            "HITS", "LOADED", "INV_B", "WORK", "COS", "SIN")
 D = layout("Diagnostics", "ENGINE_TORQUE", "TC_OUT", "TURBINE_TORQUE", "PUMP_TORQUE", "AX",
            "AY")
+
+# --- the course (pack_course): one row per segment, in order along the ground -------------
+CS = layout("CourseSegment", "S0", "SIN", "COS", "SOIL")
+"""S0: the segment's start as distance along the surface from x = 0 [m]; SIN, COS of its
+inclination; SOIL: its row of the soil array, -1 for rigid ground."""
 
 STATUS_DIVERGED = 2
 
@@ -238,6 +246,13 @@ def tyre_contact(p, zc, v_l, v_a, v_z, omega, out, wi):
         fm = math.hypot(mu * ca, mu * p[P.TFYM] * sa) * fz
         sm = math.hypot(p[P.TSXM] * ca, p[P.TSYM] * sa)
         fs = math.hypot(mu * p[P.TFXS] * ca, mu * p[P.TFYM] * p[P.TFYS] * sa) * fz
+        # static friction: at sliding speeds below STICK_SPEED the sliding force rises to the
+        # peak (a Stribeck blend). TMeasy's slip is undefined at standstill, where 1 mm/s of
+        # creep under a locked wheel already reads as full sliding (Chrono switches to a
+        # deflection model there); without this a braked vehicle could not stand on a grade.
+        v_slip = s * vref
+        if v_slip < 4.0 * STICK_SPEED:
+            fs += (fm - fs) * math.exp(-(v_slip / STICK_SPEED) ** 2)
         ss = math.hypot(p[P.TSXS] * ca, p[P.TSYS] * sa)
         f = _tmeasy_curve(s, df0, fm, sm, fs, ss)
         c = f / (s * vref)  # force per unit slip velocity (secant)
@@ -291,11 +306,24 @@ def _solve_spd(a, b, n):
 
 
 @inline_kernel
-def _wheel_forces(state, p, keys, slots, data, meta, soil, rows, work, contact, wdiag, dt,
-                  rigid, cy, sy, u, v, r):
+def segment_at(course, s):
+    """The row of ``course`` whose segment holds the distance ``s`` along the surface (the
+    first one before its start)."""
+    k = 0
+    for i in range(1, course.shape[0]):
+        if s >= course[i, CS.S0]:
+            k = i
+    return k
+
+
+@inline_kernel
+def _wheel_forces(state, p, keys, slots, data, meta, course, soils, rows, work, contact, wdiag,
+                  dt, cy, sy, u, v, r):
     """The contact at every wheel (tyre on rigid ground, or SCM soil) from the state at the
-    step's start, into ``contact`` and ``wdiag``. Returns STATUS_GRID_FULL if the soil
-    storage must grow first, else 0."""
+    step's start, into ``contact`` and ``wdiag``. The ground under a wheel is that of the
+    course segment under its centre; on soil, the nodes of its patch that lie in a
+    neighbouring soil segment take that soil. Returns STATUS_GRID_FULL if the soil storage
+    must grow first, else 0."""
     rw = p[P.RW]
     spacing = p[P.SPACING]
     # Ackermann steering of the front wheels from the bicycle angle.
@@ -332,15 +360,31 @@ def _wheel_forces(state, p, keys, slots, data, meta, soil, rows, work, contact, 
         vz = state[S.WZ + i]
         zc = state[S.ZW + i]
         om = state[S.OMEGA + i]
-        if rigid:
+        xw = state[S.X] + xi * cy - yi * sy
+        k = segment_at(course, xw)
+        here = int(course[k, CS.SOIL])
+        if here < 0:
             tyre_contact(p, zc, vl, va, vz, om, contact, i)
             wdiag[i, W.SINK] = p[P.TR] - zc
             r_roll = p[P.TR]
         else:
-            xw = state[S.X] + xi * cy - yi * sy
             yw = state[S.Y] + xi * sy + yi * cy
-            status = scm_wheel_contact(
-                keys, slots, data, meta, soil, spacing,
+            # a soil boundary under the patch (nodes within a radius of the centre)
+            lo = here
+            hi = here
+            boundary = math.inf
+            if k + 1 < course.shape[0] and course[k + 1, CS.S0] < xw + rw:
+                nxt = int(course[k + 1, CS.SOIL])
+                if nxt >= 0 and nxt != here:
+                    hi = nxt
+                    boundary = course[k + 1, CS.S0]
+            elif k > 0 and course[k, CS.S0] > xw - rw:
+                prv = int(course[k - 1, CS.SOIL])
+                if prv >= 0 and prv != here:
+                    lo = prv
+                    boundary = course[k, CS.S0]
+            status = scm_wheel_contact_mixed(
+                keys, slots, data, meta, soils[lo], soils[hi], boundary, spacing,
                 xw, yw, zc, cy * cd - sy * sd, sy * cd + cy * sd, rw, p[P.WIDTH],
                 vl, va, vz, om, r, dt, wdiag[i, W.INV_B], rows, work, contact, i)
             if status == STATUS_GRID_FULL:
@@ -399,9 +443,10 @@ def _powertrain(state, p, emap, lmap, tc_cap, tc_tr, ddiag, throttle, t):
 
 @inline_kernel
 def _planar_solve(state, p, contact, wdiag, ddiag, mat, rhs, dt, brake, u, v, r, ratio, drive,
-                  we, t_engine, t_pump):
+                  we, t_engine, t_pump, gx, gy):
     """Planar chassis velocities and wheel spins, linearly implicit in one 7x7 solve; updates
-    the spins and the crank speed. Returns (solved, u, v, r after the step, ax, ay)."""
+    the spins and the crank speed. (gx, gy): gravity's component in the ground plane, in
+    the heading frame [m/s^2]. Returns (solved, u, v, r after the step, ax, ay)."""
     mtot = p[P.MTOT]
     jw = p[P.JW]
     kf = p[P.KF]
@@ -461,8 +506,8 @@ def _planar_solve(state, p, contact, wdiag, ddiag, mat, rhs, dt, brake, u, v, r,
         mat[3 + i, 3 + i] += (contact[i, C.S2] + contact[i, C.SPIN_DAMP] + brake_c) * dt
         rhs[3 + i] = dt * (contact[i, C.MA] + drive - brake_c * state[S.OMEGA + i])
         wdiag[i, W.TORQUE] = drive - brake_c * state[S.OMEGA + i]
-    rhs[0] = dt * (fx_sum + mtot * v * r)
-    rhs[1] = dt * (fy_sum - mtot * u * r)
+    rhs[0] = dt * (fx_sum + mtot * v * r + mtot * gx)
+    rhs[1] = dt * (fy_sum - mtot * u * r + mtot * gy)
     rhs[2] = dt * mz_sum
     if not _solve_spd(mat, rhs, 7):
         return False, 0.0, 0.0, 0.0, 0.0, 0.0
@@ -481,9 +526,11 @@ def _planar_solve(state, p, contact, wdiag, ddiag, mat, rhs, dt, brake, u, v, r,
 
 
 @inline_kernel
-def _vertical(state, p, contact, wdiag, dt, t, ax, ay):
+def _vertical(state, p, contact, wdiag, dt, t, ax, ay, gx, gy, gz):
     """Suspension forces, the sprung body's heave, pitch and roll, and the unsprung masses'
-    vertical motion (linearly implicit in contact and suspension stiffness and damping)."""
+    motion normal to the ground (linearly implicit in contact and suspension stiffness and
+    damping). gz: gravity's component into the ground; (gx, gy) its component in the ground
+    plane, which the unsprung masses need from the body as they need their acceleration."""
     ms = p[P.MS]
     mu_ = p[P.MU]
     h0 = p[P.H0]
@@ -494,7 +541,7 @@ def _vertical(state, p, contact, wdiag, dt, t, ax, ay):
     w = state[S.W]
     pr = state[S.P]
     qr = state[S.Q]
-    f_heave = -ms * G
+    f_heave = -ms * gz
     support = 0.0
     if t < p[P.LOWER_T]:
         support = 1.0 - t / p[P.LOWER_T]
@@ -522,14 +569,14 @@ def _vertical(state, p, contact, wdiag, dt, t, ax, ay):
         # unsprung mass; drive/brake torques and overturning moments react on the body.
         cd = wdiag[i, W.COS]
         sd = wdiag[i, W.SIN]
-        ftx = contact[i, C.FL] * cd - contact[i, C.FA] * sd - mu_ * ax
-        fty = contact[i, C.FL] * sd + contact[i, C.FA] * cd - mu_ * ay
+        ftx = contact[i, C.FL] * cd - contact[i, C.FA] * sd - mu_ * (ax - gx)
+        fty = contact[i, C.FL] * sd + contact[i, C.FA] * cd - mu_ * (ay - gy)
         rz = zw - zs
         torque = wdiag[i, W.TORQUE]
         m_roll += yi * fs - rz * fty + contact[i, C.ML] * cd + torque * sd
         m_pitch += rz * ftx - xi * fs + contact[i, C.ML] * sd - torque * cd
         # Unsprung vertical motion, linearly implicit in contact + suspension.
-        f_net = contact[i, C.FZ] - fs - mu_ * G + support * (p[P.F0 + i] + mu_ * G)
+        f_net = contact[i, C.FZ] - fs - mu_ * gz + support * (p[P.F0 + i] + mu_ * gz)
         k_tot = contact[i, C.KZ] + k_eff
         c_tot = contact[i, C.CZ] + c
         dwz = dt * (f_net - dt * k_tot * wz) / (mu_ + dt * c_tot + dt * dt * k_tot)
@@ -574,10 +621,17 @@ def _pose_steering_time(state, p, dt, t, yaw, cy, sy, u_new, v_new, r_new, steer
 
 @kernel
 def advance(state, p, emap, lmap, tc_cap, tc_tr,
-            keys, slots, data, meta, soil, rows, work,
+            keys, slots, data, meta, course, soils, rows, work,
             contact, mat, rhs, wdiag, ddiag,
             n_steps, dt, throttle, brake, steer_rate):
-    """Integrate ``n_steps`` plant steps of ``dt`` with the pedals and steering rate held.
+    """Integrate ``n_steps`` plant steps of ``dt`` with the pedals and steering rate held,
+    on the course ``course`` (rows of the layout ``CS``) with the packed soils ``soils``
+    (one row each).
+
+    The ground frame: x (S.X) is the distance along the course's surface, which unrolls
+    flat (its height depends on the ground's x only); gravity has the component
+    ``-g sin(theta)`` along it and ``g cos(theta)`` into the ground, theta the inclination of
+    the segment under the sprung centre of mass. Heights (S.Z, S.ZW) are above that surface.
 
     Returns (status, steps done): status 0 when all steps were done, STATUS_GRID_FULL when
     the soil storage must grow before the remaining steps, STATUS_DIVERGED when the state
@@ -599,17 +653,22 @@ def advance(state, p, emap, lmap, tc_cap, tc_tr,
         u = state[S.U]
         v = state[S.V]
         r = state[S.R]
-        if _wheel_forces(state, p, keys, slots, data, meta, soil, rows, work, contact, wdiag,
-                         dt, rigid, cy, sy, u, v, r) == STATUS_GRID_FULL:
+        if _wheel_forces(state, p, keys, slots, data, meta, course, soils, rows, work, contact,
+                         wdiag, dt, cy, sy, u, v, r) == STATUS_GRID_FULL:
             return STATUS_GRID_FULL, step
+        kg = segment_at(course, state[S.X])
+        g_along = G * course[kg, CS.SIN]
+        gz = G * course[kg, CS.COS]
+        gx = -g_along * cy
+        gy = g_along * sy
         ratio, we, t_engine, t_pump, drive = _powertrain(state, p, emap, lmap, tc_cap, tc_tr,
                                                          ddiag, throttle, t)
         ok, u_new, v_new, r_new, ax, ay = _planar_solve(
             state, p, contact, wdiag, ddiag, mat, rhs, dt, brake, u, v, r, ratio, drive, we,
-            t_engine, t_pump)
+            t_engine, t_pump, gx, gy)
         if not ok:
             return STATUS_DIVERGED, step + 1
-        _vertical(state, p, contact, wdiag, dt, t, ax, ay)
+        _vertical(state, p, contact, wdiag, dt, t, ax, ay, gx, gy, gz)
         if not _pose_steering_time(state, p, dt, t, yaw, cy, sy, u_new, v_new, r_new,
                                    steer_rate):
             return STATUS_DIVERGED, step + 1

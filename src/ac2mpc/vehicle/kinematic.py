@@ -4,7 +4,8 @@ with RK4 at the plant step, behind the same interface as :class:`~ac2mpc.vehicle
 The normalised command is the bicycle's acceleration input (1.0 = 5 m/s^2, braking included);
 the speed cannot become negative; steering rate and angle saturate at the MPC's limits.
 ``accel_bias`` adds a constant acceleration [m/s^2] the model does not have (a negative one
-is a known constant resistance: the tests of the offset-free MPC).
+is a known constant resistance), and ``steer_gain`` k makes the vehicle turn as the model
+would with ``atan(k tan(theta))`` (k < 1: understeer): the tests of the offset-free MPC.
 """
 
 from __future__ import annotations
@@ -28,10 +29,12 @@ class KinematicPlant:
     def __init__(self, seed: int = 0, *, dt: float = PLANT_DT, substeps: int = SUBSTEPS,
                  wheelbase: float = WHEELBASE, rear: float = REAR_AXLE,
                  max_steer: float = STEERING.max_angle,
-                 max_steer_rate: float = STEERING.max_rate, accel_bias: float = 0.0) -> None:
+                 max_steer_rate: float = STEERING.max_rate, accel_bias: float = 0.0,
+                 steer_gain: float = 1.0) -> None:
         self.seed = seed
         self.accel_bias = check_range("accel_bias", accel_bias, -ACCEL_GAIN, ACCEL_GAIN,
                                       unit="m/s^2")
+        self.steer_gain = check_range("steer_gain", steer_gain, 0.0, 10.0, low_open=True)
         self.dt, self.substeps = dt, substeps
         self.wheelbase, self.rear = wheelbase, rear
         self.max_steer, self.max_steer_rate = max_steer, max_steer_rate
@@ -76,14 +79,21 @@ class KinematicPlant:
         self._accel = (self.x[4] - v0) / self.control_period
         return self.measurement()
 
+    def _effective(self, x: np.ndarray) -> np.ndarray:
+        if self.steer_gain == 1.0:
+            return x
+        e = x.copy()
+        e[3] = math.atan(self.steer_gain * math.tan(x[3]))
+        return e
+
     def _rhs(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        dx = rhs_numpy(x, u, self.wheelbase, self.rear)
+        dx = rhs_numpy(self._effective(x), u, self.wheelbase, self.rear)
         dx[4] += self.accel_bias
         return dx
 
     def measurement(self) -> Measurement:
         x = self.x
-        beta = math.atan(self.rear / self.wheelbase * math.tan(x[3]))
+        beta = math.atan(self.rear / self.wheelbase * math.tan(self._effective(x)[3]))
         return Measurement(self.t, float(x[0]), float(x[1]), float(x[2]), float(x[4]),
                            float(x[4] * math.sin(beta) / self.rear), float(x[3]), self._accel)
 

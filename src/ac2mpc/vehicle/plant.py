@@ -14,10 +14,11 @@ import numpy as np
 
 from ac2mpc.errors import DivergenceError, ParameterError, check_range
 from ac2mpc.signals import Measurement
-from ac2mpc.soil.contact import C, contact_buffers, pack_soil
+from ac2mpc.soil.contact import SOIL, C, contact_buffers, pack_soil
+from ac2mpc.soil.course import Course, as_course
 from ac2mpc.soil.grid import MAX_SOIL_BYTES, STATUS_GRID_FULL, SoilGrid
 from ac2mpc.soil.params import RigidGround, SoilParams, Terrain
-from ac2mpc.vehicle.dynamics import STATUS_DIVERGED, D, S, W, advance, pack_vehicle
+from ac2mpc.vehicle.dynamics import CS, STATUS_DIVERGED, D, P, S, W, advance, pack_vehicle
 from ac2mpc.vehicle.params import RPM, VehicleParams
 
 WHEELS = ("FL", "FR", "RL", "RR")
@@ -79,6 +80,23 @@ def check_pedals(command: float, steer_rate: float) -> None:
     check_range("steer_rate", steer_rate, unit="rad/s")
 
 
+def pack_course(course: Course) -> tuple[np.ndarray, np.ndarray]:
+    """The course's kernel arrays: segments (rows of the layout ``CS``) and the packed
+    deformable soils, one row each (zero-padded to the longest; a row of zeros if none)."""
+    soils = course.soils
+    packs = [pack_soil(soil) for soil in soils] or [np.zeros(SOIL.SIZE)]
+    soil_rows = np.zeros((len(packs), max(len(p) for p in packs)))
+    for k, pk in enumerate(packs):
+        soil_rows[k, :len(pk)] = pk
+    rows = np.zeros((len(course.segments), CS.SIZE))
+    for k, (seg, s0) in enumerate(zip(course.segments, course.arc_starts(), strict=True)):
+        rows[k, CS.S0] = s0
+        rows[k, CS.SIN] = math.sin(seg.angle)
+        rows[k, CS.COS] = math.cos(seg.angle)
+        rows[k, CS.SOIL] = soils.index(seg.soil) if isinstance(seg.soil, SoilParams) else -1
+    return rows, soil_rows
+
+
 class Plant:
     """The high-fidelity plant: HMMWV-class vehicle on SCM soil or on rigid ground.
 
@@ -108,10 +126,13 @@ class Plant:
         drop_height: float = 0.02,
         lowering_time: float = 0.0,
         max_soil_bytes: int = MAX_SOIL_BYTES,
+        settled: bool = False,
     ) -> None:
-        if not isinstance(terrain, (SoilParams, RigidGround)):
-            raise ParameterError(f"terrain = {terrain!r} is not a SoilParams or RigidGround")
+        if not isinstance(terrain, (SoilParams, RigidGround, Course)):
+            raise ParameterError(f"terrain = {terrain!r} is not a SoilParams, RigidGround or "
+                                 "Course")
         self.terrain = terrain
+        self.course = course = as_course(terrain)
         self.vehicle = vehicle or VehicleParams()
         self.seed = int(seed)
         self.dt = check_range("dt", dt, 1e-4, 0.01, unit="s")
@@ -123,12 +144,15 @@ class Plant:
                                           unit="rad/s")
         self.drop_height = check_range("drop_height", drop_height, 0.0, 0.5, unit="m")
         self.lowering_time = check_range("lowering_time", lowering_time, 0.0, 60.0, unit="s")
-        self.rigid = isinstance(terrain, RigidGround)
-        friction = terrain.friction if isinstance(terrain, RigidGround) else 0.0
+        self.settled = bool(settled)
+        self.rigid = course.all_rigid
+        """Rigid ground everywhere (no soil storage)."""
         self.grid = SoilGrid(grid_spacing, max_bytes=max_soil_bytes)
-        self._p, self._maps = pack_vehicle(self.vehicle, self.rigid, friction, grid_spacing,
-                                           self.lowering_time)
-        self._soil = np.zeros(8) if self.rigid else pack_soil(terrain)
+        self._p, self._maps = pack_vehicle(self.vehicle, self.rigid, course.rigid_friction,
+                                           grid_spacing, self.lowering_time)
+        self._course, self._soils = pack_course(course)
+        self._arc = course.arc_starts()
+        self._flat = all(seg.grade_percent == 0.0 for seg in course.segments)
         self._rows, self._work = contact_buffers(self.vehicle.wheel.radius,
                                                  self.vehicle.wheel.width, grid_spacing)
         self._contact = np.zeros((4, C.SIZE))
@@ -139,6 +163,12 @@ class Plant:
         self._ddiag = np.zeros(D.SIZE)
         radius = self.vehicle.tyre.radius if self.rigid else self.vehicle.wheel.radius
         weight = self.vehicle.total_mass * 9.81
+        start = course.segments[course.segment_index(0.0)]
+        self._start_rigid = isinstance(start.soil, RigidGround)
+        self._start_cos = math.cos(start.angle)
+        if self.settled and not self._start_rigid:
+            raise ParameterError("settled = true needs rigid ground at the start (x = 0): on "
+                                 "soil the vehicle settles by sinking in; drop or lower it")
         self._plausible = (
             ("speed", PLAUSIBLE["speed_mps"], "m/s",
              "twice the top speed: the integration went wrong"),
@@ -148,6 +178,23 @@ class Plant:
              "the wheel's radius: the vehicle would rest on its chassis, which the model "
              "does not include"))
         self.reset()
+
+    def _place_settled(self) -> None:
+        """Wheels at their tyres' static deflection under gravity's component into the
+        ground, the body at the suspension's static equilibrium (pitched by the difference
+        of the axle loads): a vehicle placed at rest instead of dropped. On a grade a dropped
+        vehicle slides before its tyres carry load."""
+        p, s = self._p, self.state
+        cos = self._start_cos
+        f0 = p[P.F0:P.F0 + 4]
+        zw = p[P.TR] - (f0 + p[P.MU] * 9.81) * cos / p[P.TKZ]
+        s[S.ZW:S.ZW + 4] = zw
+        # each spring carries its share of the body's weight into the ground, F0 cos(theta)
+        att = zw + p[P.H0] + f0 * (1.0 - cos) / p[P.KS:P.KS + 4]
+        xf, xr = p[P.CX], p[P.CX + 2]
+        front, rear = 0.5 * (att[0] + att[1]), 0.5 * (att[2] + att[3])
+        s[S.PITCH] = (rear - front) / (xf - xr)
+        s[S.Z] = front + xf * s[S.PITCH]
 
     @property
     def control_period(self) -> float:
@@ -160,9 +207,11 @@ class Plant:
         self._rng = np.random.default_rng(self.seed)
         s = self.state
         s[:] = 0.0
-        radius = self.vehicle.tyre.radius if self.rigid else self.vehicle.wheel.radius
+        radius = self.vehicle.tyre.radius if self._start_rigid else self.vehicle.wheel.radius
         s[S.ZW:S.ZW + 4] = radius + self.drop_height
         s[S.Z] = radius + self.drop_height + self.vehicle.chassis.cg_above_axles
+        if self.settled:
+            self._place_settled()
         s[S.GEAR] = 1
         self._wdiag[:] = 0.0
         self._ddiag[:] = 0.0
@@ -210,8 +259,9 @@ class Plant:
         while done < n:
             keys, slots, data, meta = self.grid.state_arrays()
             status, k = advance(
-                self.state, self._p, *self._maps, keys, slots, data, meta, self._soil,
-                self._rows, self._work, self._contact, self._mat, self._rhs, self._wdiag,
+                self.state, self._p, *self._maps, keys, slots, data, meta, self._course,
+                self._soils, self._rows, self._work, self._contact, self._mat, self._rhs,
+                self._wdiag,
                 self._ddiag, n - done, self.dt, throttle, brake, steer_rate)
             done += k
             if status == STATUS_GRID_FULL:
@@ -230,8 +280,28 @@ class Plant:
             speed += float(self._rng.normal(0.0, self.speed_noise))
         if self.yaw_rate_noise > 0.0:
             yaw_rate += float(self._rng.normal(0.0, self.yaw_rate_noise))
-        return Measurement(s[S.TIME], s[S.X], s[S.Y], s[S.YAW], speed, yaw_rate, s[S.STEER],
-                           self._last_accel)
+        return Measurement(s[S.TIME], self.ground_x(s[S.X]), s[S.Y], s[S.YAW], speed, yaw_rate,
+                           s[S.STEER], self._last_accel)
+
+    def ground_x(self, arc: float) -> float:
+        """The ground's x [m] at the distance ``arc`` along the surface (the state's x)."""
+        if self._flat:
+            return arc
+        k = int(np.searchsorted(self._arc, arc, side="right")) - 1
+        k = max(k, 0)
+        seg = self.course.segments[k]
+        return float(seg.x_m + (arc - self._arc[k]) * math.cos(seg.angle))
+
+    def ground(self) -> tuple[float, float, str, str]:
+        """Under the vehicle now: (surface height [m], grade [%], soil under the front axle,
+        soil under the rear axle)."""
+        s = self.state
+        x = self.ground_x(float(s[S.X]))
+        c = self.course
+        cy = math.cos(float(s[S.YAW]))
+        front = self.ground_x(float(s[S.X] + self.vehicle.corner_positions()[0, 0] * cy))
+        rear = self.ground_x(float(s[S.X] + self.vehicle.corner_positions()[2, 0] * cy))
+        return c.height(x), c.grade_percent(x), c.soil_name(front), c.soil_name(rear)
 
     def internals(self) -> Internals:
         s, wd, dd = self.state, self._wdiag, self._ddiag

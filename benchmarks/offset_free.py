@@ -1,0 +1,78 @@
+"""The offset-free MPC against the MPC on the vehicle plant: steady-state offset, lateral
+tracking, jerk and solve time.
+
+    python benchmarks/offset_free.py [--seconds 30] [--repeats 3]
+
+* Offset: constant 3.0 m/s on the straight path on terrain-1, terrain-2 and terrain-3; the
+  largest |v - 3.0| from 10 s on (target < 0.05 m/s).
+* Lateral: constant 3.0 m/s on the S-curve on the same terrains; RMS and peak lateral error
+  after the turn-in (from 10 s on), against the MPC's (target: not worse).
+* Jerk: RMS jerk of the same S-curve runs (target: not worse than the MPC's by more than 20%).
+* Solve time: median over the runs' control steps of the MPC solve (the estimators of the
+  offset-free MPC included), best of ``--repeats`` runs per case (target <= 0.10 ms).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(var, "1")
+
+import numpy as np  # noqa: E402
+
+from ac2mpc.control.mpc import MPCController  # noqa: E402
+from ac2mpc.control.offset_free import OffsetFreeMPCController  # noqa: E402
+from ac2mpc.control.reference import ReferencePath, SpeedProfile  # noqa: E402
+from ac2mpc.evaluation.simulation import SimulationSetup, make_plant, run_tracking  # noqa: E402
+from ac2mpc.scenarios import s_curve_path  # noqa: E402
+from ac2mpc.soil.params import PRESETS  # noqa: E402
+
+TERRAINS = ("terrain-1", "terrain-2", "terrain-3")
+CONTROLLERS = {"MPC": MPCController, "OF-MPC": OffsetFreeMPCController}
+
+
+def run(cls, terrain: str, path: ReferencePath, seconds: float) -> dict:
+    profile = SpeedProfile.constant(3.0)
+    setup = SimulationSetup("bench", "vehicle", PRESETS[terrain], profile, path, seconds)
+    plant = make_plant("vehicle", setup.terrain, 0)
+    result, metrics = run_tracking(plant, cls(path, profile, control_period=plant.control_period),
+                                   setup)
+    tr = result.trace
+    late = tr.column("t_s") >= 10.0
+    lateral = tr.column("lateral_error_m")[late]
+    return {"offset": float(np.max(np.abs(tr.column("speed_mps")[late] - 3.0))),
+            "lat_rms": float(np.sqrt(np.mean(lateral ** 2))),
+            "lat_max": float(np.max(np.abs(lateral))), "jerk": metrics["jerk_rms_mps3"],
+            "solve_ms": metrics["mpc_solve_ms_median"]}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seconds", type=float, default=30.0)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    print("| terrain | controller | max abs(v - 3) from 10 s, straight [m/s] | lateral RMS / max "
+          "from 10 s, S-curve [m] | jerk, S-curve [m/s³] | solve median [ms] |")
+    print("|---|---|---|---|---|---|")
+    ratios = {"lat_rms": [], "jerk": []}
+    for terrain in TERRAINS:
+        res = {}
+        for name, cls in CONTROLLERS.items():
+            straight = run(cls, terrain, ReferencePath.straight(), args.seconds)
+            curves = [run(cls, terrain, s_curve_path(), args.seconds)
+                      for _ in range(args.repeats)]
+            res[name] = (straight, curves[0], min(c["solve_ms"] for c in curves))
+            print(f"| {terrain} | {name} | {straight['offset']:.4f} | "
+                  f"{curves[0]['lat_rms']:.3f} / {curves[0]['lat_max']:.3f} | "
+                  f"{curves[0]['jerk']:.3f} | {res[name][2]:.4f} |")
+        for key in ratios:
+            ratios[key].append(res["OF-MPC"][1][key] / res["MPC"][1][key])
+    print(f"OF-MPC / MPC on the S-curve: lateral RMS "
+          f"{', '.join(f'{r:.2f}' for r in ratios['lat_rms'])}; jerk "
+          f"{', '.join(f'{r:.2f}' for r in ratios['jerk'])} (terrain-1, -2, -3)")
+
+
+if __name__ == "__main__":
+    main()
