@@ -39,8 +39,16 @@ soil = "rigid"
 grade_percent = 10.0
 [[segment]]
 x_m = 40.0
-soil = { bekker_kphi = 5e5, bekker_kc = 1e5, bekker_n = 0.7, mohr_cohesion = 0.0, mohr_friction_deg = 14.0, janosi_shear = 0.02, elastic_stiffness = 2e7, damping = 5e4 }
 grade_percent = -8.0
+[segment.soil]
+bekker_kphi = 5e5
+bekker_kc = 1e5
+bekker_n = 0.7
+mohr_cohesion = 0.0
+mohr_friction_deg = 14.0
+janosi_shear = 0.02
+elastic_stiffness = 2e7
+damping = 5e4
 """)
     c = resolve_terrain(f)
     assert isinstance(c, Course) and len(c.segments) == 3

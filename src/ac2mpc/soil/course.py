@@ -15,10 +15,16 @@ The file format (TOML), accepted wherever ``--terrain`` is::
 
     [[segment]]
     x_m = 30.0
-    soil = { bekker_kphi = 5e5, bekker_kc = 1e5, bekker_n = 0.7, mohr_cohesion = 0.0,
-             mohr_friction_deg = 14.0, janosi_shear = 0.02, elastic_stiffness = 2e7,
-             damping = 5e4 }
     grade_percent = 10.0
+    [segment.soil]       # an inline soil: the eight keys (or soil = { ... } on one line)
+    bekker_kphi = 5e5
+    bekker_kc = 1e5
+    bekker_n = 0.7
+    mohr_cohesion = 0.0
+    mohr_friction_deg = 14.0
+    janosi_shear = 0.02
+    elastic_stiffness = 2e7
+    damping = 5e4
 
 The plant works in the ground's own frame (:mod:`ac2mpc.vehicle.dynamics`): the surface of
 a course is developable (its height depends on x only), so unrolling it along x gives a flat
