@@ -4,7 +4,8 @@
 
 Prints medians over repeated runs (these machines are noisy). The real-time factor is
 measured on the full vehicle on terrain-1, grid spacing 0.05 m, 3 ms step, one thread,
-throttle 0.6 from rest for 20 s (Chrono's reference case: 0.91 ms per 3 ms step, 3.3x).
+throttle 0.6 from rest for 20 s (Chrono's reference case: 0.91 ms per 3 ms step, 3.3x), and
+on the other soils, rigid ground and the mixed course of scenarios 4A/4B (25 s: its length).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
+from ac2mpc.soil.course import MIXED_COURSE  # noqa: E402
 from ac2mpc.soil.params import PRESETS, RigidGround  # noqa: E402
 from ac2mpc.vehicle.batch import PlantBatch  # noqa: E402
 from ac2mpc.vehicle.plant import Plant  # noqa: E402
@@ -102,6 +104,8 @@ def main() -> None:
     real_time_factor(PRESETS["terrain-2"], 20.0, repeats)
     real_time_factor(PRESETS["terrain-3"], 20.0, repeats)
     real_time_factor(RigidGround(), 20.0, repeats)
+    # scenario 4A's course: three soils, a climb and a descent (soil boundaries under wheels)
+    real_time_factor(MIXED_COURSE, 25.0, repeats)
     batch_throughput([1, 2, 4, 8, 16], 2.0 if args.quick else 5.0)
     memory_1km()
     usage = resource.getrusage(resource.RUSAGE_SELF)

@@ -271,8 +271,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="steering angle to drive to [rad]")
     sim.add_argument("--start", type=_finite("--start", 0.0, None, unit="s"), default=0.0,
                      help="time at which the pedal is applied [s] (Chrono's runs: 0.5)")
-    sim.add_argument("--terrain", help="terrain-1|terrain-2|terrain-3|rigid|FILE.toml "
-                                       "(--plant vehicle only, where it is required)")
+    sim.add_argument("--terrain", help="terrain-1|terrain-2|terrain-3|rigid|mixed-course|"
+                                       "FILE.toml (a soil or a course of [[segment]]s; "
+                                       "--plant vehicle only, where it is required)")
     sim.add_argument("--duration", type=_finite("--duration", 0.0, 86400.0, low_open=True,
                                                 unit="s"), required=True)
     sim.add_argument("--seed", type=_count("--seed", 0), default=0,
@@ -333,7 +334,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--policies", required=True,
                     help="output folder of `ac2mpc reproduce` or `ac2mpc train`")
     ev.add_argument("--terrain", required=True,
-                    help="terrain-1|terrain-2|terrain-3|rigid|FILE.toml")
+                    help="terrain-1|terrain-2|terrain-3|rigid|mixed-course|FILE.toml (a soil "
+                         "or a course)")
     ev.add_argument("--profile", default="constant:3.0",
                     help="reference speed: constant:V | varying | FILE.csv (s_m,v_mps)")
     ev.add_argument("--path", default="s-curve", help="straight | s-curve | FILE.csv (x_m,y_m)")

@@ -9,7 +9,7 @@ import pytest
 from ac2mpc.evaluation.executors import make_executor
 from ac2mpc.evaluation.report import RESULT_COLUMNS
 from ac2mpc.evaluation.reproduce import ReproduceConfig, evaluate, reproduce
-from ac2mpc.evaluation.runs import EVALUATED
+from ac2mpc.evaluation.runs import REPRODUCED
 from ac2mpc.scenarios import SCENARIOS
 
 TINY = ReproduceConfig(seeds=1, train_steps=2000, eval_seconds=3.0, workers=2)
@@ -33,17 +33,21 @@ def test_results_summary_and_figures(tiny_run):
     rows = read_rows(out / "results.csv")
     assert list(rows[0]) == RESULT_COLUMNS
     cells = {(r["scenario"], r["controller"], r["seed"]) for r in rows}
-    assert cells == {(s, c, "0") for s in SCENARIOS for c in EVALUATED}
+    # every scenario (the paper's six and the course's two) for every reproduced row: the
+    # classical baselines, both agents, the under-trained ones, AC2MPC on the offset-free MPC
+    assert cells == {(s, c, "0") for s in SCENARIOS for c in REPRODUCED}
+    assert {"offset-free-mpc", "ac2mpc-of", "4A", "4B"} <= {x for cell in cells for x in cell}
     for r in rows:
         assert float(r["v_rms_error_mps"]) > 0.0 and float(r["jerk_rms_mps3"]) > 0.0
     summary = (out / "summary.md").read_text()
     for part in ("Recipe **robust**", "seeds 0-0", "Speed tracking error", "RMS jerk",
                  "IQM [95% CI]", "P(AC²MPC < MPC)", "all 6 (stratified)", "Significance",
                  "What the means show", "paper MPC / AC / AC²MPC", "Training runs",
-                 "steps to MPC", "Motivating cases", "**"):
+                 "steps to MPC", "Motivating cases", "**", "P(AC²MPC/OF < OF-MPC)",
+                 "Offset-free MPC (not in the paper) below", "scenarios 4A and 4B"):
         assert part in summary, part
     for fig in ("fig3_motivating", "fig4_terrain-1", "fig5_terrain-2", "fig6_terrain-3",
-                "fig7a_training", "fig7b_undertrained"):
+                "fig7a_training", "fig7b_undertrained", "fig8_course"):
         assert (out / "figures" / f"{fig}.png").stat().st_size > 10_000
 
 

@@ -253,3 +253,24 @@ def test_as_course_wraps_uniform_terrains():
     assert as_course(RIGID).all_rigid
     with pytest.raises(ParameterError):
         as_course("terrain-1")
+
+
+def test_trace_reports_the_ground_and_the_soils_crossed(tmp_path):
+    from ac2mpc.control.open_loop import OpenLoop
+    from ac2mpc.evaluation.rollout import rollout
+    from ac2mpc.evaluation.trace import read_trace_csv
+    from ac2mpc.soil.course import MIXED_COURSE
+
+    plant = Plant(MIXED_COURSE)
+    result = rollout(plant, OpenLoop(throttle=0.6, control_period=plant.control_period), 25.0)
+    result.trace.write_csv(tmp_path / "t.csv")
+    tr = read_trace_csv(tmp_path / "t.csv")
+    assert tr["x_m"][-1] > 70.0  # over the whole course
+    # the height and grade under the vehicle are the course's (6 significant digits in the
+    # file), and the soils follow the segments in order
+    expected = [MIXED_COURSE.height(x) for x in tr["x_m"]]
+    assert np.allclose(tr["ground_height_m"], expected, atol=1e-4)
+    assert tr["ground_height_m"].max() == pytest.approx(2.0, abs=0.05)
+    assert set(tr["grade_percent"]) == {0.0, 10.0, -10.0}
+    assert result.trace.soils_crossed() == ["terrain-1", "terrain-2", "terrain-3", "terrain-1"]
+    assert list(tr["soil_rear"][:3]) == ["terrain-1"] * 3

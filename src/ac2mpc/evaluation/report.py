@@ -325,13 +325,74 @@ def scenario_series(run_dir: Path, scenario: str,
     return out
 
 
+COLOURS = {"mpc": "tab:blue", "offset-free-mpc": "tab:cyan", "pid": "tab:gray",
+           "ac": "tab:orange", "ac2mpc": "tab:green", "ac2mpc-of": "tab:purple",
+           "ac2mpc-pid": "tab:brown", "u-ac": "tab:red", "u-ac2mpc": "tab:olive",
+           "custom": "black"}
+
+
+def course_series(run_dir: Path, scenario: str, controllers: list[str],
+                  step: float = 0.5) -> dict[str, dict[str, np.ndarray]]:
+    """What :func:`plot_course` draws: per controller, on a grid of distance travelled
+    (``step`` apart, up to the shortest run), speed, command, its own reference and the
+    ground height (seeds x distance)."""
+    out = {}
+    for c in controllers:
+        traces = [read_trace_csv(p) for p in sorted((run_dir / scenario).glob(f"{c}_seed*.csv"))]
+        if not traces:
+            continue
+        dists = [np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(tr["x_m"]),
+                                                          np.diff(tr["y_m"])))])
+                 for tr in traces]
+        top = min(d[-1] for d in dists)
+        grid = np.arange(0.0, top, step)
+
+        def on_grid(column: str, dists=dists, traces=traces, grid=grid) -> np.ndarray:
+            return np.array([np.interp(grid, d, tr[column])
+                             for d, tr in zip(dists, traces, strict=True)])
+
+        out[c] = {"distance": grid, "speed": on_grid("speed_mps"),
+                  "command": on_grid("command"), "reference": on_grid("v_ref_mps"),
+                  "height": on_grid("ground_height_m")}
+    return out
+
+
+def plot_course(run_dir: Path, scenarios: list[str], controllers: list[str], out: Path,
+                name: str, title: str) -> Path:
+    """Speed (each controller against its own reference, dashed), command and the ground's
+    height against the distance travelled, per course scenario (means over seeds)."""
+    fig, axes = plt.subplots(3, len(scenarios), figsize=(6 * len(scenarios), 9), sharex=True,
+                             squeeze=False, gridspec_kw={"height_ratios": [3, 2, 1]})
+    for j, sc in enumerate(scenarios):
+        series = course_series(run_dir, sc, controllers)
+        for c, d in series.items():
+            axes[0, j].plot(d["distance"], d["reference"].mean(axis=0), "--", color=COLOURS[c],
+                            lw=1)
+            axes[0, j].plot(d["distance"], d["speed"].mean(axis=0), color=COLOURS[c], lw=1.2,
+                            label=LABEL[c])
+            axes[1, j].plot(d["distance"], d["command"].mean(axis=0), color=COLOURS[c], lw=1)
+        if series:
+            d = next(iter(series.values()))
+            axes[2, j].fill_between(d["distance"], d["height"][0], d["height"][0].min() - 0.5,
+                                    color="tab:brown", alpha=0.4)
+        axes[0, j].set_title(f"scenario {sc}")
+        axes[0, j].set_ylabel("speed [m/s]")
+        axes[1, j].set_ylabel("command [-]")
+        axes[2, j].set_ylabel("ground height [m]")
+        axes[2, j].set_xlabel("distance travelled [m]")
+        for ax in axes[:, j]:
+            ax.grid(alpha=0.3)
+        axes[0, j].legend(loc="lower right", fontsize=7, ncol=2)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return save_figure(fig, out / f"{name}.png")
+
+
 def plot_scenarios(run_dir: Path, scenarios: list[str], controllers: list[str],
                    out: Path, name: str, title: str) -> Path:
     """Speed tracking (top, each controller against its own reference, dashed) and control
     effort (bottom) per scenario; lines are means over seeds, bands min-max."""
-    colours = {"mpc": "tab:blue", "offset-free-mpc": "tab:cyan", "pid": "tab:gray",
-               "ac": "tab:orange", "ac2mpc": "tab:green", "ac2mpc-of": "tab:purple",
-               "ac2mpc-pid": "tab:brown", "u-ac": "tab:red", "u-ac2mpc": "tab:olive"}
+    colours = COLOURS
     fig, axes = plt.subplots(2, len(scenarios), figsize=(6 * len(scenarios), 7), sharex=True,
                              squeeze=False)
     for j, sc in enumerate(scenarios):

@@ -41,6 +41,7 @@ from ac2mpc.evaluation.report import (
     improvement_table,
     iqm_table,
     metric_table,
+    plot_course,
     plot_motivating,
     plot_scenarios,
     plot_training,
@@ -62,7 +63,13 @@ from ac2mpc.evaluation.runs import (
     yardstick_job,
 )
 from ac2mpc.files import claim_output, write_atomic, write_json
-from ac2mpc.scenarios import SCENARIOS, resolve_path, resolve_profile
+from ac2mpc.scenarios import (
+    COURSE_SCENARIOS,
+    PAPER_SCENARIOS,
+    SCENARIOS,
+    resolve_path,
+    resolve_profile,
+)
 from ac2mpc.soil.params import resolve_terrain
 
 SUMMARY_CONTROLLERS = ["mpc", "offset-free-mpc", "pid", "ac", "ac2mpc", "ac2mpc-of", "u-ac",
@@ -244,13 +251,24 @@ def _efficiency_row(e: dict) -> str:
 def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[dict],
                   cfg: ReproduceConfig, wall: float, mpc_error: float) -> None:
 
-    scenarios = list(SCENARIOS)
+    scenarios = list(PAPER_SCENARIOS)
+    courses = list(COURSE_SCENARIOS)
     figures = out / "figures"
     for i in (1, 2, 3):
         plot_scenarios(out / "runs", [f"{i}A", f"{i}B"],
                        ["mpc", "offset-free-mpc", "ac", "ac2mpc", "ac2mpc-of"], figures,
                        f"fig{3 + i}_terrain-{i}", f"terrain-{i}: speed tracking and control "
                                                  "effort")
+    plot_course(out / "runs", courses, ["mpc", "offset-free-mpc", "pid", "ac", "ac2mpc",
+                                        "ac2mpc-of"], figures, "fig8_course",
+                "Scenarios 4A/4B on the mixed course (terrain-1, terrain-2 climbing 10%, "
+                "terrain-3 descending 10%, terrain-1): means over seeds, dashed: references")
+    course_v, _ = iqm_table(rows, "v_rms_error_mps", SUMMARY_CONTROLLERS, courses)
+    course_j, _ = iqm_table(rows, "jerk_rms_mps3", SUMMARY_CONTROLLERS, courses)
+    course_imp, _ = improvement_table(rows, "v_rms_error_mps", "ac2mpc",
+                                      ["mpc", "pid", "ac"], courses)
+    course_imp_of, _ = improvement_table(rows, "v_rms_error_mps", "ac2mpc-of",
+                                         ["offset-free-mpc", "pid"], courses)
     plot_training(out / "train", figures)
     plot_undertrained(rows, figures)
     plot_motivating(out / "runs" / "motivating", figures)
@@ -319,6 +337,27 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
         "",
         imp_j,
         "",
+        "## Terrain that changes under the wheels: scenarios 4A and 4B",
+        "",
+        "The mixed course (`mixed-course`: terrain-1, then terrain-2 climbing 10% for 20 m, "
+        "then terrain-3 descending 10%, then terrain-1), constant 3.0 m/s (4A) and the "
+        "varying profile (4B) on the S-curve; every agent trained on flat terrain-1 only. "
+        "Not part of the paper's six (the statistics above are over 1A-3B only).",
+        "",
+        "### δV_rms [m/s], IQM [95% CI]",
+        "",
+        course_v,
+        "",
+        "### RMS jerk [m/s³], IQM [95% CI]",
+        "",
+        course_j,
+        "",
+        "### AC²MPC and AC²MPC/OF against the others on δV_rms",
+        "",
+        course_imp,
+        "",
+        course_imp_of,
+        "",
         "## Means (Student t)",
         "",
         "Cells: mean ± 95% confidence interval over seeds; **bold**: lowest mean per scenario.",
@@ -370,7 +409,8 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
         "",
         "Figures: `figures/fig3_motivating.png`, `figures/fig4..6_terrain-*.png` (speed "
         "tracking and control effort, each controller against its own reference), "
-        "`figures/fig7a_training.png`, `figures/fig7b_undertrained.png`. Per-run traces: "
+        "`figures/fig7a_training.png`, `figures/fig7b_undertrained.png`, "
+        "`figures/fig8_course.png` (4A/4B against distance, with the ground). Per-run traces: "
         "`runs/<scenario>/*.csv`.",
         "",
     ]

@@ -20,6 +20,9 @@ WHEEL_COLUMNS = [f"{q}_{w}{u}" for q, u in (("sinkage", "_m"), ("node_sinkage", 
                  for w in WHEELS]
 POWERTRAIN_COLUMNS = ["engine_rpm", "engine_torque_nm", "tc_out_rpm", "gear", "pitch_deg",
                       "roll_deg", "chassis_z_m"]
+GROUND_COLUMNS = ["ground_height_m", "grade_percent"]
+TEXT_COLUMNS = ["soil_front", "soil_rear"]
+"""Names of the ground under each axle: text, the last columns of a trace file."""
 
 
 @dataclass
@@ -28,10 +31,14 @@ class Trace:
 
     extra_columns: list[str] = field(default_factory=list)
     rows: list[list[float]] = field(default_factory=list)
+    texts: list[tuple[str, str]] = field(default_factory=list)
+    """Per row: the soil names under the front and rear axles."""
 
     @property
     def columns(self) -> list[str]:
-        return BASE_COLUMNS + self.extra_columns + WHEEL_COLUMNS + POWERTRAIN_COLUMNS
+        """The numeric columns (:data:`TEXT_COLUMNS` follow them in the file)."""
+        return (BASE_COLUMNS + self.extra_columns + WHEEL_COLUMNS + POWERTRAIN_COLUMNS
+                + GROUND_COLUMNS)
 
     def record(self, m: Measurement, command: Command, internals: Internals,
                extra: list[float] | None = None) -> None:
@@ -41,8 +48,18 @@ class Trace:
         row += list(extra or [])
         row += [*it.sinkage, *it.node_sinkage, *it.slip, *it.normal_force]
         row += [it.engine_rpm, it.engine_torque, it.tc_out_rpm, float(it.gear),
-                it.pitch_noseup_deg, it.roll_deg, it.chassis_z]
+                it.pitch_noseup_deg, it.roll_deg, it.chassis_z, it.ground_height,
+                it.grade_percent]
         self.rows.append(row)
+        self.texts.append((it.soil_front, it.soil_rear))
+
+    def soils_crossed(self) -> list[str]:
+        """The grounds under the front axle, in the order the run met them."""
+        out: list[str] = []
+        for front, _ in self.texts:
+            if not out or out[-1] != front:
+                out.append(front)
+        return out
 
     def array(self) -> np.ndarray:
         return np.asarray(self.rows, dtype=float).reshape(-1, len(self.columns))
@@ -53,19 +70,22 @@ class Trace:
     def write_csv(self, path: str | Path) -> Path:
         def write(fh) -> None:
             w = csv.writer(fh)
-            w.writerow(self.columns)
-            for r in self.rows:
+            w.writerow(self.columns + TEXT_COLUMNS)
+            for r, t in zip(self.rows, self.texts, strict=True):
                 w.writerow([int(x) if c == "gear" else f"{x:.6g}"
-                            for c, x in zip(self.columns, r, strict=True)])
+                            for c, x in zip(self.columns, r, strict=True)] + list(t))
 
         return write_atomic(path, write)
 
 
 def read_trace_csv(path: str | Path) -> dict[str, np.ndarray]:
+    """The columns of a trace file: numbers as float arrays, the soil names as str arrays."""
     with Path(path).open() as fh:
         rows = list(csv.reader(fh))
-    header, body = rows[0], np.array(rows[1:], dtype=float)
-    return {c: body[:, i] for i, c in enumerate(header)}
+    header = rows[0]
+    body = np.array(rows[1:], dtype=object).reshape(-1, len(header))
+    return {c: body[:, i].astype(str if c in TEXT_COLUMNS else float)
+            for i, c in enumerate(header)}
 
 
 def path_length(x: np.ndarray, y: np.ndarray) -> float:
@@ -86,6 +106,7 @@ def plant_summary(trace: Trace, internals: Internals, sim_seconds: float,
         "wheel_sinkage_m": [float(s) for s in internals.sinkage],
         "wheel_normal_force_n": [float(f) for f in internals.normal_force],
         "final_gear": int(internals.gear),
+        "soils_crossed": trace.soils_crossed(),
         "sim_seconds": float(sim_seconds),
         "wall_seconds": float(wall_seconds),
         "real_time_factor": float(sim_seconds / wall_seconds) if wall_seconds > 0 else math.inf,

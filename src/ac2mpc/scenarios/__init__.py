@@ -86,7 +86,15 @@ class Scenario:
     reference: str  # "constant" or "varying"
 
 
-SCENARIOS: dict[str, Scenario] = {
+PAPER_SCENARIOS: dict[str, Scenario] = {
     f"{i}{r}": Scenario(f"{i}{r}", f"terrain-{i}", "constant" if r == "A" else "varying")
     for i in (1, 2, 3) for r in ("A", "B")
 }
+"""The paper's six: one uniform soil each, flat."""
+COURSE_SCENARIOS: dict[str, Scenario] = {
+    "4A": Scenario("4A", "mixed-course", "constant"),
+    "4B": Scenario("4B", "mixed-course", "varying"),
+}
+"""Terrain that changes under the wheels: ``mixed-course`` (:data:`ac2mpc.soil.course.
+MIXED_COURSE`: three soils, a 10% climb and a 10% descent), never seen in training."""
+SCENARIOS: dict[str, Scenario] = {**PAPER_SCENARIOS, **COURSE_SCENARIOS}

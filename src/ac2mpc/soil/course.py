@@ -183,6 +183,22 @@ class Course:
         return len(self.segments) == 1
 
 
+MIXED_COURSE = Course((
+    Segment(-20.0, PRESETS["terrain-1"], 0.0),
+    Segment(10.0, PRESETS["terrain-2"], 10.0),
+    Segment(30.0, PRESETS["terrain-2"], 0.0),
+    Segment(40.0, PRESETS["terrain-3"], -10.0),
+    Segment(60.0, PRESETS["terrain-1"], 0.0),
+), name="mixed-course")
+"""The course of scenarios 4A/4B: loose sand (terrain-1) to x = 10 m, then sand over rock
+(terrain-2) climbing 10% for 20 m (2 m up) and flat for 10 m, then soft clay (terrain-3)
+descending 10% for 20 m back to the start's height, then loose sand again. Three soils, a
+climb and a descent, all within the first 30 s of a run at 3 m/s; agents never train on it."""
+
+COURSES: dict[str, Course] = {"mixed-course": MIXED_COURSE}
+"""Named courses, accepted wherever ``--terrain`` is."""
+
+
 def as_course(terrain) -> Course:
     """Any terrain as a course (a uniform soil or rigid ground: one flat segment)."""
     if isinstance(terrain, Course):

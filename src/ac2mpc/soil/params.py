@@ -158,13 +158,16 @@ def resolve_terrain(spec: str):
         return PRESETS[spec]
     if spec == "rigid":
         return RigidGround()
-    if spec.endswith(".toml") or Path(spec).is_file():
-        from ac2mpc.soil.course import parse_course, read_toml
+    from ac2mpc.soil.course import COURSES, parse_course, read_toml
 
+    if spec in COURSES:
+        return COURSES[spec]
+    if spec.endswith(".toml") or Path(spec).is_file():
         data = read_toml(spec)
         if "segment" in data:
             return parse_course(data, Path(spec))
         return load_soil_toml(spec)
     raise ParameterError(
-        f"terrain = {spec!r} is neither a preset ({', '.join(TERRAIN_NAMES)}) nor a .toml file"
+        f"terrain = {spec!r} is neither a preset ({', '.join(TERRAIN_NAMES)}, "
+        f"{', '.join(COURSES)}) nor a .toml file"
     )

@@ -102,7 +102,8 @@ class KinematicPlant:
         return Internals(sinkage=z4, node_sinkage=z4, slip=z4, normal_force=z4, traction=z4,
                          wheel_torque=z4, wheel_speed=z4, engine_rpm=0.0, engine_torque=0.0,
                          tc_out_rpm=0.0, turbine_torque=0.0, gear=0, chassis_z=0.0,
-                         pitch_noseup_deg=0.0, roll_deg=0.0, lateral_speed=0.0, nodes_touched=0)
+                         pitch_noseup_deg=0.0, roll_deg=0.0, lateral_speed=0.0, nodes_touched=0,
+                         soil_front="none", soil_rear="none")
 
 
 __all__ = ["ACCEL_GAIN", "KinematicPlant"]

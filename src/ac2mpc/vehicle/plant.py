@@ -72,6 +72,13 @@ class Internals:
     """[m/s]."""
     nodes_touched: int
     """SCM nodes that have carried load (0 on rigid ground)."""
+    ground_height: float = 0.0
+    """Height of the course's surface under the sprung centre of mass [m] (0 at x = 0)."""
+    grade_percent: float = 0.0
+    """The course's grade there [%]."""
+    soil_front: str = ""
+    """Name of the ground under the front axle (a soil, or rigid)."""
+    soil_rear: str = ""
 
 
 def check_pedals(command: float, steer_rate: float) -> None:
@@ -292,6 +299,14 @@ class Plant:
         seg = self.course.segments[k]
         return float(seg.x_m + (arc - self._arc[k]) * math.cos(seg.angle))
 
+    def _ground_angle(self) -> float:
+        """Inclination of the segment under the sprung centre of mass [rad]: the body's
+        pitch relative to the ground plus this is its pitch in the world."""
+        if self._flat:
+            return 0.0
+        return self.course.segments[self.course.segment_index(self.ground_x(
+            float(self.state[S.X])))].angle
+
     def ground(self) -> tuple[float, float, str, str]:
         """Under the vehicle now: (surface height [m], grade [%], soil under the front axle,
         soil under the rear axle)."""
@@ -306,6 +321,8 @@ class Plant:
     def internals(self) -> Internals:
         s, wd, dd = self.state, self._wdiag, self._ddiag
 
+        height, grade, front, rear = self.ground()
+
         def four(col: int) -> tuple[float, float, float, float]:
             return tuple(float(x) for x in wd[:, col])  # type: ignore[return-value]
 
@@ -316,9 +333,10 @@ class Plant:
             engine_rpm=float(s[S.ENGINE] / RPM), engine_torque=float(dd[D.ENGINE_TORQUE]),
             tc_out_rpm=float(dd[D.TC_OUT] / RPM), turbine_torque=float(dd[D.TURBINE_TORQUE]),
             gear=int(s[S.GEAR]), chassis_z=float(s[S.Z]),
-            pitch_noseup_deg=float(-math.degrees(s[S.PITCH])),
+            pitch_noseup_deg=float(math.degrees(self._ground_angle() - s[S.PITCH])),
             roll_deg=float(math.degrees(s[S.ROLL])), lateral_speed=float(s[S.V]),
-            nodes_touched=self.grid.nodes_touched)
+            nodes_touched=self.grid.nodes_touched, ground_height=height,
+            grade_percent=grade, soil_front=front, soil_rear=rear)
 
     @property
     def time(self) -> float:
