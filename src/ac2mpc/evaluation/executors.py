@@ -21,15 +21,39 @@ raises KeyboardInterrupt, and atomic writes remove their temporary files) before
 killed."""
 
 
+_IN_JOB = False
+"""In a worker: whether a job is running (an interrupt then stops it, so that its atomic
+writes clean up); an idle worker has nothing to clean up."""
+
+
+def _worker_sigint(signum, frame) -> None:
+    if _IN_JOB:
+        raise KeyboardInterrupt
+    os._exit(130)  # idle, between jobs: leave quietly (no traceback on the terminal)
+
+
+def _worker_init() -> None:
+    signal.signal(signal.SIGINT, _worker_sigint)
+
+
+def _call(fn: Callable, args: tuple) -> Any:
+    global _IN_JOB
+    _IN_JOB = True
+    try:
+        return fn(*args)
+    finally:
+        _IN_JOB = False
+
+
 class ProcessExecutor:
     def __init__(self, workers: int) -> None:
-        self._pool = ProcessPoolExecutor(max_workers=workers)
+        self._pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init)
 
     def run(self, jobs: list[tuple[Callable, tuple]]) -> Iterator[Any]:
         """Run the jobs, yielding each result as it finishes (in any order). On an
         interrupt (KeyboardInterrupt, which the CLI also raises on SIGTERM) the queued jobs
         are cancelled and the running ones stopped before the interrupt propagates."""
-        futures = [self._pool.submit(fn, *args) for fn, args in jobs]
+        futures = [self._pool.submit(_call, fn, args) for fn, args in jobs]
         try:
             for f in as_completed(futures):
                 yield f.result()
