@@ -141,3 +141,28 @@ def test_simulate_with_the_deployed_controller(exported, tmp_path):
                               "--out", str(tmp_path / "p")], capture_output=True, text=True,
                              timeout=300)
     assert missing.returncode == 2 and "needs --model DIR" in missing.stderr
+
+
+def test_a_lateral_policy_exports_and_deploys_with_both_actions(tmp_path):
+    from ac2mpc.agents.controllers import AC2MPCController
+    from ac2mpc.agents.export import export_policy
+    from ac2mpc.deploy import DeployedController
+    from ac2mpc.scenarios import s_curve_path, varying_profile
+    from ac2mpc.soil.params import PRESETS
+    from ac2mpc.vehicle.plant import Plant
+
+    train(TrainConfig("ac2mpc", 600, seed=8, compensate="both", **SMALL), tmp_path / "train")
+    rec = export_policy(tmp_path / "train" / "policy_final.zip", tmp_path / "model")
+    assert rec["compensate"] == "both" and rec["check"]["max_action_difference"] <= 1e-6
+    path, profile = s_curve_path(), varying_profile()
+    torch_ctl = AC2MPCController(tmp_path / "train" / "policy_final.zip", path, profile)
+    deployed = DeployedController(tmp_path / "model", path, profile)
+    plant = Plant(PRESETS["terrain-1"])
+    m = plant.reset()
+    worst = 0.0
+    for _ in range(60):
+        a, b = torch_ctl.act(m), deployed.act(m)
+        worst = max(worst, abs(a.pedal - b.pedal), abs(a.steer_rate - b.steer_rate))
+        m = plant.step(a.pedal, a.steer_rate)
+    # float32 rounding of the network, as for the throttle compensator
+    assert worst <= 1e-6

@@ -25,7 +25,7 @@ from ac2mpc.agents.training import (
 from ac2mpc.control.bases import BASES, DEFAULT_BASE
 from ac2mpc.control.mpc import MODES as MPC_MODES
 from ac2mpc.control.mpc import QP_SOLVERS
-from ac2mpc.envs.observations import AGENTS
+from ac2mpc.envs.observations import AGENTS, COMPENSATE
 from ac2mpc.errors import DivergenceError, ParameterError, check_range
 from ac2mpc.evaluation.executors import EXECUTORS
 from ac2mpc.evaluation.reproduce import ReproduceConfig, evaluate, reproduce
@@ -173,7 +173,8 @@ def cmd_train(args: argparse.Namespace) -> int:
                                    ("n_epochs", args.epochs),
                                    ("log_std_init", args.log_std_init)) if v is not None}
     cfg = TrainConfig(agent=args.controller, steps=args.steps, seed=args.seed, recipe=args.recipe,
-                      base=args.base, terrain=args.terrain, envs=args.envs,
+                      base=args.base, compensate=args.compensate, terrain=args.terrain,
+                      envs=args.envs,
                       tensorboard=args.tensorboard, progress_bar=not args.no_progress,
                       **overrides)
     r = train(cfg, args.out)
@@ -181,6 +182,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     what = f"resumed from step {r.resumed_from}" if r.resumed_from else "trained"
     out = Path(args.out)
     on = f" on {cfg.base}" if cfg.agent == "ac2mpc" else ""
+    if cfg.compensate != "throttle":
+        on += f", compensating {cfg.compensate}"
     print(f"{args.controller}{on} (recipe {cfg.recipe}): {what} to {r.steps} steps, {r.episodes} "
           f"episodes in {r.wall_seconds:.1f} s; 90% of the final reward at step {s90:.0f}")
     print(f"wrote {out / UNDERTRAINED_POLICY}, {out / FINAL_POLICY}, {out / CURVE_FILE}, "
@@ -292,6 +295,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--base", choices=BASES, default=DEFAULT_BASE,
                     help="ac2mpc: the base controller whose throttle the agent corrects "
                          "(the paper: mpc)")
+    tr.add_argument("--compensate", choices=COMPENSATE, default="throttle",
+                    help="ac2mpc: what the agent corrects: the throttle (the paper), the "
+                         "steering rate, or both (trains on curved paths)")
     tr.add_argument("--out", required=True, help="output folder (re-use it to resume)")
     tr.add_argument("--terrain", default="terrain-1", help="training terrain")
     tr.add_argument("--envs", type=_count("--envs"),

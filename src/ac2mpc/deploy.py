@@ -21,7 +21,7 @@ from ac2mpc.control.bases import BASES, DEFAULT_BASE
 from ac2mpc.control.mpc import MPCConfig
 from ac2mpc.control.reference import ReferencePath, SpeedProfile
 from ac2mpc.envs.compensation import CompensatedController
-from ac2mpc.envs.observations import AGENTS, ObservationBuilder
+from ac2mpc.envs.observations import ACTION_SIZE, AGENTS, COMPENSATE, ObservationBuilder
 from ac2mpc.errors import ParameterError
 from ac2mpc.vehicle.plant import CONTROL_PERIOD
 
@@ -48,7 +48,11 @@ def read_controller(folder: str | Path) -> dict[str, Any]:
     agent = rec.get("agent")
     if agent not in AGENTS:
         raise ParameterError(f"{f}: agent = {agent!r}; choose one of {', '.join(AGENTS)}")
-    expected = ObservationBuilder(agent).metadata()
+    compensate = rec.setdefault("compensate", "throttle")  # exports before lateral modes
+    if compensate not in COMPENSATE or (agent == "ac" and compensate != "throttle"):
+        raise ParameterError(f"{f}: compensate = {compensate!r}; choose one of "
+                             f"{', '.join(COMPENSATE)} (ac: throttle)")
+    expected = ObservationBuilder(agent, compensate).metadata()
     if rec.get("observation") != expected:
         raise ParameterError(f"{f}: observation layout {rec.get('observation')!r}, this "
                              f"version of ac2mpc builds {expected!r}")
@@ -90,13 +94,17 @@ class DeployedController(CompensatedController):
             raise ParameterError(f"{folder}: the ONNX policy could not be loaded: {exc}") \
                 from None
         agent = self.record["agent"]
-        self._obs = np.zeros((1, ObservationBuilder(agent).size), np.float32)
+        compensate = self.record["compensate"]
+        self._obs = np.zeros((1, ObservationBuilder(agent, compensate).size), np.float32)
+        self._actions = ACTION_SIZE[compensate]
         super().__init__(agent, self._run, path, profile, self.record.get("mpc_config"),
-                         control_period, base=self.record.get("base") or DEFAULT_BASE)
+                         control_period, base=self.record.get("base") or DEFAULT_BASE,
+                         compensate=compensate)
 
-    def _run(self, obs: np.ndarray) -> float:
+    def _run(self, obs: np.ndarray):
         self._obs[0] = obs
-        return float(self._session.run(None, {"obs": self._obs})[0][0, 0])
+        out = self._session.run(None, {"obs": self._obs})[0]
+        return float(out[0, 0]) if self._actions == 1 else out[0].astype(float)
 
 
 __all__ = ["CONTROLLER_FILE", "FORMAT", "POLICY_FILE", "DeployedController", "read_controller"]

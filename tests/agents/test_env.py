@@ -99,3 +99,64 @@ def test_render_mode_none_is_accepted_and_others_refused():
     assert env.unwrapped.render_mode is None
     with pytest.raises(ParameterError, match="render_mode = 'rgb_array'.*allowed: None"):
         gym.make("ac2mpc/SpeedTrackingAC-v0", render_mode="rgb_array")
+
+
+# --- lateral compensation ---------------------------------------------------------------------
+@pytest.mark.parametrize("mode, size, actions", [("throttle", 32, 1), ("steering", 42, 1),
+                                                  ("both", 72, 2)])
+def test_lateral_modes_pass_the_checkers_with_their_observation_and_action_sizes(mode, size,
+                                                                                 actions):
+    from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
+
+    env = SpeedTrackingEnv("ac2mpc", compensate=mode,
+                           path="curved" if mode != "throttle" else "straight")
+    assert env.observation_space.shape == (size,) and env.action_space.shape == (actions,)
+    check_env(env, skip_render_check=True)
+    sb3_check_env(env, warn=True)
+
+
+def test_lateral_observation_table_holds_the_path_errors_and_the_mpc_steering():
+    import math
+
+    from ac2mpc.envs.observations import HEADING_SCALE, LATERAL_SCALE, STEER_RATE_SCALE
+    from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
+
+    env = SpeedTrackingEnv("ac2mpc", compensate="both", path="curved")
+    env.reset(seed=3)
+    for _ in range(40):
+        obs, _, _, _, info = env.step(np.array([0.0, 0.5], np.float32))
+    m = env._m
+    # the newest entries, as the table in ac2mpc.envs.observations says
+    assert obs[32] == pytest.approx(0.5)  # own steering correction
+    assert obs[42] == pytest.approx(env._u_mpc[1] / STEER_RATE_SCALE, abs=1e-6)
+    assert obs[52] == pytest.approx(info["lateral_error"] / LATERAL_SCALE, abs=1e-6)
+    _, _, heading, _ = env.path.point(env.tracker.s)
+    assert obs[62] == pytest.approx(math.remainder(m.yaw - heading, 2 * math.pi)
+                                    / HEADING_SCALE, abs=1e-5)
+    assert set(info["rewards"]) == {"tracking", "smoothness", "low_speed_compensation",
+                                    "lateral_tracking", "steering_smoothness"}
+
+
+@pytest.mark.parametrize("base_rate, action, expected", [(0.04, 1.0, 0.05), (-0.03, -1.0, -0.05),
+                                                          (0.01, 0.5, 0.035), (0.0, -0.2, -0.01)])
+def test_steering_correction_respects_the_rate_limit(base_rate, action, expected):
+    from ac2mpc.envs.compensation import CompensationStep
+
+    step = CompensationStep("ac2mpc", "both")
+    _, s_rl, pedal, rate = step.compose_both([0.3, action], 0.2, base_rate)
+    # the correction is a fraction of the 0.05 rad/s limit; the sum saturates at the limit
+    assert rate == pytest.approx(expected) and abs(rate) <= 0.05 + 1e-15
+    assert pedal == pytest.approx(0.5) and s_rl == action
+    only = CompensationStep("ac2mpc", "steering")
+    u_rl, _, pedal, _ = only.compose_both([action], 0.2, base_rate)
+    assert u_rl == 0.0 and pedal == pytest.approx(0.2)  # steering only: the MPC's throttle
+
+
+def test_lateral_modes_are_for_the_compensator_only():
+    from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
+    from ac2mpc.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="standalone agent"):
+        SpeedTrackingEnv("ac", compensate="both")
+    with pytest.raises(ParameterError, match="compensate = 'yaw'"):
+        SpeedTrackingEnv("ac2mpc", compensate="yaw")

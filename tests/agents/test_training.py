@@ -440,3 +440,32 @@ def test_base_controller_round_trips_and_a_policy_refuses_another_base(tmp_path,
     assert main(["simulate", "--controller", "ac2mpc", "--policy", str(policy), "--plant",
                  "vehicle", "--terrain", "terrain-1", "--profile", "constant:3", "--duration",
                  "2", "--out", str(tmp_path / "sim"), "--json"]) == 0
+
+
+def test_both_mode_trains_round_trips_and_refuses_another_mode(tmp_path, capsys):
+    from ac2mpc.cli import main
+
+    assert main(["train", "--controller", "ac2mpc", "--compensate", "both", "--steps", "300",
+                 "--seed", "1", "--out", str(tmp_path / "b"), "--no-progress"]) == 0
+    assert "compensating both" in capsys.readouterr().out
+    policy = tmp_path / "b" / "policy_final.zip"
+    meta = read_metadata(policy)
+    assert meta["compensate"] == "both" and meta["obs_size"] == 72
+    model, _ = load_policy(policy, "ac2mpc", compensate="both")
+    assert model.action_space.shape == (2,)
+    with pytest.raises(ParameterError, match="compensates 'both', not 'throttle'"):
+        load_policy(policy, "ac2mpc", compensate="throttle")
+    ctl = AC2MPCController(policy, ReferencePath.straight(), SpeedProfile.constant(3.0))
+    assert ctl.compensation.compensate == "both"
+    plant = Plant(PRESETS["terrain-1"])
+    m = plant.reset()
+    for _ in range(20):
+        c = ctl.act(m)
+        assert abs(c.steer_rate) <= 0.05 + 1e-12
+        m = plant.step(c.pedal, c.steer_rate)
+    # a throttle policy run as a lateral one is refused too
+    assert main(["train", "--controller", "ac2mpc", "--steps", "300", "--seed", "1", "--out",
+                 str(tmp_path / "t"), "--no-progress"]) == 0
+    with pytest.raises(ParameterError, match="compensates 'throttle', not 'both'"):
+        AC2MPCController(tmp_path / "t" / "policy_final.zip", ReferencePath.straight(),
+                         SpeedProfile.constant(3.0), compensate="both")

@@ -15,18 +15,21 @@ from pathlib import Path
 
 import numpy as np
 
-from ac2mpc.agents.policy import load_policy, policy_base
+from ac2mpc.agents.policy import load_policy, policy_base, policy_compensate
 from ac2mpc.control.reference import ReferencePath, SpeedProfile
 from ac2mpc.envs.compensation import CompensatedController
 from ac2mpc.vehicle.plant import CONTROL_PERIOD
 
 
 def _deterministic(model):
-    """The SB3 model's deterministic action (its Gaussian mean, saturated) as a function."""
+    """The SB3 model's deterministic action (its Gaussian mean, saturated) as a function: a
+    number for one action, an array for several (throttle and steering)."""
+    size = model.action_space.shape[0]
 
-    def act(obs: np.ndarray) -> float:
+    def act(obs: np.ndarray):
         action, _ = model.predict(obs, deterministic=True)
-        return float(np.asarray(action).reshape(-1)[0])
+        a = np.asarray(action).reshape(-1)
+        return float(a[0]) if size == 1 else a
 
     return act
 
@@ -48,8 +51,9 @@ class AC2MPCController(CompensatedController):
 
     def __init__(self, policy: str | Path, path: ReferencePath, profile: SpeedProfile,
                  mpc_config=None, control_period: float = CONTROL_PERIOD,
-                 base: str | None = None) -> None:
-        self.model, self.metadata = load_policy(policy, "ac2mpc", base)
+                 base: str | None = None, compensate: str | None = None) -> None:
+        self.model, self.metadata = load_policy(policy, "ac2mpc", base, compensate)
         self.policy_path = str(policy)
         super().__init__("ac2mpc", _deterministic(self.model), path, profile, mpc_config,
-                         control_period, base=policy_base(self.metadata))
+                         control_period, base=policy_base(self.metadata),
+                         compensate=policy_compensate(self.metadata))

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from ac2mpc.agents.controllers import AC2MPCController, ACController
-from ac2mpc.agents.policy import load_policy, policy_base, read_metadata
+from ac2mpc.agents.policy import load_policy, policy_base, policy_compensate, read_metadata
 from ac2mpc.control.mpc import MPCConfig
 from ac2mpc.control.reference import ReferencePath, SpeedProfile
 from ac2mpc.deploy import CONTROLLER_FILE, FORMAT, POLICY_FILE
@@ -79,7 +79,8 @@ def export_policy(policy: str | Path, out: str | Path) -> dict[str, Any]:
             mean = self.policy.action_net(self.policy.mlp_extractor.forward_actor(features))
             return torch.clamp(mean, -1.0, 1.0)
 
-    size = ObservationBuilder(agent).size
+    compensate = policy_compensate(meta)
+    size = ObservationBuilder(agent, compensate).size
     fd, tmp = tempfile.mkstemp(prefix=f".{POLICY_FILE}.", dir=out)
     os.close(fd)
     try:
@@ -92,7 +93,7 @@ def export_policy(policy: str | Path, out: str | Path) -> dict[str, Any]:
         obs = np.concatenate([recorded_observations(policy, agent, CHECK_RECORDED),
                               rng.uniform(-CLIP, CLIP, (CHECK_RANDOM, size))]).astype(np.float32)
         session = ort.InferenceSession(tmp, providers=["CPUExecutionProvider"])
-        onnx_actions = session.run(None, {"obs": obs})[0].reshape(-1)
+        onnx_actions = session.run(None, {"obs": obs})[0].reshape(-1)  # all actions, flat
         torch_actions = np.asarray(model.predict(obs, deterministic=True)[0]).reshape(-1)
         diff = float(np.max(np.abs(onnx_actions - torch_actions)))
         if not diff <= TOLERANCE:
@@ -105,7 +106,8 @@ def export_policy(policy: str | Path, out: str | Path) -> dict[str, Any]:
         Path(tmp).unlink(missing_ok=True)
         raise
     record = {
-        "format": FORMAT, "agent": agent, "observation": ObservationBuilder(agent).metadata(),
+        "format": FORMAT, "agent": agent, "compensate": compensate,
+        "observation": ObservationBuilder(agent, compensate).metadata(),
         "base": policy_base(meta),
         "mpc": asdict(MPCConfig()) if agent == "ac2mpc" else None,
         "recipe": meta.get("recipe"),

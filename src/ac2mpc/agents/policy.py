@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from ac2mpc.control.bases import DEFAULT_BASE, check_base
-from ac2mpc.envs.observations import OBS_SIZE, ObservationBuilder, check_agent
+from ac2mpc.envs.observations import ObservationBuilder, check_agent, obs_size
 from ac2mpc.errors import ParameterError
 
 META_NAME = "ac2mpc.json"
@@ -73,9 +73,16 @@ def policy_base(meta: dict[str, Any]) -> str | None:
     return meta.get("base", DEFAULT_BASE)
 
 
-def load_policy(path: str | Path, agent: str, base: str | None = None):
+def policy_compensate(meta: dict[str, Any]) -> str:
+    """What a policy corrects; policies from before lateral compensation: the throttle."""
+    return meta.get("compensate", "throttle")
+
+
+def load_policy(path: str | Path, agent: str, base: str | None = None,
+                compensate: str | None = None):
     """Load a PPO policy for ``agent`` ('ac' or 'ac2mpc'), refusing a mismatched one; for
-    AC2MPC with ``base`` given, refusing one trained on another base controller."""
+    AC2MPC with ``base`` (``compensate``) given, refusing one trained on another base
+    controller (for another compensation mode)."""
     check_agent(agent)
     meta = read_metadata(path)
     if meta.get("agent") != agent:
@@ -86,7 +93,12 @@ def load_policy(path: str | Path, agent: str, base: str | None = None):
                              f"{policy_base(meta)!r}, not {base!r}: a compensator corrects "
                              "the controller it learned on (train one with --base "
                              f"{base})")
-    expected = ObservationBuilder(agent).metadata()
+    mode = policy_compensate(meta)
+    if compensate is not None and mode != compensate:
+        raise ParameterError(f"policy {str(path)!r} compensates {mode!r}, not {compensate!r}: "
+                             "its observations and actions are another mode's (train one "
+                             f"with --compensate {compensate})")
+    expected = ObservationBuilder(agent, mode).metadata()
     for key, value in expected.items():
         if meta.get(key) != value:
             raise ParameterError(f"policy {str(path)!r}: {key} = {meta.get(key)!r}, this "
@@ -102,7 +114,8 @@ def load_policy(path: str | Path, agent: str, base: str | None = None):
     except Exception as exc:  # SB3 raises many kinds on a damaged archive
         raise ParameterError(f"policy {str(path)!r} could not be loaded: {exc}") from None
     shape = tuple(model.observation_space.shape)
-    if shape != (OBS_SIZE[agent],):
+    size = obs_size(agent, mode)
+    if shape != (size,):
         raise ParameterError(f"policy {str(path)!r} observes {shape}, agent {agent!r} "
-                             f"needs ({OBS_SIZE[agent]},)")
+                             f"compensating {mode} needs ({size},)")
     return model, meta

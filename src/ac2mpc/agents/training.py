@@ -38,12 +38,13 @@ from ac2mpc.agents.policy import save_policy
 from ac2mpc.agents.recipes import LR_SCHEDULES, RECIPES
 from ac2mpc.control.bases import DEFAULT_BASE, check_base
 from ac2mpc.control.reference import SpeedProfile
-from ac2mpc.envs.observations import ObservationBuilder, check_agent
+from ac2mpc.envs.observations import ObservationBuilder, check_agent, check_compensate
 from ac2mpc.envs.rewards import RewardWeights
 from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
 from ac2mpc.errors import ParameterError, check_range
 from ac2mpc.files import claim_output, release_output, write_atomic, write_json
 from ac2mpc.plotting import plt, save_figure
+from ac2mpc.scenarios import training_path
 
 #: The files of a training run, by what they hold.
 FINAL_POLICY = "policy_final.zip"
@@ -57,6 +58,9 @@ CURVE_FILE = "training_curve.csv"
 SUMMARY_FILE = "training_summary.json"
 STATE_FILE = "train_state.json"
 
+VALIDATION_PATH_SEED = 7
+"""The curved path lateral compensation validates on: the draw of
+:func:`ac2mpc.scenarios.training_path` with this seed."""
 CURVE_COLUMNS = ["episode", "steps", "episode_reward", "episode_v_rms_mps", "reference_speed_mps"]
 HEALTH_WINDOW = 5
 """Episodes in the moving average of the training reward that collapse is judged on."""
@@ -103,6 +107,11 @@ class TrainConfig:
     base: str = DEFAULT_BASE
     """AC2MPC: the base controller whose throttle the agent corrects
     (:data:`~ac2mpc.control.bases.BASES`; the paper's MPC by default). AC has none."""
+    compensate: str = "throttle"
+    """AC2MPC: what the agent corrects, ``throttle`` (the paper), ``steering`` or ``both``.
+    Compensating the steering, every training episode follows a curved path drawn by
+    :func:`ac2mpc.scenarios.training_path` (never the evaluation S-curve), and the
+    validation a fixed one of that family."""
     terrain: str = "terrain-1"
     envs: int | None = None
     lr_schedule: str | None = None
@@ -148,6 +157,7 @@ class TrainConfig:
     def __post_init__(self) -> None:
         check_agent(self.agent)
         check_base(self.base)
+        check_compensate(self.agent, self.compensate)
         if self.agent == "ac" and self.base != DEFAULT_BASE:
             raise ParameterError(f"base = {self.base!r}: the standalone agent (ac) runs on no "
                                  "base controller; --base is for ac2mpc")
@@ -215,7 +225,9 @@ def _make_env(cfg: TrainConfig, rank: int):
     def make():
         env = SpeedTrackingEnv(cfg.agent, cfg.terrain, speed_range=cfg.speed_range,
                                episode_seconds=cfg.episode_seconds,
-                               reward_weights=cfg.reward_weights, base=cfg.base)
+                               reward_weights=cfg.reward_weights, base=cfg.base,
+                               compensate=cfg.compensate,
+                               path="straight" if cfg.compensate == "throttle" else "curved")
         env.reset(seed=cfg.seed * 1000 + rank)
         return env
 
@@ -276,10 +288,13 @@ def _validation_env(cfg: TrainConfig):
 
     def make(v: float):
         def build():
+            path = ("straight" if cfg.compensate == "throttle"
+                    else training_path(np.random.default_rng(VALIDATION_PATH_SEED)))
             return SpeedTrackingEnv(cfg.agent, cfg.terrain,
                                     profile=SpeedProfile.constant(round(float(v), 6)),
                                     episode_seconds=cfg.validation_seconds,
-                                    reward_weights=cfg.reward_weights, base=cfg.base)
+                                    reward_weights=cfg.reward_weights, base=cfg.base,
+                                    compensate=cfg.compensate, path=path)
 
         return build
 
@@ -408,7 +423,7 @@ def _train(cfg: TrainConfig, out: Path) -> TrainResult:
     # In-process environments: one policy call per step for all of them (subprocesses cost
     # more in pickling than they gain on two cores).
     vec = DummyVecEnv([_make_env(cfg, k) for k in range(cfg.envs)])
-    meta = {"agent": cfg.agent, **ObservationBuilder(cfg.agent).metadata(),
+    meta = {"agent": cfg.agent, **ObservationBuilder(cfg.agent, cfg.compensate).metadata(),
             "terrain": cfg.terrain, "seed": cfg.seed, "recipe": cfg.recipe,
             **({"base": cfg.base} if cfg.agent == "ac2mpc" else {}),
             "lr_schedule": cfg.lr_schedule, "envs": cfg.envs, "bounded_mean": cfg.bounded_mean,

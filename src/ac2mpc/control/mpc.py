@@ -621,6 +621,12 @@ class MPCController:
         draw one per episode)."""
         self.references.profile = profile
 
+    def set_path(self, path) -> None:
+        """Follow another path from the next reset on."""
+        cfg = self.config
+        self.references = ReferenceGenerator(path, self.references.profile, cfg.stages,
+                                             cfg.stage_dt, cfg.wheelbase, cfg.rear_axle)
+
     # Hooks of the offset-free MPC (:mod:`ac2mpc.control.offset_free`): the plain MPC's model
     # has no disturbance.
     def _model_correction(self, measurement) -> tuple[float, float]:

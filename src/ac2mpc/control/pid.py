@@ -106,6 +106,10 @@ class PIDController:
         """Follow another speed profile from the next reset on."""
         self.profile = profile
 
+    def set_path(self, path: ReferencePath) -> None:
+        """Follow another path from the next reset on."""
+        self.path = self.steering.path = path
+
     def act(self, m) -> Command:
         rate = self.steering(m)
         v_ref = self.profile(self.steering.s)

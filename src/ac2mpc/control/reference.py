@@ -285,6 +285,12 @@ class PathTracker:
         self.s, lateral = self.path.project(m.x, m.y, self.s)
         return [self.profile(self.s), lateral]
 
+    def heading_error(self, m) -> float:
+        """The vehicle's heading less the path's at the point found by the last call [rad],
+        wrapped to [-pi, pi]."""
+        _, _, heading, _ = self.path.point(self.s or 0.0)
+        return math.remainder(m.yaw - heading, 2 * math.pi)
+
 
 @dataclass
 class References:

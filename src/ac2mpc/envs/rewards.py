@@ -3,7 +3,14 @@
     r1 = W11 / (1 + |v_err|) - W12 sigma(a_rl) / N_sigma - W13 [v < -v_rev]
     r2 = W21 / (1 + |v_err|) - W22 sigma(a_rl) / N_sigma - W23 [a_rl > 0 and v < v_threshold]
 
-sigma is the standard deviation of the agent's last 10 actions. ``v_rev`` = 0.01 m/s: a
+sigma is the standard deviation of the agent's last 10 actions. With lateral compensation
+(``compensate`` steering or both) r2 gains two named terms:
+
+    + W24 / (1 + |e_lat| / L_lat)  -  W25 sigma(s_rl)
+
+``lateral_tracking`` (e_lat: lateral error to the path [m], L_lat = 0.1 m) and
+``steering_smoothness`` (s_rl: the agent's steering corrections, in [-1, 1] of the rate
+limit). ``v_rev`` = 0.01 m/s: a
 vehicle settling into soil at rest shows speeds of -1e-6 m/s, which is not reversing. The
 reward is the sum of the terms; the terms go into ``info["rewards"]``.
 """
@@ -43,11 +50,18 @@ class RewardWeights:
     w21: float = 1.0
     w22: float = 0.1
     w23: float = 0.5
+    w24: float = 1.0
+    """Lateral tracking (lateral compensation only): as much as speed tracking."""
+    w25: float = 0.1
+    """Steering smoothness (lateral compensation only): as W22 for the throttle."""
+    lateral_scale: float = 0.1
+    """[m] L_lat: the lateral error that halves the lateral tracking term."""
     n_sigma: float = 1.0
     v_threshold: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("w11", "w12", "w13", "w21", "w22", "w23"):
+        check_range("lateral_scale", self.lateral_scale, 0.0, None, low_open=True, unit="m")
+        for name in ("w11", "w12", "w13", "w21", "w22", "w23", "w24", "w25"):
             check_range(name, getattr(self, name), 0.0, None)
         check_range("n_sigma", self.n_sigma, 0.0, None, low_open=True)
         check_range("v_threshold", self.v_threshold, 0.0, None, unit="m/s")
@@ -57,8 +71,18 @@ class RewardWeights:
 
 
 def reward_terms(agent: str, w: RewardWeights, v_err: float, sigma: float, speed: float,
-                 action: float) -> dict[str, float]:
-    """The named terms of r1 (``agent='ac'``) or r2 (``'ac2mpc'``); the reward is their sum."""
+                 action: float, lateral: float | None = None,
+                 steer_sigma: float = 0.0) -> dict[str, float]:
+    """The named terms of r1 (``agent='ac'``) or r2 (``'ac2mpc'``; with ``lateral`` given, the
+    lateral compensation's two more); the reward is their sum."""
+    if lateral is not None:
+        return {
+            "tracking": w.w21 / (1.0 + abs(v_err)),
+            "smoothness": -w.w22 * sigma / w.n_sigma,
+            "low_speed_compensation": -w.w23 * float(action > 0.0 and speed < w.v_threshold),
+            "lateral_tracking": w.w24 / (1.0 + abs(lateral) / w.lateral_scale),
+            "steering_smoothness": -w.w25 * steer_sigma / w.n_sigma,
+        }
     if agent == "ac":
         return {
             "tracking": w.w11 / (1.0 + abs(v_err)),

@@ -45,10 +45,10 @@ from ac2mpc.control.bases import DEFAULT_BASE, check_base, make_base
 from ac2mpc.control.pid import ProportionalSteering
 from ac2mpc.control.reference import PathTracker, ReferencePath, SpeedProfile
 from ac2mpc.envs.compensation import CompensationStep
-from ac2mpc.envs.observations import CLIP, OBS_SIZE, check_agent
+from ac2mpc.envs.observations import ACTION_SIZE, CLIP, check_agent, check_compensate, obs_size
 from ac2mpc.envs.rewards import RewardWeights, reward_terms
 from ac2mpc.errors import DivergenceError, ParameterError, check_range
-from ac2mpc.scenarios import resolve_path, resolve_profile
+from ac2mpc.scenarios import resolve_path, resolve_profile, training_path
 from ac2mpc.soil.params import Terrain, resolve_terrain
 from ac2mpc.vehicle.plant import Plant
 
@@ -80,6 +80,7 @@ class SpeedTrackingEnv(gym.Env):
         mpc_config=None,
         render_mode: str | None = None,
         base: str = DEFAULT_BASE,
+        compensate: str = "throttle",
     ) -> None:
         if render_mode is not None:
             raise ParameterError(f"render_mode = {render_mode!r}: this environment draws "
@@ -87,23 +88,30 @@ class SpeedTrackingEnv(gym.Env):
         self.render_mode = None
         self.agent = check_agent(agent)
         self.base_name = check_base(base)
+        self.compensate = check_compensate(self.agent, compensate)
+        self.lateral = compensate != "throttle"
         self.terrain = resolve_terrain(terrain) if isinstance(terrain, str) else terrain
         self.fixed_profile = resolve_profile(profile) if isinstance(profile, str) else profile
         lo, hi = speed_range
         check_range("speed_range[0]", lo, 0.0, 40.0, unit="m/s")
         check_range("speed_range[1]", hi, lo, 40.0, unit="m/s")
         self.speed_range = (float(lo), float(hi))
-        self.path = resolve_path(path) if isinstance(path, str) else path
+        # "curved": a training path drawn per episode (scenarios.training_path)
+        self.curved = path == "curved"
+        self.path = (training_path(np.random.default_rng(0)) if self.curved
+                     else resolve_path(path) if isinstance(path, str) else path)
         self.episode_seconds = check_range("episode_seconds", episode_seconds, 0.0, 3600.0,
                                            low_open=True, unit="s")
         self.weights = reward_weights or RewardWeights()
         self.max_lateral_error = check_range("max_lateral_error", max_lateral_error, 0.0,
                                              None, low_open=True, unit="m")
-        self.observation_space = gym.spaces.Box(-CLIP, CLIP, (OBS_SIZE[self.agent],),
+        self.observation_space = gym.spaces.Box(-CLIP, CLIP,
+                                                (obs_size(self.agent, compensate),),
                                                 dtype=np.float32)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_SIZE[compensate],),
+                                           dtype=np.float32)
         self.plant = Plant(self.terrain)
-        self.compensation = CompensationStep(self.agent)
+        self.compensation = CompensationStep(self.agent, compensate)
         self.profile = self.fixed_profile or SpeedProfile.constant(self.speed_range[0])
         self.tracker = PathTracker(self.path, self.profile)
         if self.agent == "ac2mpc":
@@ -121,6 +129,10 @@ class SpeedTrackingEnv(gym.Env):
         if self.fixed_profile is None:
             v = float(self.np_random.uniform(*self.speed_range))
             self.profile = SpeedProfile.constant(round(v, 6))
+        if self.curved:
+            self.path = training_path(self.np_random)
+            self.tracker.path = self.path
+            self.base.set_path(self.path)
         self.tracker.profile = self.profile
         self.tracker.reset()
         if self.base is not None:
@@ -137,20 +149,24 @@ class SpeedTrackingEnv(gym.Env):
         if self.base is not None:
             c = self.base.act(self._m)
             self._u_mpc = (c.pedal, c.steer_rate)
-            obs = self.compensation.observe(self._m.speed, self._v_ref, c.pedal)
+            obs = self.compensation.observe(self._m.speed, self._v_ref, c.pedal, c.steer_rate)
         else:
             obs = self.compensation.observe(self._m.speed, self._v_ref)
         return obs, {"v_ref": self._v_ref, "profile": self.profile.name}
 
     def step(self, action):
         a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.shape != (1,) or not np.isfinite(a[0]):
-            raise ParameterError(f"action = {action!r} must be one finite number")
-        u_rl, pedal = self.compensation.compose(float(a[0]), self._u_mpc[0])
-        if self.base is not None:
-            steer_rate = self._u_mpc[1]
+        size = self.action_space.shape[0]
+        if a.shape != (size,) or not np.all(np.isfinite(a)):
+            raise ParameterError(f"action = {action!r} must be {size} finite number(s)")
+        if self.lateral:
+            u_rl, _, pedal, steer_rate = self.compensation.compose_both(a, *self._u_mpc)
         else:
-            steer_rate = self.steering(self._m)
+            u_rl, pedal = self.compensation.compose(float(a[0]), self._u_mpc[0])
+            if self.base is not None:
+                steer_rate = self._u_mpc[1]
+            else:
+                steer_rate = self.steering(self._m)
         terminated = False
         diverged = False
         try:
@@ -162,21 +178,30 @@ class SpeedTrackingEnv(gym.Env):
         self._v_ref, lateral = self.tracker(m)
         v_err = m.speed - self._v_ref
         self._sq_err += v_err * v_err
-        self.compensation.record(m.speed, self._v_ref)
-        terms = reward_terms(self.agent, self.weights, v_err, self.compensation.action_std(),
-                             m.speed, u_rl)
+        if self.lateral:
+            self.compensation.record(m.speed, self._v_ref, lateral,
+                                     self.tracker.heading_error(m))
+            terms = reward_terms(self.agent, self.weights, v_err,
+                                 self.compensation.action_std(), m.speed, u_rl, lateral,
+                                 self.compensation.steer_std())
+        else:
+            self.compensation.record(m.speed, self._v_ref)
+            terms = reward_terms(self.agent, self.weights, v_err,
+                                 self.compensation.action_std(), m.speed, u_rl)
         truncated = self._steps >= self.max_steps
         if abs(lateral) > self.max_lateral_error or not math.isfinite(m.speed):
             terminated = True
         if terminated and not truncated:
             best = self.weights.w11 if self.agent == "ac" else self.weights.w21
+            if self.lateral:
+                best += self.weights.w24
             terms["early_end"] = -best * (self.max_steps - self._steps)
         reward = float(sum(terms.values()))
         u_mpc_applied = self._u_mpc[0]
         if self.base is not None and not (terminated or truncated):
             c = self.base.act(m)
             self._u_mpc = (c.pedal, c.steer_rate)
-            obs = self.compensation.observe(m.speed, self._v_ref, c.pedal)
+            obs = self.compensation.observe(m.speed, self._v_ref, c.pedal, c.steer_rate)
         else:  # AC, or the episode is over: no new MPC command
             obs = self.compensation.observe(m.speed, self._v_ref)
         info = StepInfo({

@@ -22,9 +22,12 @@ from ac2mpc.files import write_atomic
 from ac2mpc.plotting import plt, save_figure
 
 RESULT_COLUMNS = ["scenario", "controller", "seed", "v_rms_error_mps", "jerk_rms_mps3",
-                  "max_lateral_error_m", "mpc_fallbacks"]
+                  "max_lateral_error_m", "lateral_rms_after_m", "lateral_max_after_m",
+                  "steer_rate_rms_radps", "mpc_fallbacks"]
+NUMERIC = RESULT_COLUMNS[3:-1]
 LABEL = {"mpc": "MPC", "offset-free-mpc": "OF-MPC", "pid": "PID", "ac": "AC", "ac2mpc": "AC²MPC",
-         "ac2mpc-of": "AC²MPC/OF", "ac2mpc-pid": "AC²MPC/PID", "u-ac": "u-AC",
+         "ac2mpc-of": "AC²MPC/OF", "ac2mpc-pid": "AC²MPC/PID", "ac2mpc-both": "AC²MPC (both)",
+         "ac2mpc-steering": "AC²MPC (steering)", "u-ac": "u-AC",
          "u-ac2mpc": "u-AC²MPC", "custom": "custom"}
 """Row labels: OF-MPC is the offset-free MPC, AC²MPC/OF the compensator trained and run on it,
 AC²MPC/PID on the PID."""
@@ -49,8 +52,8 @@ def write_results(rows: list[dict], path: Path) -> None:
         w.writerow(RESULT_COLUMNS)
         for r in sorted(rows, key=lambda r: (r["scenario"], r["controller"], r["seed"])):
             w.writerow([r["scenario"], r["controller"], r["seed"],
-                        *(f"{r[c]:.6g}" if r[c] is not None else "nan"
-                          for c in RESULT_COLUMNS[3:6]), r["mpc_fallbacks"]])
+                        *(f"{r[c]:.6g}" if r.get(c) is not None else "nan"
+                          for c in NUMERIC), r["mpc_fallbacks"]])
 
     write_atomic(path, write)
 
@@ -58,7 +61,7 @@ def write_results(rows: list[dict], path: Path) -> None:
 def _by_cell(rows: list[dict], metric: str) -> dict[tuple[str, str], dict[int, float]]:
     cells: dict[tuple[str, str], dict[int, float]] = defaultdict(dict)
     for r in rows:
-        cells[(r["scenario"], r["controller"])][r["seed"]] = r[metric]
+        cells[(r["scenario"], r["controller"])][r["seed"]] = r.get(metric)
     return cells
 
 
@@ -301,6 +304,75 @@ def base_claims_text(scenarios: list[str], iqm_v: dict, imp_of: dict,
     return out
 
 
+LATERAL_ROWS = ["mpc", "offset-free-mpc", "pid", "ac", "ac2mpc", "ac2mpc-of", "ac2mpc-both"]
+
+
+def lateral_section(rows: list[dict], scenarios: list[str], harder: list[str]) -> list[str]:
+    """Lateral tracking of every row: RMS and peak lateral error after the turn-in and the
+    steering-rate RMS, per scenario and over the six (IQM [CI]); lateral compensation
+    (AC2MPC (both)) against the MPC and AC2MPC (throttle); the harder lateral case."""
+    lat, lat_d = iqm_table(rows, "lateral_rms_after_m", LATERAL_ROWS, scenarios)
+    peak, _ = iqm_table(rows, "lateral_max_after_m", LATERAL_ROWS, scenarios)
+    rate, rate_d = iqm_table(rows, "steer_rate_rms_radps", LATERAL_ROWS, scenarios)
+    out = ["## Lateral tracking", "",
+           "After the turn-in (from 10 s on): RMS and peak lateral error to the path; the "
+           "steering-rate command's RMS over the run. IQM over seeds [95% CI].", "",
+           "### Lateral RMS error after the turn-in [m]", "", lat, "",
+           "### Peak lateral error after the turn-in [m]", "", peak, "",
+           "### Steering-rate RMS [rad/s]", "", rate, ""]
+    _, v_d = iqm_table(rows, "v_rms_error_mps", LATERAL_ROWS, scenarios)
+    if all((sc, "ac2mpc-both") in lat_d and (sc, "mpc") in lat_d for sc in scenarios):
+        half = sum(1 for sc in scenarios
+                   if lat_d[(sc, "ac2mpc-both")][0] <= 0.5 * lat_d[(sc, "mpc")][0])
+        speed = [v_d[(sc, "ac2mpc-both")][0] / v_d[(sc, "ac2mpc")][0] for sc in scenarios]
+        steer = [rate_d[(sc, "ac2mpc-both")][0] / rate_d[(sc, "mpc")][0] for sc in scenarios]
+        imp, _ = improvement_table(rows, "lateral_rms_after_m", "ac2mpc-both",
+                                   ["mpc", "ac2mpc", "offset-free-mpc"], scenarios)
+        out += [f"- AC²MPC (both): lateral RMS at most half the MPC's in {half} of "
+                f"{len(scenarios)} scenarios; its δV_rms {min(speed):.2f}-{max(speed):.2f}× "
+                f"AC²MPC (throttle)'s; its steering-rate RMS {min(steer):.2f}-{max(steer):.2f}× "
+                "the MPC's.", "",
+                "### AC²MPC (both) against the others on lateral RMS", "", imp, ""]
+    if harder:
+        hl, _ = iqm_table(rows, "lateral_rms_after_m", LATERAL_ROWS, harder)
+        hp, _ = iqm_table(rows, "lateral_max_after_m", LATERAL_ROWS, harder)
+        hv, _ = iqm_table(rows, "v_rms_error_mps", LATERAL_ROWS, harder)
+        out += ["### The harder lateral case (5A: terrain-3, the tight S-curve, 4.5 m/s)", "",
+                "Lateral RMS [m]:", "", hl, "", "Peak lateral error [m] (the training "
+                "environments end an episode at 10 m):", "", hp, "", "δV_rms [m/s]:", "", hv,
+                ""]
+    return out
+
+
+def plot_paths(run_dir: Path, scenarios: list[str], controllers: list[str], out: Path,
+               name: str, title: str) -> Path:
+    """The paths driven (x-y) and the lateral error against the distance travelled, seed 0
+    of each controller, per scenario."""
+    fig, axes = plt.subplots(2, len(scenarios), figsize=(7 * len(scenarios), 7),
+                             squeeze=False)
+    for j, sc in enumerate(scenarios):
+        for c in controllers:
+            f = run_dir / sc / f"{c}_seed0.csv"
+            if not f.exists():
+                continue
+            tr = read_trace_csv(f)
+            d = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(tr["x_m"]),
+                                                         np.diff(tr["y_m"])))])
+            axes[0, j].plot(tr["x_m"], tr["y_m"], color=COLOURS[c], lw=1, label=LABEL[c])
+            axes[1, j].plot(d, tr["lateral_error_m"], color=COLOURS[c], lw=1)
+        axes[0, j].set_title(f"scenario {sc}")
+        axes[0, j].set_xlabel("x [m]")
+        axes[0, j].set_ylabel("y [m]")
+        axes[1, j].set_xlabel("distance travelled [m]")
+        axes[1, j].set_ylabel("lateral error [m]")
+        for ax in axes[:, j]:
+            ax.grid(alpha=0.3)
+        axes[0, j].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return save_figure(fig, out / f"{name}.png")
+
+
 def _grid(traces: list[dict[str, np.ndarray]], column: str):
     t = traces[0]["t_s"]
     values = np.array([np.interp(t, tr["t_s"], tr[column]) for tr in traces])
@@ -327,7 +399,8 @@ def scenario_series(run_dir: Path, scenario: str,
 
 COLOURS = {"mpc": "tab:blue", "offset-free-mpc": "tab:cyan", "pid": "tab:gray",
            "ac": "tab:orange", "ac2mpc": "tab:green", "ac2mpc-of": "tab:purple",
-           "ac2mpc-pid": "tab:brown", "u-ac": "tab:red", "u-ac2mpc": "tab:olive",
+           "ac2mpc-pid": "tab:brown", "ac2mpc-both": "tab:pink",
+           "ac2mpc-steering": "tab:pink", "u-ac": "tab:red", "u-ac2mpc": "tab:olive",
            "custom": "black"}
 
 

@@ -40,9 +40,11 @@ from ac2mpc.evaluation.report import (
     findings_text,
     improvement_table,
     iqm_table,
+    lateral_section,
     metric_table,
     plot_course,
     plot_motivating,
+    plot_paths,
     plot_scenarios,
     plot_training,
     plot_undertrained,
@@ -65,6 +67,7 @@ from ac2mpc.evaluation.runs import (
 from ac2mpc.files import claim_output, write_atomic, write_json
 from ac2mpc.scenarios import (
     COURSE_SCENARIOS,
+    LATERAL_SCENARIOS,
     PAPER_SCENARIOS,
     SCENARIOS,
     resolve_path,
@@ -72,8 +75,8 @@ from ac2mpc.scenarios import (
 )
 from ac2mpc.soil.params import resolve_terrain
 
-SUMMARY_CONTROLLERS = ["mpc", "offset-free-mpc", "pid", "ac", "ac2mpc", "ac2mpc-of", "u-ac",
-                       "u-ac2mpc"]
+SUMMARY_CONTROLLERS = ["mpc", "offset-free-mpc", "pid", "ac", "ac2mpc", "ac2mpc-of",
+                       "ac2mpc-both", "u-ac", "u-ac2mpc"]
 
 
 @dataclass(frozen=True)
@@ -133,6 +136,11 @@ def _run_all(executor, jobs, desc: str) -> list:
     return results
 
 
+def _path(sc, cfg: ReproduceConfig) -> str:
+    """The scenario's own path where it has one (5A), else the reproduction's."""
+    return sc.path if sc.path != "s-curve" else cfg.path
+
+
 def reproduce(cfg: ReproduceConfig, out: str | Path) -> dict:
     """Run (or resume) the reproduction into ``out``, which this process holds meanwhile.
     The wall time reported is that of every session of the run together."""
@@ -170,12 +178,15 @@ def reproduce(cfg: ReproduceConfig, out: str | Path) -> dict:
         phase1 += [(motivating_job, (c, cfg.eval_seconds, str(run_dir / "motivating" /
                                                                 f"{c}.json")))
                    for c in ("C1", "C2", "C3")]
-        phase1 += [(eval_job, (sc.name, c, 0, sc.terrain, profiles[sc.reference], cfg.path,
-                               cfg.eval_seconds, None, str(run_dir / sc.name / f"{c}_seed0.json")))
+        phase1 += [(eval_job, (sc.name, c, 0, sc.terrain, profiles.get(sc.reference,
+                                                                         sc.reference),
+                               _path(sc, cfg), cfg.eval_seconds, None,
+                               str(run_dir / sc.name / f"{c}_seed0.json")))
                    for sc in SCENARIOS.values() for c in BASELINES]
         res1 = _run_all(executor, phase1, "train + baselines")
-        phase2 = [(eval_job, (sc.name, c, s, sc.terrain, profiles[sc.reference], cfg.path,
-                              cfg.eval_seconds,
+        phase2 = [(eval_job, (sc.name, c, s, sc.terrain, profiles.get(sc.reference,
+                                                                        sc.reference),
+                              _path(sc, cfg), cfg.eval_seconds,
                               str(train_dir / f"{CONTROLLER_POLICY[c][0]}_seed{s}" /
                                   CONTROLLER_POLICY[c][1]),
                               str(run_dir / sc.name / f"{c}_seed{s}.json")))
@@ -269,6 +280,11 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
                                       ["mpc", "pid", "ac"], courses)
     course_imp_of, _ = improvement_table(rows, "v_rms_error_mps", "ac2mpc-of",
                                          ["offset-free-mpc", "pid"], courses)
+    lateral_lines = lateral_section(rows, scenarios, list(LATERAL_SCENARIOS))
+    plot_paths(out / "runs", ["1A", *LATERAL_SCENARIOS], ["mpc", "offset-free-mpc", "ac2mpc",
+                                                          "ac2mpc-both"], figures,
+               "fig9_lateral", "Paths driven (top, x-y) and lateral error against distance "
+               "(bottom): seed 0 of each learned row")
     plot_training(out / "train", figures)
     plot_undertrained(rows, figures)
     plot_motivating(out / "runs" / "motivating", figures)
@@ -358,6 +374,7 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
         "",
         course_imp_of,
         "",
+        *lateral_lines,
         "## Means (Student t)",
         "",
         "Cells: mean ± 95% confidence interval over seeds; **bold**: lowest mean per scenario.",
@@ -410,7 +427,8 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
         "Figures: `figures/fig3_motivating.png`, `figures/fig4..6_terrain-*.png` (speed "
         "tracking and control effort, each controller against its own reference), "
         "`figures/fig7a_training.png`, `figures/fig7b_undertrained.png`, "
-        "`figures/fig8_course.png` (4A/4B against distance, with the ground). Per-run traces: "
+        "`figures/fig8_course.png` (4A/4B against distance, with the ground), "
+        "`figures/fig9_lateral.png` (paths driven and lateral error). Per-run traces: "
         "`runs/<scenario>/*.csv`.",
         "",
     ]

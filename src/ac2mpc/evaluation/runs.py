@@ -11,6 +11,8 @@ import math
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ac2mpc.agents.training import (
     FINAL_POLICY,
     UNDERTRAINED_POLICY,
@@ -26,18 +28,24 @@ from ac2mpc.files import write_json
 from ac2mpc.scenarios import constant_profile, resolve_path, resolve_profile
 from ac2mpc.soil.params import PRESETS, RigidGround, resolve_terrain
 
-RUNS = {"ac": ("ac", "mpc"), "ac2mpc": ("ac2mpc", "mpc"),
-        "ac2mpc-of": ("ac2mpc", "offset-free-mpc"), "ac2mpc-pid": ("ac2mpc", "pid")}
-"""Training runs by name: (agent, base controller). A reproduction trains
-:data:`REPRODUCED_RUNS`; ``evaluate`` finds any of them."""
-REPRODUCED_RUNS = ("ac2mpc", "ac", "ac2mpc-of")
+RUNS = {"ac": ("ac", "mpc", "throttle"), "ac2mpc": ("ac2mpc", "mpc", "throttle"),
+        "ac2mpc-of": ("ac2mpc", "offset-free-mpc", "throttle"),
+        "ac2mpc-pid": ("ac2mpc", "pid", "throttle"),
+        "ac2mpc-both": ("ac2mpc", "mpc", "both"),
+        "ac2mpc-steering": ("ac2mpc", "mpc", "steering")}
+"""Training runs by name: (agent, base controller, what it compensates). A reproduction
+trains :data:`REPRODUCED_RUNS`; ``evaluate`` finds any of them."""
+REPRODUCED_RUNS = ("ac2mpc", "ac", "ac2mpc-of", "ac2mpc-both")
 CONTROLLER_POLICY = {"ac": ("ac", FINAL_POLICY), "ac2mpc": ("ac2mpc", FINAL_POLICY),
                      "u-ac": ("ac", UNDERTRAINED_POLICY),
                      "u-ac2mpc": ("ac2mpc", UNDERTRAINED_POLICY),
                      "ac2mpc-of": ("ac2mpc-of", FINAL_POLICY),
-                     "ac2mpc-pid": ("ac2mpc-pid", FINAL_POLICY)}
+                     "ac2mpc-pid": ("ac2mpc-pid", FINAL_POLICY),
+                     "ac2mpc-both": ("ac2mpc-both", FINAL_POLICY),
+                     "ac2mpc-steering": ("ac2mpc-steering", FINAL_POLICY)}
 """Which training run and which of its files each learned row runs (u-: the policy at 2,000
-steps; -of / -pid: the compensator trained on the offset-free MPC / the PID)."""
+steps; -of / -pid: the compensator trained on the offset-free MPC / the PID; -both /
+-steering: compensating the steering too / only)."""
 LEARNED = tuple(CONTROLLER_POLICY)
 BASELINES = ("mpc", "offset-free-mpc", "pid")
 EVALUATED = (*BASELINES, *LEARNED)
@@ -45,10 +53,10 @@ EVALUATED = (*BASELINES, *LEARNED)
 REPRODUCED = (*BASELINES, *(c for c in LEARNED if CONTROLLER_POLICY[c][0] in REPRODUCED_RUNS))
 
 
-def run_name(agent: str, base: str | None) -> str:
+def run_name(agent: str, base: str | None, compensate: str = "throttle") -> str:
     """The training run's name of a policy trained for ``agent`` on ``base``."""
-    return next(name for name, (a, b) in RUNS.items()
-                if a == agent and (agent == "ac" or b == base))
+    return next(name for name, (a, b, c) in RUNS.items()
+                if a == agent and (agent == "ac" or (b == base and c == compensate)))
 
 
 def base_controller(name: str) -> str:
@@ -58,16 +66,21 @@ def base_controller(name: str) -> str:
     return name
 
 
+TURN_IN_S = 10.0
+"""[s] The lateral metrics start here: the S-curves' first turn-in and the start-up are
+behind (the vehicle is at speed and on the curve)."""
+
+
 def train_job(run: str, seed: int, steps: int, out: str, terrain: str = "terrain-1",
               recipe: str = "robust", overrides: dict | None = None) -> dict:
     """Train one run of :data:`RUNS` (or an agent, on the MPC); ``overrides`` are further
     :class:`TrainConfig` fields (experiments)."""
-    agent, base = RUNS[run]
+    agent, base, compensate = RUNS[run]
     overrides = dict(overrides or {})
     if isinstance(overrides.get("reward_weights"), dict):
         overrides["reward_weights"] = RewardWeights(**overrides["reward_weights"])
     r = train(TrainConfig(agent, steps, seed=seed, terrain=terrain, recipe=recipe, base=base,
-                          **overrides), out)
+                          compensate=compensate, **overrides), out)
     return {"agent": run, "seed": seed, "recipe": recipe, "steps": r.steps,
             "episodes": r.episodes, "wall_seconds": r.wall_seconds, **r.health}
 
@@ -98,10 +111,19 @@ def eval_job(scenario: str, controller: str, seed: int, terrain: str, profile: s
     plant = make_plant("vehicle", setup.terrain, seed)
     result, metrics = run_tracking(plant, make_controller(setup, plant.control_period), setup)
     result.trace.write_csv(out.with_suffix(".csv"))
+    tr = result.trace
+    late = tr.column("t_s") >= TURN_IN_S
+    lateral = tr.column("lateral_error_m")[late]
     record = {"scenario": scenario, "controller": controller, "seed": seed,
               "v_rms_error_mps": metrics["v_rms_error_mps"],
               "jerk_rms_mps3": metrics["jerk_rms_mps3"],
               "max_lateral_error_m": metrics["max_lateral_error_m"],
+              "lateral_rms_after_m": float(np.sqrt(np.mean(lateral ** 2))) if len(lateral)
+              else math.nan,
+              "lateral_max_after_m": float(np.max(np.abs(lateral))) if len(lateral)
+              else math.nan,
+              "steer_rate_rms_radps": float(np.sqrt(np.mean(
+                  tr.column("steer_rate_radps") ** 2))),
               "mpc_fallbacks": int(metrics.get("mpc_fallbacks") or 0),
               "wall_seconds": result.wall_seconds}
     record = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)

@@ -50,6 +50,29 @@ def s_curve_path() -> ReferencePath:
     return ReferencePath(np.column_stack([x, y]), name="s-curve")
 
 
+TRAINING_AMPLITUDE = (0.5, 3.0)  # [m]
+TRAINING_WAVELENGTH = (30.0, 120.0)  # [m]
+TRAINING_MAX_CURVATURE = 0.06  # [1/m]
+
+
+def training_path(rng: np.random.Generator) -> ReferencePath:
+    """A curved path for training lateral compensation, drawn with ``rng``: the S-curve family
+    ``y = +-A (1 - cos(2 pi x / lambda))`` with A and lambda uniform in TRAINING_AMPLITUDE and
+    TRAINING_WAVELENGTH, curvature at most TRAINING_MAX_CURVATURE, and never near the
+    evaluation path (A within 0.4 m of 2 m together with lambda within 12 m of 60 m is drawn
+    again)."""
+    while True:
+        a = float(rng.uniform(*TRAINING_AMPLITUDE))
+        lam = float(rng.uniform(*TRAINING_WAVELENGTH))
+        near_eval = abs(a - PATH_AMPLITUDE) < 0.4 and abs(lam - PATH_WAVELENGTH) < 12.0
+        if a * (2 * math.pi / lam) ** 2 <= TRAINING_MAX_CURVATURE and not near_eval:
+            break
+    sign = 1.0 if rng.uniform() < 0.5 else -1.0
+    x = np.arange(0.0, 400.0 + 0.25, 0.5)
+    y = sign * a * (1.0 - np.cos(2 * math.pi * x / lam))
+    return ReferencePath(np.column_stack([x, y]), name=f"training A={a:.2f} lambda={lam:.1f}")
+
+
 def resolve_profile(spec: str) -> SpeedProfile:
     """``constant:V`` (m/s), ``varying``, or a CSV file with columns ``s_m,v_mps``."""
     if spec == "varying":
@@ -74,16 +97,21 @@ def resolve_path(spec: str) -> ReferencePath:
         return ReferencePath.straight(COURSE_LENGTH * 5)
     if spec == "s-curve":
         return s_curve_path()
+    if spec == "tight-s-curve":
+        return tight_s_curve_path()
     if spec.endswith(".csv"):
         return ReferencePath.from_csv(spec)
-    raise ParameterError(f"path = {spec!r}: use straight, s-curve or a .csv file")
+    raise ParameterError(f"path = {spec!r}: use straight, s-curve, tight-s-curve or a .csv "
+                         "file")
 
 
 @dataclass(frozen=True)
 class Scenario:
     name: str
     terrain: str
-    reference: str  # "constant" or "varying"
+    reference: str
+    """"constant", "varying" or a profile spec (``constant:V``)."""
+    path: str = "s-curve"
 
 
 PAPER_SCENARIOS: dict[str, Scenario] = {
@@ -97,4 +125,22 @@ COURSE_SCENARIOS: dict[str, Scenario] = {
 }
 """Terrain that changes under the wheels: ``mixed-course`` (:data:`ac2mpc.soil.course.
 MIXED_COURSE`: three soils, a 10% climb and a 10% descent), never seen in training."""
-SCENARIOS: dict[str, Scenario] = {**PAPER_SCENARIOS, **COURSE_SCENARIOS}
+TIGHT_AMPLITUDE = 2.0  # [m]
+TIGHT_WAVELENGTH = 32.0  # [m]
+TIGHT_SPEED = 4.5  # [m/s]
+
+
+def tight_s_curve_path() -> ReferencePath:
+    """The harder lateral case's path: ``y = 2 (1 - cos(2 pi x / 32 m))``, curvature up to
+    0.077 1/m (the S-curve's: 0.022), so at 4.5 m/s the lateral acceleration reaches
+    1.56 m/s^2, over the MPC's 1.5 limit, and the steering needs more than its 0.05 rad/s."""
+    x = np.arange(0.0, COURSE_LENGTH + 0.25, 0.5)
+    y = TIGHT_AMPLITUDE * (1.0 - np.cos(2 * math.pi * x / TIGHT_WAVELENGTH))
+    return ReferencePath(np.column_stack([x, y]), name="tight-s-curve")
+
+
+LATERAL_SCENARIOS: dict[str, Scenario] = {
+    "5A": Scenario("5A", "terrain-3", f"constant:{TIGHT_SPEED}", "tight-s-curve"),
+}
+"""The harder lateral case: soft clay, the tight S-curve at 4.5 m/s."""
+SCENARIOS: dict[str, Scenario] = {**PAPER_SCENARIOS, **COURSE_SCENARIOS, **LATERAL_SCENARIOS}
