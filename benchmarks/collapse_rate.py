@@ -5,7 +5,8 @@ terrain-1, two trainings at a time (one core each). Resumable: re-run with the s
         [--steps 20000] [--workers 2] [--out out/collapse] [--agents ac2mpc,ac]
         [--set FIELD=JSON ...]
 
-``--set`` changes a field of the recipe's TrainConfig (an experiment, e.g. ``--set
+``--agents`` takes training-run names (``ac2mpc``, ``ac``, ``ac2mpc-both``, ... of
+``ac2mpc.evaluation.runs.RUNS``). ``--set`` changes a field of the recipe's TrainConfig (an experiment, e.g. ``--set
 target_kl=0.05`` or ``--set keep_best=false``); its runs go to a folder named after it.
 
 Prints, per agent: collapsed (final 5-episode mean training reward < 80% of the best
@@ -74,8 +75,8 @@ def main() -> None:
     print("| agent | collapsed (<80%) | degraded (<90%) | final reward median / min | "
           "validation: last < 90% of best | delivered policy's validation error [m/s] "
           "median / worst | steps to MPC's error, median (reached) | wall per run [s], "
-          "median |")
-    print("|---|---|---|---|---|---|---|---|")
+          "median | runs rolled back (rollbacks) |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for a in agents:
         runs = [json.loads((root / f"{a}_seed{s}" / "training_summary.json").read_text())
                 for s in seeds]
@@ -95,7 +96,9 @@ def main() -> None:
               f"{len(last_bad)} {last_bad or ''} | "
               f"{statistics.median(delivered):.3f} / {max(delivered):.3f} | "
               f"{statistics.median(hit) if hit else math.nan:.0f} ({len(hit)}/{len(reach)}) | "
-              f"{statistics.median(walls) if walls else math.nan:.1f} |")
+              f"{statistics.median(walls) if walls else math.nan:.1f} | "
+              f"{sum(1 for r in runs if r.get('rollbacks'))} "
+              f"({sum(len(r.get('rollbacks', [])) for r in runs)}) |")
 
 
 if __name__ == "__main__":

@@ -50,10 +50,17 @@ class RewardWeights:
     w21: float = 1.0
     w22: float = 0.1
     w23: float = 0.5
-    w24: float = 1.0
-    """Lateral tracking (lateral compensation only): as much as speed tracking."""
+    w24: float = 2.0
+    """Lateral tracking (lateral compensation only). W24 and W25 were chosen by experiment
+    (``python benchmarks/lateral_weights.py``: one seed, 20,000 steps, judged on the
+    validation path of lateral training, terrain-1, 3.0 m/s; MPC there: lateral RMS 0.051 m,
+    steering-rate RMS 0.0041 rad/s). (W24, W25) = (0.5, 0.1) / (1, 0.1) / (2, 0.1) /
+    (4, 0.1) / (1, 0.5) / (1, 1) / (2, 0.5) / (2, 1): lateral RMS 0.083 / 0.031 / 0.027 /
+    0.036 / 0.068 / 0.059 / 0.042 / 0.044 m, steering-rate RMS 0.0077 / 0.0099 / 0.0156 /
+    0.0056 / 0.0083 / 0.0049 / 0.0070 / 0.0108 rad/s. (2, 0.1) tracked the path best; no
+    setting halved the lateral error with a steering rate within 1.5x the MPC's."""
     w25: float = 0.1
-    """Steering smoothness (lateral compensation only): as W22 for the throttle."""
+    """Steering smoothness (lateral compensation only); see W24."""
     lateral_scale: float = 0.1
     """[m] L_lat: the lateral error that halves the lateral tracking term."""
     n_sigma: float = 1.0
