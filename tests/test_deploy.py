@@ -114,7 +114,7 @@ def test_corrupt_or_mismatched_controller_json_is_a_clear_error(exported, tmp_pa
         (good[:40], "is corrupt"),
         (good.replace('"format": 1', '"format": 7'), "format 7; this version"),
         (good.replace('"obs_size": 32', '"obs_size": 33'), "observation layout"),
-        (good.replace('"agent": "ac2mpc",\n  "observation"', '"agent": "sac",\n  "observation"'),
+        (good.replace('"agent": "ac2mpc",\n  "compensate"', '"agent": "sac",\n  "compensate"'),
          "agent = 'sac'"),
     ]
     for text, message in cases:

@@ -469,3 +469,23 @@ def test_both_mode_trains_round_trips_and_refuses_another_mode(tmp_path, capsys)
     with pytest.raises(ParameterError, match="compensates 'throttle', not 'both'"):
         AC2MPCController(tmp_path / "t" / "policy_final.zip", ReferencePath.straight(),
                          SpeedProfile.constant(3.0), compensate="both")
+
+
+def test_a_finished_run_from_before_new_settings_existed_is_not_refused(tmp_path):
+    """Fields a later version added (compensate, base, new reward weights) at their
+    defaults are what an older run did: re-running it finds it finished, not different."""
+    cfg = TrainConfig("ac", 300, seed=2, **SMALL)
+    train(cfg, tmp_path)
+    state_file = tmp_path / "train_state.json"
+    state = json.loads(state_file.read_text())
+    for key in ("compensate", "base"):
+        state["config"].pop(key)
+    for key in ("w24", "w25", "lateral_scale"):
+        state["config"]["reward_weights"].pop(key)
+    state_file.write_text(json.dumps(state))
+    assert train(cfg, tmp_path).wall_seconds == 0.0  # finished: nothing to do
+    # a setting that did change is still refused
+    state["config"]["reward_weights"]["w12"] = 0.5
+    state_file.write_text(json.dumps(state))
+    with pytest.raises(ParameterError, match="other settings.*reward_weights"):
+        train(cfg, tmp_path)

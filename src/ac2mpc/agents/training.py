@@ -385,6 +385,21 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
         release_output(out)
 
 
+def _with_new_defaults(stored: dict[str, Any]) -> dict[str, Any]:
+    """A stored run's settings with the fields a later version added (``compensate``, new
+    reward weights) at their defaults: they did not exist, so the run had their default
+    behaviour."""
+    defaults = json.loads(json.dumps(TrainConfig("ac", 1).to_dict()))
+    out = dict(stored)
+    for key in ("compensate", "base", "rollback"):
+        if key not in out:
+            out[key] = defaults[key] if key != "rollback" else None
+    weights = out.get("reward_weights")
+    if isinstance(weights, dict):
+        out["reward_weights"] = {**defaults["reward_weights"], **weights}
+    return out
+
+
 def _train(cfg: TrainConfig, out: Path) -> TrainResult:
     import time
 
@@ -410,7 +425,8 @@ def _train(cfg: TrainConfig, out: Path) -> TrainResult:
         except json.JSONDecodeError as exc:
             raise ParameterError(f"{state_file} is corrupt ({exc}); remove {out} to start "
                                  "again") from None
-        stored = {k: v for k, v in state.get("config", {}).items() if k not in volatile}
+        stored = _with_new_defaults(
+            {k: v for k, v in state.get("config", {}).items() if k not in volatile})
         if stored != fixed:
             diff = sorted(k for k in fixed if stored.get(k) != fixed[k])
             raise ParameterError(f"{out} holds a training run with other settings "

@@ -116,6 +116,8 @@ def iqm_table(rows: list[dict], metric: str, controllers: list[str],
     cells = _by_cell(rows, metric)
     present = [c for c in controllers if all(_runs(cells, sc, c) for sc in scenarios)]
     data: dict[tuple[str, str], tuple[float, float, float]] = {}
+    if not present:  # e.g. lateral metrics of runs too short to reach the turn-in
+        return "(no runs with this metric)", data
     lines = ["| scenario | " + " | ".join(LABEL[c] for c in present) + " |",
              "|---|" + "---|" * len(present)]
     for sc in [*scenarios, "all"]:
