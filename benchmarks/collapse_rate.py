@@ -6,8 +6,9 @@ terrain-1, two trainings at a time (one core each). Resumable: re-run with the s
         [--set FIELD=JSON ...]
 
 ``--agents`` takes training-run names (``ac2mpc``, ``ac``, ``ac2mpc-both``, ... of
-``ac2mpc.evaluation.runs.RUNS``). ``--set`` changes a field of the recipe's TrainConfig (an experiment, e.g. ``--set
-target_kl=0.05`` or ``--set keep_best=false``); its runs go to a folder named after it.
+``ac2mpc.evaluation.runs.RUNS``). ``--set`` changes a field of the recipe's TrainConfig
+(an experiment, e.g. ``--set target_kl=0.05`` or ``--set keep_best=false``); its runs go
+to a folder named after it.
 
 Prints, per agent: collapsed (final 5-episode mean training reward < 80% of the best
 5-episode mean), degraded (< 90%), median and minimum final reward; from the deterministic
