@@ -44,7 +44,7 @@ RECIPES: dict[str, Recipe] = {
     "robust": Recipe(lr_schedule="linear", envs=4, bounded_mean=True, target_kl=None,
                      keep_best=True, rollback=True),
 }
-"""``robust`` departs from ``paper`` in four settings, chosen by experiment for both agents
+"""``robust`` departs from ``paper`` in five settings, chosen by experiment for both agents
 alike (``python benchmarks/collapse_rate.py --recipe R --seeds 20``: seeds 0-19 of both
 agents, 20,000 steps on terrain-1; collapsed: final 5-episode mean training reward below 80%
 of its best, degraded: below 90%). With ``paper``, AC2MPC collapsed in 2 of 20 seeds and AC
@@ -70,10 +70,23 @@ that collapsed in the variants below (17 and 10) trained healthy.
   delivers the policy from before the fall; every recipe validates, so that recipes are
   judged alike.
 
-With the four together (this revision): AC2MPC 0 collapsed and 0 degraded in 20, median
-final reward 186.3 (``paper``: 182.9); AC 1 collapsed (seed 11) and 2 degraded. In-process
-environments change what one update sees (4 episodes of 75 steps in each 300-step rollout
-instead of one and a half) and halve the wall time of the rollouts.
+With those four: AC2MPC 0 collapsed and 0 degraded in 20, median final reward 186.3
+(``paper``: 182.9); AC 1 collapsed (seed 11) and 2 degraded. AC's seed 11 collapsed into a
+constant slight brake (-0.09) at rest with its exploration noise shrunk to std 0.04 (the
+smoothness term W12 sigma penalises the noise itself, so PPO shrinks it); no exploratory
+sample then moves the vehicle, every rollout looks alike, and nothing is learned again.
+
+* + ``ent_coef=0.01`` (an entropy bonus against the shrinking noise; not kept): AC 1
+  collapsed in 20 (seed 4) and 3 degraded;
+* + ``rollback`` (kept): when a validation scores below 80% of the best, training goes on
+  from the best-validated policy. AC 0 collapsed in 20 (seeds 0-19; 1 degraded) and 0 in
+  seeds 20-39 (1 degraded), 11 of 20 AC runs rolled back at least once, mostly early; AC2MPC
+  never rolled back (0 collapsed, 0 degraded, median final 186.3 and 185.8 in the two seed
+  sets). Measured before the plant's course revision (which changed the soil arithmetic at
+  rounding level); the sweep of this revision is in the README.
+
+In-process environments change what one update sees (4 episodes of 75 steps in each
+300-step rollout instead of one and a half) and halve the wall time of the rollouts.
 """
 
 

@@ -92,10 +92,12 @@ class TrainConfig:
     * learning rate decaying linearly from 0.01 to 0 instead of constant;
     * 4 in-process environments per 300-step rollout instead of 1;
     * the Gaussian mean squashed into the action bounds by tanh;
-    * the best-validated policy kept as the result.
+    * the best-validated policy kept as the result;
+    * training rolled back to the best-validated policy when a validation falls below 80%
+      of the best (AC's last collapse: 1 of 20 seeds without, 0 of 40 with).
 
     ``paper``: AC2MPC collapsed in 2 of 20 seeds, AC in 6; ``robust``: AC2MPC 0 of 20
-    (and 0 degraded), AC 1 of 20.
+    (and 0 degraded), AC 0 of 20 (the sweeps: :data:`RECIPES` and the README).
     """
 
     agent: str

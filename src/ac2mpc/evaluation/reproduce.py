@@ -410,7 +410,8 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
         *[_efficiency_row(e) for e in eff],
         "",
         f"AC²MPC: {health_counts(eff, 'ac2mpc')}. AC: {health_counts(eff, 'ac')}. "
-        f"AC²MPC/OF: {health_counts(eff, 'ac2mpc-of')}.",
+        f"AC²MPC/OF: {health_counts(eff, 'ac2mpc-of')}. "
+        f"AC²MPC (both): {health_counts(eff, 'ac2mpc-both')}.",
         "",
         "Resumed training runs (an interrupted run resumes from its last checkpoint; its "
         "random streams restart, so it is not bit-identical to an uninterrupted one): "
