@@ -8,6 +8,8 @@ tracking, jerk and solve time.
 * Lateral: constant 3.0 m/s on the S-curve on the same terrains; RMS and peak lateral error
   after the turn-in (from 10 s on), against the MPC's (target: not worse).
 * Jerk: RMS jerk of the same S-curve runs (target: not worse than the MPC's by more than 20%).
+* A limit: the same on a 3 m x 50 m S-curve at 4.0 m/s on terrain-3, which needs more than
+  the 0.05 rad/s steering rate.
 * Solve time: median over the runs' control steps of the MPC solve (the estimators of the
   offset-free MPC included), best of ``--repeats`` runs per case (target <= 0.10 ms).
 """
@@ -33,8 +35,8 @@ TERRAINS = ("terrain-1", "terrain-2", "terrain-3")
 CONTROLLERS = {"MPC": MPCController, "OF-MPC": OffsetFreeMPCController}
 
 
-def run(cls, terrain: str, path: ReferencePath, seconds: float) -> dict:
-    profile = SpeedProfile.constant(3.0)
+def run(cls, terrain: str, path: ReferencePath, seconds: float, speed: float = 3.0) -> dict:
+    profile = SpeedProfile.constant(speed)
     setup = SimulationSetup("bench", "vehicle", PRESETS[terrain], profile, path, seconds)
     plant = make_plant("vehicle", setup.terrain, 0)
     result, metrics = run_tracking(plant, cls(path, profile, control_period=plant.control_period),
@@ -42,7 +44,7 @@ def run(cls, terrain: str, path: ReferencePath, seconds: float) -> dict:
     tr = result.trace
     late = tr.column("t_s") >= 10.0
     lateral = tr.column("lateral_error_m")[late]
-    return {"offset": float(np.max(np.abs(tr.column("speed_mps")[late] - 3.0))),
+    return {"offset": float(np.max(np.abs(tr.column("speed_mps")[late] - speed))),
             "lat_rms": float(np.sqrt(np.mean(lateral ** 2))),
             "lat_max": float(np.max(np.abs(lateral))), "jerk": metrics["jerk_rms_mps3"],
             "solve_ms": metrics["mpc_solve_ms_median"]}
@@ -72,6 +74,14 @@ def main() -> None:
     print(f"OF-MPC / MPC on the S-curve: lateral RMS "
           f"{', '.join(f'{r:.2f}' for r in ratios['lat_rms'])}; jerk "
           f"{', '.join(f'{r:.2f}' for r in ratios['jerk'])} (terrain-1, -2, -3)")
+    # a limit: a curve that needs more than the steering-rate limit
+    x = np.arange(0.0, 2000.25, 0.5)
+    tight = ReferencePath(np.column_stack([x, 3.0 * (1.0 - np.cos(2 * np.pi * x / 50.0))]),
+                          name="3 m x 50 m S-curve")
+    for name, cls in CONTROLLERS.items():
+        r = run(cls, "terrain-3", tight, args.seconds, speed=4.0)
+        print(f"{tight.name}, 4.0 m/s, terrain-3: {name} lateral RMS / max from 10 s "
+              f"{r['lat_rms']:.2f} / {r['lat_max']:.2f} m")
 
 
 if __name__ == "__main__":
