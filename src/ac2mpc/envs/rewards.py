@@ -6,11 +6,13 @@
 sigma is the standard deviation of the agent's last 10 actions. With lateral compensation
 (``compensate`` steering or both) r2 gains two named terms:
 
-    + W24 / (1 + |e_lat| / L_lat)  -  W25 sigma(s_rl)
+    + W24 min(v / v_ref, 1) / (1 + |e_lat| / L_lat)  -  W25 sigma(s_rl)
 
-``lateral_tracking`` (e_lat: lateral error to the path [m], L_lat = 0.1 m) and
-``steering_smoothness`` (s_rl: the agent's steering corrections, in [-1, 1] of the rate
-limit). ``v_rev`` = 0.01 m/s: a
+``lateral_tracking`` (e_lat: lateral error to the path [m], L_lat = 0.1 m; scaled by the
+progress v / v_ref, so that standing still on the path earns nothing: without the scaling
+4 of 10 seeds learned to brake and stand on the path, where the lateral term paid its
+maximum) and ``steering_smoothness`` (s_rl: the agent's steering corrections, in [-1, 1] of
+the rate limit). ``v_rev`` = 0.01 m/s: a
 vehicle settling into soil at rest shows speeds of -1e-6 m/s, which is not reversing. The
 reward is the sum of the terms; the terms go into ``info["rewards"]``.
 """
@@ -50,15 +52,17 @@ class RewardWeights:
     w21: float = 1.0
     w22: float = 0.1
     w23: float = 0.5
-    w24: float = 2.0
+    w24: float = 0.5
     """Lateral tracking (lateral compensation only). W24 and W25 were chosen by experiment
-    (``python benchmarks/lateral_weights.py``: one seed, 20,000 steps, judged on the
-    validation path of lateral training, terrain-1, 3.0 m/s; MPC there: lateral RMS 0.051 m,
-    steering-rate RMS 0.0041 rad/s). (W24, W25) = (0.5, 0.1) / (1, 0.1) / (2, 0.1) /
-    (4, 0.1) / (1, 0.5) / (1, 1) / (2, 0.5) / (2, 1): lateral RMS 0.083 / 0.031 / 0.027 /
-    0.036 / 0.068 / 0.059 / 0.042 / 0.044 m, steering-rate RMS 0.0077 / 0.0099 / 0.0156 /
-    0.0056 / 0.0083 / 0.0049 / 0.0070 / 0.0108 rad/s. (2, 0.1) tracked the path best; no
-    setting halved the lateral error with a steering rate within 1.5x the MPC's."""
+    (``python benchmarks/lateral_weights.py --seeds 3``: 20,000 steps, judged on the
+    validation path of lateral training, terrain-1, 3.0 m/s; the MPC there: lateral RMS
+    0.051 m, steering-rate RMS 0.0041 rad/s, dV_rms 0.544 m/s). With the progress-scaled term,
+    W24 = 0.5 / 1 / 2 (W25 = 0.1), seeds 0-2: lateral RMS 0.036, 0.009, 0.044 / 0.113, 0.121,
+    0.007 / 0.109, 0.079, 0.083 m, dV_rms 0.349, 0.348, 0.543 / 0.350, 0.422, 0.350 / 0.521,
+    0.433, 0.385 m/s: 0.5 had the lowest median of both. (Before the progress scaling, one
+    seed each: (W24, W25) = (2, 0.1) tracked the path best, 0.027 m, but in the reproduction
+    4 of 10 seeds stood still on the path; W25 of 0.5 or 1 did not lower the lateral error
+    below the MPC's.)"""
     w25: float = 0.1
     """Steering smoothness (lateral compensation only); see W24."""
     lateral_scale: float = 0.1
@@ -79,7 +83,7 @@ class RewardWeights:
 
 def reward_terms(agent: str, w: RewardWeights, v_err: float, sigma: float, speed: float,
                  action: float, lateral: float | None = None,
-                 steer_sigma: float = 0.0) -> dict[str, float]:
+                 steer_sigma: float = 0.0, v_ref: float = 0.0) -> dict[str, float]:
     """The named terms of r1 (``agent='ac'``) or r2 (``'ac2mpc'``; with ``lateral`` given, the
     lateral compensation's two more); the reward is their sum."""
     if lateral is not None:
@@ -87,7 +91,8 @@ def reward_terms(agent: str, w: RewardWeights, v_err: float, sigma: float, speed
             "tracking": w.w21 / (1.0 + abs(v_err)),
             "smoothness": -w.w22 * sigma / w.n_sigma,
             "low_speed_compensation": -w.w23 * float(action > 0.0 and speed < w.v_threshold),
-            "lateral_tracking": w.w24 / (1.0 + abs(lateral) / w.lateral_scale),
+            "lateral_tracking": w.w24 * min(max(speed, 0.0) / max(v_ref, 0.1), 1.0)
+            / (1.0 + abs(lateral) / w.lateral_scale),
             "steering_smoothness": -w.w25 * steer_sigma / w.n_sigma,
         }
     if agent == "ac":

@@ -183,7 +183,7 @@ class SpeedTrackingEnv(gym.Env):
                                      self.tracker.heading_error(m))
             terms = reward_terms(self.agent, self.weights, v_err,
                                  self.compensation.action_std(), m.speed, u_rl, lateral,
-                                 self.compensation.steer_std())
+                                 self.compensation.steer_std(), self._v_ref)
         else:
             self.compensation.record(m.speed, self._v_ref)
             terms = reward_terms(self.agent, self.weights, v_err,
