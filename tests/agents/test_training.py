@@ -484,6 +484,10 @@ def test_a_finished_run_from_before_new_settings_existed_is_not_refused(tmp_path
         state["config"]["reward_weights"].pop(key)
     state_file.write_text(json.dumps(state))
     assert train(cfg, tmp_path).wall_seconds == 0.0  # finished: nothing to do
+    # the lateral weights do not matter to a throttle run
+    state["config"]["reward_weights"]["w24"] = 7.0
+    state_file.write_text(json.dumps(state))
+    assert train(cfg, tmp_path).wall_seconds == 0.0
     # a setting that did change is still refused
     state["config"]["reward_weights"]["w12"] = 0.5
     state_file.write_text(json.dumps(state))

@@ -402,6 +402,21 @@ def _with_new_defaults(stored: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+LATERAL_WEIGHTS = ("w24", "w25", "lateral_scale")
+
+
+def _comparable(config: dict[str, Any]) -> dict[str, Any]:
+    """A run's settings as they matter to it: the lateral reward weights only where it
+    compensates the steering (a throttle run never reads them)."""
+    if config.get("compensate", "throttle") != "throttle":
+        return config
+    out = dict(config)
+    if isinstance(out.get("reward_weights"), dict):
+        out["reward_weights"] = {k: v for k, v in out["reward_weights"].items()
+                                 if k not in LATERAL_WEIGHTS}
+    return out
+
+
 def _train(cfg: TrainConfig, out: Path) -> TrainResult:
     import time
 
@@ -427,8 +442,9 @@ def _train(cfg: TrainConfig, out: Path) -> TrainResult:
         except json.JSONDecodeError as exc:
             raise ParameterError(f"{state_file} is corrupt ({exc}); remove {out} to start "
                                  "again") from None
-        stored = _with_new_defaults(
-            {k: v for k, v in state.get("config", {}).items() if k not in volatile})
+        stored = _comparable(_with_new_defaults(
+            {k: v for k, v in state.get("config", {}).items() if k not in volatile}))
+        fixed = _comparable(fixed)
         if stored != fixed:
             diff = sorted(k for k in fixed if stored.get(k) != fixed[k])
             raise ParameterError(f"{out} holds a training run with other settings "
