@@ -68,6 +68,17 @@ def test_other_settings_in_the_same_folder_are_refused(tiny_run):
         reproduce(ReproduceConfig(seeds=2, train_steps=2000, eval_seconds=3.0), out)
 
 
+def test_policies_are_found_under_their_own_rows(tiny_run):
+    from ac2mpc.evaluation.reproduce import find_policies
+
+    out, _ = tiny_run
+    found = find_policies(out / "train")
+    # each training run by agent, base and compensation mode; the under-trained ones of the
+    # paper's two agents
+    assert set(found) == {"ac", "ac2mpc", "ac2mpc-of", "ac2mpc-both", "u-ac", "u-ac2mpc"}
+    assert all(set(seeds) == {0} for seeds in found.values())
+
+
 def test_evaluate_on_a_users_soil_and_profile(tiny_run, tmp_path):
     out, _ = tiny_run
     soil = tmp_path / "peat.toml"
