@@ -7,11 +7,15 @@ the MPC by default, as in the paper, or one of :data:`~ac2mpc.control.bases.BASE
 ``u = clip(u_base + u_rl)``; the base also steers.
 
 Observation space
-    ``Box(-5, 5, (12,))`` for AC, ``Box(-5, 5, (32,))`` for AC2MPC; the layout, units and
-    normalisation are the tables of :mod:`ac2mpc.envs.observations`.
+    ``Box(-5, 5, (12,))`` for AC, ``Box(-5, 5, (32,))`` for AC2MPC (``compensate``
+    ``steering``: 42, ``both``: 72); the layout, units and normalisation are the tables of
+    :mod:`ac2mpc.envs.observations`.
 
 Action space
-    ``Box(-1, 1, (1,))``: throttle (AC) or throttle correction (AC2MPC), saturated.
+    ``Box(-1, 1, (1,))``: throttle (AC) or throttle correction (AC2MPC), saturated;
+    ``steering``: the steering-rate correction in units of the 0.05 rad/s limit; ``both``:
+    ``Box(-1, 1, (2,))``, [throttle correction, steering correction]. Compensating the
+    steering, ``path="curved"`` draws a training path per episode.
 
 Reward
     r1 (AC) or r2 (AC2MPC) of :mod:`ac2mpc.envs.rewards`, per control step;
