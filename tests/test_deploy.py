@@ -89,14 +89,19 @@ def test_deployed_and_torch_controllers_agree_step_by_step(exported):
     path, profile = s_curve_path(), varying_profile()
     torch_ctl = AC2MPCController(d / "train" / "policy_final.zip", path, profile)
     deployed = DeployedController(d / "model", path, profile)
-    plant = Plant(PRESETS["terrain-3"])
+    assert shadow_difference(torch_ctl, deployed, Plant(PRESETS["terrain-3"]), 100) <= 1e-6
+
+
+def shadow_difference(torch_ctl, deployed, plant, steps: int) -> float:
+    """The largest command difference when both controllers see the measurements of one
+    run that the torch controller drives."""
     m = plant.reset()
     worst = 0.0
-    for _ in range(100):
+    for _ in range(steps):
         a, b = torch_ctl.act(m), deployed.act(m)
         worst = max(worst, abs(a.pedal - b.pedal), abs(a.steer_rate - b.steer_rate))
         m = plant.step(a.pedal, a.steer_rate)
-    assert worst <= 1e-6
+    return worst
 
 
 def test_corrupt_or_mismatched_controller_json_is_a_clear_error(exported, tmp_path):
@@ -157,12 +162,5 @@ def test_a_lateral_policy_exports_and_deploys_with_both_actions(tmp_path):
     path, profile = s_curve_path(), varying_profile()
     torch_ctl = AC2MPCController(tmp_path / "train" / "policy_final.zip", path, profile)
     deployed = DeployedController(tmp_path / "model", path, profile)
-    plant = Plant(PRESETS["terrain-1"])
-    m = plant.reset()
-    worst = 0.0
-    for _ in range(60):
-        a, b = torch_ctl.act(m), deployed.act(m)
-        worst = max(worst, abs(a.pedal - b.pedal), abs(a.steer_rate - b.steer_rate))
-        m = plant.step(a.pedal, a.steer_rate)
     # float32 rounding of the network, as for the throttle compensator
-    assert worst <= 1e-6
+    assert shadow_difference(torch_ctl, deployed, Plant(PRESETS["terrain-1"]), 60) <= 1e-6

@@ -35,8 +35,8 @@ Segment starts are converted to s (:meth:`Course.arc_starts`).
 
 from __future__ import annotations
 
+import functools
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -61,6 +61,14 @@ class Segment:
     def angle(self) -> float:
         """The ground's inclination [rad] (positive: climbing towards +x)."""
         return math.atan(self.grade_percent / 100.0)
+
+
+def _rise(run: float, seg: Segment) -> float:
+    return run * seg.grade_percent / 100.0
+
+
+def _surface(run: float, seg: Segment) -> float:
+    return run / math.cos(seg.angle)
 
 
 @dataclass(frozen=True)
@@ -107,49 +115,41 @@ class Course:
 
     def height(self, x: float) -> float:
         """Surface height at x [m] (0 at x = 0, continuous, piecewise linear)."""
-        return float(self._height_at(x) - self._height_at(0.0))
+        return float(self._integral(x, _rise) - self._integral(0.0, _rise))
 
-    def _height_at(self, x: float) -> float:
-        z = 0.0
+    def _integral(self, x: float, over) -> float:
+        """The sum over the segments of ``over(run, segment)``, run the length of x from the
+        first segment's start (or x, if before it) to x that lies in the segment."""
+        total = 0.0
         segs = self.segments
         for i, seg in enumerate(segs):
             start = seg.x_m if i else min(seg.x_m, x)
             end = segs[i + 1].x_m if i + 1 < len(segs) else math.inf
             if x <= start:
                 break
-            z += (min(x, end) - start) * seg.grade_percent / 100.0
-        return z
+            total += over(min(x, end) - start, seg)
+        return total
 
     def grade_percent(self, x: float) -> float:
         return self.segments[self.segment_index(x)].grade_percent
 
+    @functools.cached_property
+    def _arc_starts(self) -> np.ndarray:
+        return np.array([self.arc_length(seg.x_m) for seg in self.segments])
+
     def arc_starts(self) -> np.ndarray:
         """Each segment's start as a distance along the surface from x = 0 [m]."""
-        return np.array([self.arc_length(seg.x_m) for seg in self.segments])
+        return self._arc_starts.copy()
 
     def arc_length(self, x: float) -> float:
         """Distance along the surface from x = 0 to x (negative behind) [m]."""
-        return self._arc(x) - self._arc(0.0)
-
-    def _arc(self, x: float) -> float:
-        s = 0.0
-        segs = self.segments
-        for i, seg in enumerate(segs):
-            start = seg.x_m if i else min(seg.x_m, x)
-            end = segs[i + 1].x_m if i + 1 < len(segs) else math.inf
-            if x <= start:
-                break
-            s += (min(x, end) - start) / math.cos(seg.angle)
-        return s
+        return self._integral(x, _surface) - self._integral(0.0, _surface)
 
     def x_of_arc(self, s: float) -> float:
         """The ground point x at distance s along the surface from x = 0 (inverse of
         :meth:`arc_length`)."""
-        starts = self.arc_starts()
-        k = 0
-        for i in range(len(starts)):
-            if s >= starts[i]:
-                k = i
+        starts = self._arc_starts
+        k = max(int(np.searchsorted(starts, s, side="right")) - 1, 0)
         seg = self.segments[k]
         return float(seg.x_m + (s - starts[k]) * math.cos(seg.angle))
 
@@ -269,24 +269,6 @@ def parse_course(data: dict, path: Path) -> Course:
                                                               path),
                                 numbers["grade_percent"]))
     return Course(tuple(segments), name=path.stem)
-
-
-def read_toml(path: str | Path) -> dict:
-    p = Path(path)
-    what = "terrain file"
-    try:
-        with p.open("rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise ParameterError(f"{what} {str(p)!r} does not exist") from None
-    except IsADirectoryError:
-        raise ParameterError(f"{what} {str(p)!r} is a folder, not a TOML file") from None
-    except UnicodeDecodeError:
-        raise ParameterError(f"{what} {str(p)!r} is not a text (UTF-8) TOML file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"{what} {str(p)!r} is not valid TOML: {exc}") from None
-    except OSError as exc:
-        raise ParameterError(f"{what} {str(p)!r} cannot be read: {exc.strerror}") from None
 
 
 __all__ = ["Course", "Segment", "as_course", "parse_course"]

@@ -115,22 +115,31 @@ Terrain = SoilParams | RigidGround
 TERRAIN_NAMES: tuple[str, ...] = (*PRESETS, "rigid")
 
 
-def load_soil_toml(path: str | Path) -> SoilParams:
-    """Read a soil from a TOML file holding exactly the keys of :data:`SOIL_KEYS`."""
+def read_toml(path: str | Path, what: str = "terrain file") -> dict:
+    """A TOML file's contents; an unreadable or invalid file is a clear error naming it."""
     p = Path(path)
     try:
         with p.open("rb") as fh:
-            data = tomllib.load(fh)
+            return tomllib.load(fh)
     except FileNotFoundError:
-        raise ParameterError(f"soil file {str(p)!r} does not exist") from None
+        raise ParameterError(f"{what} {str(p)!r} does not exist") from None
     except IsADirectoryError:
-        raise ParameterError(f"soil file {str(p)!r} is a folder, not a TOML file") from None
+        raise ParameterError(f"{what} {str(p)!r} is a folder, not a TOML file") from None
     except UnicodeDecodeError:
-        raise ParameterError(f"soil file {str(p)!r} is not a text (UTF-8) TOML file") from None
+        raise ParameterError(f"{what} {str(p)!r} is not a text (UTF-8) TOML file") from None
     except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"soil file {str(p)!r} is not valid TOML: {exc}") from None
+        raise ParameterError(f"{what} {str(p)!r} is not valid TOML: {exc}") from None
     except OSError as exc:
-        raise ParameterError(f"soil file {str(p)!r} cannot be read: {exc.strerror}") from None
+        raise ParameterError(f"{what} {str(p)!r} cannot be read: {exc.strerror}") from None
+
+
+def load_soil_toml(path: str | Path) -> SoilParams:
+    """Read a soil from a TOML file holding exactly the keys of :data:`SOIL_KEYS`."""
+    return soil_from_table(read_toml(path, "soil file"), Path(path))
+
+
+def soil_from_table(data: dict, p: Path) -> SoilParams:
+    """A soil from a soil file's contents (exactly the keys of :data:`SOIL_KEYS`)."""
     missing = [k for k in SOIL_KEYS if k not in data]
     unknown = sorted(k for k in data if k not in SOIL_KEYS)
     if unknown:
@@ -158,15 +167,15 @@ def resolve_terrain(spec: str):
         return PRESETS[spec]
     if spec == "rigid":
         return RigidGround()
-    from ac2mpc.soil.course import COURSES, parse_course, read_toml
+    from ac2mpc.soil.course import COURSES, parse_course
 
     if spec in COURSES:
         return COURSES[spec]
     if spec.endswith(".toml") or Path(spec).is_file():
-        data = read_toml(spec)
+        data = read_toml(spec)  # read once: a course or a soil
         if "segment" in data:
             return parse_course(data, Path(spec))
-        return load_soil_toml(spec)
+        return soil_from_table(data, Path(spec))
     raise ParameterError(
         f"terrain = {spec!r} is neither a preset ({', '.join(TERRAIN_NAMES)}, "
         f"{', '.join(COURSES)}) nor a .toml file"

@@ -158,7 +158,6 @@ class Plant:
         self._p, self._maps = pack_vehicle(self.vehicle, self.rigid, course.rigid_friction,
                                            grid_spacing, self.lowering_time)
         self._course, self._soils = pack_course(course)
-        self._arc = course.arc_starts()
         self._flat = all(seg.grade_percent == 0.0 for seg in course.segments)
         self._rows, self._work = contact_buffers(self.vehicle.wheel.radius,
                                                  self.vehicle.wheel.width, grid_spacing)
@@ -292,20 +291,7 @@ class Plant:
 
     def ground_x(self, arc: float) -> float:
         """The ground's x [m] at the distance ``arc`` along the surface (the state's x)."""
-        if self._flat:
-            return arc
-        k = int(np.searchsorted(self._arc, arc, side="right")) - 1
-        k = max(k, 0)
-        seg = self.course.segments[k]
-        return float(seg.x_m + (arc - self._arc[k]) * math.cos(seg.angle))
-
-    def _ground_angle(self) -> float:
-        """Inclination of the segment under the sprung centre of mass [rad]: the body's
-        pitch relative to the ground plus this is its pitch in the world."""
-        if self._flat:
-            return 0.0
-        return self.course.segments[self.course.segment_index(self.ground_x(
-            float(self.state[S.X])))].angle
+        return arc if self._flat else self.course.x_of_arc(arc)
 
     def ground(self) -> tuple[float, float, str, str]:
         """Under the vehicle now: (surface height [m], grade [%], soil under the front axle,
@@ -314,8 +300,8 @@ class Plant:
         x = self.ground_x(float(s[S.X]))
         c = self.course
         cy = math.cos(float(s[S.YAW]))
-        front = self.ground_x(float(s[S.X] + self.vehicle.corner_positions()[0, 0] * cy))
-        rear = self.ground_x(float(s[S.X] + self.vehicle.corner_positions()[2, 0] * cy))
+        front = self.ground_x(float(s[S.X] + self._p[P.CX] * cy))
+        rear = self.ground_x(float(s[S.X] + self._p[P.CX + 2] * cy))
         return c.height(x), c.grade_percent(x), c.soil_name(front), c.soil_name(rear)
 
     def internals(self) -> Internals:
@@ -333,7 +319,8 @@ class Plant:
             engine_rpm=float(s[S.ENGINE] / RPM), engine_torque=float(dd[D.ENGINE_TORQUE]),
             tc_out_rpm=float(dd[D.TC_OUT] / RPM), turbine_torque=float(dd[D.TURBINE_TORQUE]),
             gear=int(s[S.GEAR]), chassis_z=float(s[S.Z]),
-            pitch_noseup_deg=float(math.degrees(self._ground_angle() - s[S.PITCH])),
+            # the body's pitch in the world: relative to the ground plus the ground's
+        pitch_noseup_deg=float(math.degrees(math.atan(grade / 100.0) - s[S.PITCH])),
             roll_deg=float(math.degrees(s[S.ROLL])), lateral_speed=float(s[S.V]),
             nodes_touched=self.grid.nodes_touched, ground_height=height,
             grade_percent=grade, soil_front=front, soil_rear=rear)
