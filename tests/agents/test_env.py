@@ -160,3 +160,17 @@ def test_lateral_modes_are_for_the_compensator_only():
         SpeedTrackingEnv("ac", compensate="both")
     with pytest.raises(ParameterError, match="compensate = 'yaw'"):
         SpeedTrackingEnv("ac2mpc", compensate="yaw")
+
+
+def test_population_std_is_numpys_to_the_bit():
+    """The reward's sigma is computed without numpy for speed; it must be np.std exactly
+    (a training run's results are compared across revisions bit for bit), for the history
+    length used (10) and for lengths on both sides of numpy's 8-way unrolled summation."""
+    from ac2mpc.envs.observations import population_std
+
+    rng = np.random.default_rng(0)
+    for n in (1, 5, 7, 8, 10, 16, 17, 40):
+        for _ in range(2000):
+            x = rng.uniform(-1.0, 1.0, n) * rng.choice([1.0, 1e-4, 0.3])
+            assert population_std(x) == float(np.std(x))
+    assert population_std([0.25] * 10) == 0.0

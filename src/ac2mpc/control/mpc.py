@@ -591,18 +591,19 @@ class MPCController:
         cfg = self.config
         t0 = time.perf_counter()
         m = measurement
-        x0 = np.array([m.x, m.y, m.yaw, m.steer, m.speed], dtype=float)
+        state = (m.x, m.y, m.yaw, m.steer, m.speed)
         u = None
         offset, steer_gain = self._model_correction(m)
         estimation = time.perf_counter() - t0  # counted with the solve
-        if np.all(np.isfinite(x0)):
+        if all(math.isfinite(s) for s in state):
+            x0 = np.array(state, dtype=float)
             try:
                 refs = self.references(m.x, m.y)
                 sol = self.mpc.solve(x0, refs.states, refs.controls, self.shift, offset,
                                      steer_gain)
                 self.stats.solve_times_s.append(sol.solve_time_s + estimation)
                 self.last_references, self.last_solution = refs, sol
-                if sol.ok and np.all(np.isfinite(sol.u0)):
+                if sol.ok and math.isfinite(sol.u0[0]) and math.isfinite(sol.u0[1]):
                     u = sol.u0
                     self._plan, self._plan_step = sol.controls.copy(), 0
             except (RuntimeError, ValueError, FloatingPointError, ParameterError):
@@ -610,8 +611,8 @@ class MPCController:
         if u is None:
             self.stats.failures += 1
             u = self._fallback()
-        a = float(np.clip(u[0], -cfg.max_accel, cfg.max_accel))
-        w = float(np.clip(u[1], -cfg.max_steer_rate, cfg.max_steer_rate))
+        a = min(cfg.max_accel, max(-cfg.max_accel, float(u[0])))
+        w = min(cfg.max_steer_rate, max(-cfg.max_steer_rate, float(u[1])))
         self._sent(a)
         self.stats.step_times_s.append(time.perf_counter() - t0)
         return Command(a, w)

@@ -45,7 +45,9 @@ they are stored with it all the same and checked on loading.
 
 from __future__ import annotations
 
+import math
 from collections import deque
+from collections.abc import Iterable
 
 import numpy as np
 
@@ -90,6 +92,39 @@ def obs_size(agent: str, compensate: str = "throttle") -> int:
     return 2 + lateral if compensate == "steering" else OBS_SIZE["ac2mpc"] + lateral
 
 
+
+def _pairwise_sum(values: list[float]) -> float:
+    """numpy's summation of a float64 array, operation for operation (a sequential sum below
+    8 values; else eight partial sums combined as a tree, then the remainder): so that
+    :func:`population_std` gives the very bits ``np.std`` would."""
+    n = len(values)
+    if n < 8:
+        total = 0.0
+        for x in values:
+            total += x
+        return total
+    r = values[:8]
+    whole = n - n % 8
+    for i in range(8, whole, 8):
+        for j in range(8):
+            r[j] += values[i + j]
+    total = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+    for i in range(whole, n):
+        total += values[i]
+    return total
+
+
+def population_std(values: Iterable[float]) -> float:
+    """``float(np.std(values))`` for a short history, bit for bit, without building an
+    array (the reward's sigma is taken every control step; np.std's call overhead was 4% of
+    a training run)."""
+    x = [float(v) for v in values]
+    n = len(x)
+    if n == 0:
+        return math.nan
+    mean = _pairwise_sum(x) / n
+    return math.sqrt(_pairwise_sum([(v - mean) * (v - mean) for v in x]) / n)
+
 class ObservationBuilder:
     """Keeps the histories and writes the observation vector."""
 
@@ -120,7 +155,7 @@ class ObservationBuilder:
 
     def steer_std(self) -> float:
         """Standard deviation of the last 10 own steering corrections."""
-        return float(np.std(self.steer_actions))
+        return population_std(self.steer_actions)
 
     def push_action(self, action: float) -> None:
         self.actions.appendleft(float(action))
@@ -133,7 +168,7 @@ class ObservationBuilder:
 
     def action_std(self) -> float:
         """Standard deviation of the last 10 own actions (the smoothness penalty's sigma)."""
-        return float(np.std(self.actions))
+        return population_std(self.actions)
 
     def observe(self, speed: float, v_ref: float) -> np.ndarray:
         obs = np.empty(self.size, dtype=np.float32)

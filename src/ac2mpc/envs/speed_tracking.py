@@ -161,7 +161,7 @@ class SpeedTrackingEnv(gym.Env):
     def step(self, action):
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         size = self.action_space.shape[0]
-        if a.shape != (size,) or not np.all(np.isfinite(a)):
+        if a.shape != (size,) or not all(math.isfinite(x) for x in a):
             raise ParameterError(f"action = {action!r} must be {size} finite number(s)")
         if self.lateral:
             u_rl, _, pedal, steer_rate = self.compensation.compose_both(a, *self._u_mpc)
@@ -217,6 +217,6 @@ class SpeedTrackingEnv(gym.Env):
             info["episode_v_rms"] = math.sqrt(self._sq_err / self._steps)
             if self.base is not None and self.base.stats is not None:
                 info["mpc_fallbacks"] = self.base.stats.fallbacks
-        if not np.all(np.isfinite(obs)):
+        if not np.isfinite(obs).all():
             obs = np.zeros(self.observation_space.shape, np.float32)
         return obs, reward, terminated, truncated, info
