@@ -92,7 +92,6 @@ def obs_size(agent: str, compensate: str = "throttle") -> int:
     return 2 + lateral if compensate == "steering" else OBS_SIZE["ac2mpc"] + lateral
 
 
-
 def _pairwise_sum(values: list[float]) -> float:
     """numpy's summation of a float64 array, operation for operation (a sequential sum below
     8 values; else eight partial sums combined as a tree, then the remainder): so that
@@ -124,6 +123,7 @@ def population_std(values: Iterable[float]) -> float:
         return math.nan
     mean = _pairwise_sum(x) / n
     return math.sqrt(_pairwise_sum([(v - mean) * (v - mean) for v in x]) / n)
+
 
 class ObservationBuilder:
     """Keeps the histories and writes the observation vector."""
