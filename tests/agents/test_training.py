@@ -238,7 +238,15 @@ def test_collapse_is_flagged_in_the_training_summary(tmp_path, monkeypatch):
     assert summary["final_reward"] == pytest.approx(3.0)
     assert summary["collapsed"] and summary["degraded"]
     assert read_metadata(tmp_path / "policy_final.zip")["health"]["collapsed"]
-    assert health_text(r.health) == "COLLAPSED: final 5-episode mean reward 3.0, best 30.0 (10%)"
+    # one validation (at the end): the last policy is the best validated one
+    assert health_text(r.health) == ("COLLAPSED: final 5-episode mean reward 3.0, best 30.0 "
+                                     "(10%); the last policy validates at 100% of the best")
+    # the validation's verdict is told with a flag (training episodes differ, validation's
+    # do not), never for a healthy run
+    assert health_text({**r.health, "validation_best": 50.0, "validation_last": 45.0}) \
+        .endswith("; the last policy validates at 90% of the best")
+    healthy = {**r.health, "collapsed": False, "degraded": False}
+    assert health_text(healthy).startswith("healthy") and "validates" not in health_text(healthy)
 
 
 def test_resume_keeps_the_recipe_and_its_learning_rate_schedule(tmp_path, monkeypatch):

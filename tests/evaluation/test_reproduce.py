@@ -1,6 +1,7 @@
 """The reproduction pipeline end to end at a tiny size, its resumption, and `evaluate`."""
 
 import csv
+import json
 import time
 
 import numpy as np
@@ -133,6 +134,15 @@ def test_late_collapse_of_a_training_run_is_reported(tmp_path):
     assert by_seed[0]["steps_to_mpc"] == by_seed[1]["steps_to_mpc"] == 202 * 54
     assert health_counts(eff, "ac2mpc") == ("collapsed 1 of 2 (seed 0), "
                                            "degraded 1 of 2 (seed 0)")
+    assert by_seed[0]["last_validation_over_best"] is None  # no validations recorded
+    # with validations: the flagged run's last policy against its best, 114 / 120 = 95%
+    (tmp_path / "ac2mpc_seed0" / "training_summary.json").write_text(
+        json.dumps({"validation_best": 120.0, "validation_last": 114.0}))
+    eff = training_efficiency(tmp_path, mpc_error=0.5)
+    assert {e["seed"]: e for e in eff}[0]["last_validation_over_best"] == pytest.approx(0.95)
+    assert health_counts(eff, "ac2mpc") == (
+        "collapsed 1 of 2 (seed 0; last policy's validation 95% of the best), "
+        "degraded 1 of 2 (seed 0; last policy's validation 95% of the best)")
 
 
 def test_figures_draw_each_controller_against_its_own_reference(tmp_path):

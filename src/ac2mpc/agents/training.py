@@ -364,14 +364,20 @@ def curve_health(rows: list[list[float]], window: int = HEALTH_WINDOW) -> dict[s
 
 
 def health_text(health: dict[str, Any]) -> str:
-    """One phrase for a closing line: 'healthy', 'DEGRADED ...' or 'COLLAPSED ...'."""
+    """One phrase for a closing line: 'healthy', 'DEGRADED ...' or 'COLLAPSED ...' (with,
+    for a flagged run that validated, its last policy's validation score over the best)."""
     if health["best_reward"] is None:
         return "too few episodes to judge"
     word = ("COLLAPSED" if health["collapsed"] else "DEGRADED" if health["degraded"]
             else "healthy")
-    return (f"{word}: final {health['window_episodes']}-episode mean reward "
+    text = (f"{word}: final {health['window_episodes']}-episode mean reward "
             f"{health['final_reward']:.1f}, best {health['best_reward']:.1f} "
             f"({100 * (health['final_over_best'] or 0):.0f}%)")
+    best, last = health.get("validation_best"), health.get("validation_last")
+    if word != "healthy" and best is not None and last is not None and best > 0:
+        # the training episodes differ (speeds, curved paths); the validation's do not
+        text += f"; the last policy validates at {100 * last / best:.0f}% of the best"
+    return text
 
 
 def train(cfg: TrainConfig, out: str | Path) -> TrainResult:

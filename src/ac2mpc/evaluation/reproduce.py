@@ -219,7 +219,10 @@ def training_efficiency(train_dir: Path, mpc_error: float) -> list[dict]:
     """Per training run: agent, seed, steps to 90% of its own final reward (and that final
     reward, the mean of the last 20% of episodes), steps until its training speed error
     falls below ``mpc_error`` (the MPC's on the training references: a yardstick common to
-    both agents), and :func:`~ac2mpc.agents.training.curve_health`."""
+    both agents), :func:`~ac2mpc.agents.training.curve_health`, and the last policy's
+    validation score over the best (``last_validation_over_best``: the training-curve flags
+    judge noisy training episodes, which on curved paths differ in difficulty; the
+    validation runs the same episodes every time; None without validations)."""
     runs = []
     for d in train_dir.glob("*_seed*"):
         agent, seed = d.name.rsplit("_seed", 1)
@@ -229,10 +232,13 @@ def training_efficiency(train_dir: Path, mpc_error: float) -> list[dict]:
         curve = _read_curve(d / "training_curve.csv")
         s90, final = steps_to_fraction(curve)
         summary = d / SUMMARY_FILE
-        resumed = json.loads(summary.read_text()).get("resumed_from", 0) if summary.exists() else 0
+        stored = json.loads(summary.read_text()) if summary.exists() else {}
+        best, last = stored.get("validation_best"), stored.get("validation_last")
         out.append({"agent": agent, "seed": seed, "steps_to_90": s90,
                     "final_reward_20pct": final, "steps_to_mpc": steps_below(curve, mpc_error),
-                    "resumed_from": resumed, **curve_health(curve)})
+                    "resumed_from": stored.get("resumed_from", 0), **curve_health(curve),
+                    "last_validation_over_best": last / best if best and last is not None
+                    and best > 0 else None})
     return out
 
 
@@ -241,9 +247,15 @@ def health_counts(eff: list[dict], agent: str) -> str:
     runs = [e for e in eff if e["agent"] == agent]
 
     def count(flag: str) -> str:
-        bad = [str(e["seed"]) for e in runs if e[flag]]
-        seeds = f" (seed{'s' if len(bad) > 1 else ''} {', '.join(bad)})" if bad else ""
-        return f"{flag} {len(bad)} of {len(runs)}{seeds}"
+        bad = [e for e in runs if e[flag]]
+        seeds = (f" (seed{'s' if len(bad) > 1 else ''} {', '.join(str(e['seed']) for e in bad)}"
+                 if bad else "")
+        ratios = [e["last_validation_over_best"] for e in bad
+                  if e.get("last_validation_over_best") is not None]
+        if ratios:
+            lo, hi = f"{100 * min(ratios):.0f}", f"{100 * max(ratios):.0f}"
+            seeds += f"; last policy's validation {lo if lo == hi else lo + '-' + hi}% of the best"
+        return f"{flag} {len(bad)} of {len(runs)}{seeds}{')' if bad else ''}"
 
     return f"{count('collapsed')}, {count('degraded')}"
 
@@ -254,9 +266,11 @@ def _num(x: float | None, digits: int = 0) -> str:
 
 def _efficiency_row(e: dict) -> str:
     flag = "collapsed" if e["collapsed"] else "degraded" if e["degraded"] else "healthy"
+    ratio = e.get("last_validation_over_best")
+    shown = "—" if ratio is None else f"{100 * ratio:.0f}%"
     return (f"| {LABEL[e['agent']]} | {e['seed']} | {_num(e['steps_to_90'])} | "
             f"{_num(e['steps_to_mpc'])} | {_num(e['best_reward'], 1)} | "
-            f"{_num(e['final_reward'], 1)} | {flag} |")
+            f"{_num(e['final_reward'], 1)} | {flag} | {shown} |")
 
 
 def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[dict],
@@ -403,10 +417,14 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
         f"own on the training references, {mpc_error:.3f} m/s (the same yardstick for both "
         f"agents; — never). Best and final: {HEALTH_WINDOW}-episode mean reward, best over "
         f"the run and at its end; collapsed: final < {COLLAPSE_FRACTION:.0%} of best, "
-        f"degraded: < {DEGRADED_FRACTION:.0%}.",
+        f"degraded: < {DEGRADED_FRACTION:.0%}. Last validation: the last policy's score on "
+        "the fixed validation episodes over the best validated one's (the training episodes "
+        "differ from one another, most of all on the lateral mode's curved paths; the "
+        "validation episodes do not).",
         "",
-        "| agent | seed | steps to 90% | steps to MPC | best | final | health |",
-        "|---|---|---|---|---|---|---|",
+        "| agent | seed | steps to 90% | steps to MPC | best | final | health | last "
+        "validation / best |",
+        "|---|---|---|---|---|---|---|---|",
         *[_efficiency_row(e) for e in eff],
         "",
         f"AC²MPC: {health_counts(eff, 'ac2mpc')}. AC: {health_counts(eff, 'ac')}. "
