@@ -5,8 +5,9 @@
 The lateral compensator (``--compensate steering|both``) adds a steering-rate correction to
 the MPC's. The steering angle is a state of the MPC's model, measured every step, so an
 angle added by someone else comes back to the MPC as "the wheels are turned further than
-planned" and is steered back out at its next solve; the throttle has no such state (the
-MPC measures speed, not pedal), which is why the paper's throttle correction persists.
+planned" and is steered back out at its next solve, unless the correction keeps adding it
+(a learned one, acting on the lateral error, can); the throttle has no such state (the MPC
+measures speed, not pedal).
 
 This runs a fixed, hand-made correction that a policy could represent (it observes the MPC's
 steering rate): the MPC's own steering rate scaled by ``1 + gain`` (saturated at the
