@@ -176,6 +176,7 @@ def test_recipe_round_trips_into_policy_metadata(tmp_path, recipe, capsys):
         assert meta["recipe"] == recipe and meta["envs"] == want.envs
         assert meta["lr_schedule"] == want.lr_schedule
         assert meta["bounded_mean"] == want.bounded_mean
+        assert meta["action_smoothness"] == want.action_smoothness
     summary = json.loads((tmp_path / "training_summary.json").read_text())
     assert summary["recipe"] == recipe and summary["steps"] == 300
     model, _ = load_policy(tmp_path / "policy_final.zip", "ac2mpc")

@@ -36,15 +36,21 @@ class Recipe:
     """When a validation scores below ``COLLAPSE_FRACTION`` (80%) of the best so far, training
     goes on from the best-validated policy (its weights and optimiser state) instead of the
     fallen one; every rollback is recorded (``training_summary.json``). Needs ``keep_best``."""
+    action_smoothness: float = 0.0
+    """Weight of the temporal action-smoothness loss on the policy
+    (:mod:`ac2mpc.agents.smoothness`, CAPS' temporal term); 0: none."""
 
+
+SMOOTHNESS = 0.01
+"""The ``robust`` recipe's action-smoothness weight (see :data:`RECIPES`)."""
 
 RECIPES: dict[str, Recipe] = {
     "paper": Recipe(lr_schedule="constant", envs=1, bounded_mean=False, target_kl=None,
                     keep_best=False),
     "robust": Recipe(lr_schedule="linear", envs=4, bounded_mean=True, target_kl=None,
-                     keep_best=True, rollback=True),
+                     keep_best=True, rollback=True, action_smoothness=SMOOTHNESS),
 }
-"""``robust`` departs from ``paper`` in five settings, chosen by experiment for both agents
+"""``robust`` departs from ``paper`` in six settings, chosen by experiment for both agents
 alike (``python benchmarks/collapse_rate.py --recipe R --seeds 20``: seeds 0-19 of both
 agents, 20,000 steps on terrain-1; collapsed: final 5-episode mean training reward below 80%
 of its best, degraded: below 90%). With ``paper``, AC2MPC collapsed in 2 of 20 seeds and AC
@@ -84,6 +90,21 @@ sample then moves the vehicle, every rollout looks alike, and nothing is learned
   never rolled back (0 collapsed, 0 degraded, median final 186.3 and 185.8 in the two seed
   sets). Measured before the plant's course revision (which changed the soil arithmetic at
   rounding level); the sweep of this revision is in the README.
+
+* + ``action_smoothness=0.01`` (kept): the temporal action-smoothness loss on the policy
+  (:mod:`ac2mpc.agents.smoothness`; not a reward term). Without it some AC2MPC policies hold
+  the throttle in a limit cycle of period 0.4 s (6 of the 10 seeds 300-309 of a
+  reproduction: command change per step after the launch 0.04-0.42 against the MPC's
+  0.001). Grid on a training condition (terrain-1, 3.0 m/s, straight path, 30 s; weights 0,
+  0.01, 0.03, 0.1, 0.3, 1; AC2MPC seeds 0-3, AC seeds 0-1; ``python
+  benchmarks/action_smoothness.py`` prints it): without it AC2MPC seed 2 cycled (command
+  change 0.051 per step, dV_rms 0.355 m/s); with 0.01 (seeds 0 and 2) and with every larger
+  weight (seeds 0-3) none did (0.0002-0.0004) and each tracked at 0.345 m/s (0.345-0.355
+  without). AC, which makes
+  the whole throttle and must jump at the launch, was broken from 0.03 up (seed 1 final
+  reward 65 against 139 without; at 0.1 and 0.3 both seeds, dV_rms 1.19-1.27 m/s); at 0.01
+  its seeds ended at 169 and 132 (149 and 139 without; seed 1 had cycled without, 0.062 per
+  step). 0.01 is the largest weight that did not break AC.
 
 In-process environments change what one update sees (4 episodes of 75 steps in each
 300-step rollout instead of one and a half) and halve the wall time of the rollouts.

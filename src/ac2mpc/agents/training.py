@@ -82,9 +82,10 @@ class LinearSchedule:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Every setting of a training run. ``recipe`` fixes the five fields that differ between
-    the recipes (``envs``, ``lr_schedule``, ``bounded_mean``, ``target_kl``, ``keep_best``,
-    each ``None``/``"recipe"`` until resolved); given explicitly, a field overrides it.
+    """Every setting of a training run. ``recipe`` fixes the fields that differ between the
+    recipes (``envs``, ``lr_schedule``, ``bounded_mean``, ``target_kl``, ``keep_best``,
+    ``rollback``, ``action_smoothness``, each ``None``/``"recipe"`` until resolved); given
+    explicitly, a field overrides it.
 
     Departures of ``robust`` (the default) from ``paper``, measured over 20 seeds of both
     agents (the sweep of :data:`ac2mpc.agents.recipes.RECIPES`):
@@ -94,7 +95,10 @@ class TrainConfig:
     * the Gaussian mean squashed into the action bounds by tanh;
     * the best-validated policy kept as the result;
     * training rolled back to the best-validated policy when a validation falls below 80%
-      of the best (AC's last collapse: 1 of 20 seeds without, 0 of 40 with).
+      of the best (AC's last collapse: 1 of 20 seeds without, 0 of 40 with);
+    * a temporal action-smoothness loss of weight 0.01 on the policy (a throttle limit
+      cycle after the launch in 6 of 10 AC2MPC seeds without it, in none of those measured
+      with it; :data:`RECIPES`).
 
     ``paper``: AC2MPC collapsed in 2 of 20 seeds, AC in 6; ``robust``: AC2MPC 0 of 20
     (and 0 degraded), AC 0 of 20 (the sweeps: :data:`RECIPES` and the README).
@@ -152,6 +156,9 @@ class TrainConfig:
     validation_seconds: float = 10.0
     keep_best: bool | None = None
     rollback: bool | None = None
+    action_smoothness: float | None = None
+    """Weight of the temporal action-smoothness loss (:mod:`ac2mpc.agents.smoothness`; 0:
+    none); None: the recipe's."""
     reward_weights: RewardWeights = field(default_factory=RewardWeights)
     tensorboard: str | None = None
     progress_bar: bool = False
@@ -177,6 +184,9 @@ class TrainConfig:
             object.__setattr__(self, "keep_best", recipe.keep_best)
         if self.rollback is None:
             object.__setattr__(self, "rollback", recipe.rollback)
+        if self.action_smoothness is None:
+            object.__setattr__(self, "action_smoothness", recipe.action_smoothness)
+        check_range("action_smoothness", self.action_smoothness, 0.0, 100.0)
         if self.rollback and not self.keep_best:
             raise ParameterError("rollback = true needs keep_best = true (it goes back to the "
                                  "best-validated policy)")
@@ -399,9 +409,11 @@ def _with_new_defaults(stored: dict[str, Any]) -> dict[str, Any]:
     behaviour."""
     defaults = json.loads(json.dumps(TrainConfig("ac", 1).to_dict()))
     out = dict(stored)
-    for key in ("compensate", "base", "rollback"):
+    for key in ("compensate", "base", "rollback", "action_smoothness"):
         if key not in out:
-            out[key] = defaults[key] if key != "rollback" else None
+            # runs from before rollback / the smoothness loss had neither
+            out[key] = defaults[key] if key in ("compensate", "base") else (
+                None if key == "rollback" else 0.0)
     weights = out.get("reward_weights")
     if isinstance(weights, dict):
         out["reward_weights"] = {**defaults["reward_weights"], **weights}
@@ -468,6 +480,7 @@ def _train(cfg: TrainConfig, out: Path) -> TrainResult:
             **({"base": cfg.base} if cfg.agent == "ac2mpc" else {}),
             "lr_schedule": cfg.lr_schedule, "envs": cfg.envs, "bounded_mean": cfg.bounded_mean,
             "target_kl": cfg.target_kl, "keep_best": cfg.keep_best, "rollback": cfg.rollback,
+            "action_smoothness": cfg.action_smoothness,
             "reward_weights": cfg.reward_weights.to_dict()}
     rows = _read_curve(curve_file)
     validation: list[list[float]] = []
@@ -501,6 +514,9 @@ def _train(cfg: TrainConfig, out: Path) -> TrainResult:
                            "optimizer_kwargs": {"fused": True}})
         rows = []
 
+    from ac2mpc.agents.smoothness import attach_temporal_smoothness
+
+    attach_temporal_smoothness(model, cfg.action_smoothness, cfg.batch_size, cfg.seed)
     val_env = _validation_env(cfg)
 
     def run_validation(steps: int, last: bool = False) -> None:

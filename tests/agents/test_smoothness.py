@@ -1,0 +1,71 @@
+"""The temporal action-smoothness loss (ac2mpc.agents.smoothness): which pairs it draws,
+from either layout of SB3's rollout buffer, its value, and that a run resumed with another
+weight is refused."""
+
+import numpy as np
+import pytest
+
+from ac2mpc.agents.smoothness import episode_pairs, pair_observations, temporal_smoothness_loss
+from ac2mpc.agents.training import TrainConfig, train
+from ac2mpc.errors import ParameterError
+
+
+def test_pairs_never_cross_an_episode_start():
+    starts = np.zeros((75, 4))
+    starts[0, :] = 1
+    starts[30, 1] = 1  # env 1: a new episode at step 30
+    t, k = episode_pairs(starts, np.random.default_rng(0), 5000)
+    assert len(t) > 4000 and np.all((t >= 0) & (t < 74)) and np.all((k >= 0) & (k < 4))
+    assert not np.any((k == 1) & (t == 29))  # (29, 30) of env 1 would join two episodes
+    assert starts[t + 1, k].sum() == 0
+
+
+def test_pairs_are_the_same_in_both_buffer_layouts():
+    """SB3 keeps observations as steps x envs x size while collecting and flattens them
+    env-major (swap axes 0 and 1, then reshape) once it draws minibatches."""
+    steps, envs, size = 75, 4, 3
+    obs = np.random.default_rng(1).normal(size=(steps, envs, size))
+    flat = obs.swapaxes(0, 1).reshape(steps * envs, size)
+    t, k = episode_pairs(np.zeros((steps, envs)), np.random.default_rng(2), 200)
+    a0, a1 = pair_observations(obs, t, k, steps)
+    b0, b1 = pair_observations(flat, t, k, steps)
+    np.testing.assert_array_equal(a0, b0)
+    np.testing.assert_array_equal(a1, b1)
+    np.testing.assert_array_equal(a1, obs[t + 1, k])
+
+
+class _LinearPolicy:
+    """Stands in for an SB3 policy whose deterministic action is W obs."""
+
+    def __init__(self, w):
+        import torch
+
+        self.w = torch.as_tensor(w, dtype=torch.float32)
+
+    def get_distribution(self, obs):
+        mean = obs.float() @ self.w.T
+
+        class D:
+            distribution = type("N", (), {"mean": mean})
+
+        return D()
+
+
+def test_the_loss_is_the_weighted_mean_l1_change_of_the_deterministic_action():
+    w = np.array([[1.0, -2.0], [0.5, 0.0]])
+    first = np.array([[0.0, 0.0], [1.0, 1.0]], np.float32)
+    second = np.array([[1.0, 0.0], [1.0, 2.0]], np.float32)
+    # action changes: W (second - first) = [1, 0.5] and [-2, 0]: L1 norms 1.5 and 2
+    loss = temporal_smoothness_loss(_LinearPolicy(w), first, second, 0.3)
+    assert float(loss) == pytest.approx(0.3 * (1.5 + 2.0) / 2, rel=1e-6)
+
+
+def test_a_run_is_not_resumed_with_another_smoothness_weight(tmp_path):
+    small = dict(episode_seconds=3.0, checkpoint_every=300, undertrained_steps=300)
+    assert TrainConfig("ac2mpc", 1).action_smoothness > 0.0  # robust, the default
+    assert TrainConfig("ac2mpc", 1, recipe="paper").action_smoothness == 0.0
+    with pytest.raises(ParameterError, match="action_smoothness = -1"):
+        TrainConfig("ac2mpc", 1, action_smoothness=-1.0)
+    train(TrainConfig("ac", 600, seed=1, **small), tmp_path)
+    with pytest.raises(ParameterError, match="other settings.*action_smoothness"):
+        train(TrainConfig("ac", 900, seed=1, action_smoothness=1.0, **small), tmp_path)
