@@ -95,16 +95,19 @@ sample then moves the vehicle, every rollout looks alike, and nothing is learned
   (:mod:`ac2mpc.agents.smoothness`; not a reward term). Without it some AC2MPC policies hold
   the throttle in a limit cycle of period 0.4 s (6 of the 10 seeds 300-309 of a
   reproduction: command change per step after the launch 0.04-0.42 against the MPC's
-  0.001). Grid on a training condition (terrain-1, 3.0 m/s, straight path, 30 s; weights 0,
-  0.01, 0.03, 0.1, 0.3, 1; AC2MPC seeds 0-3, AC seeds 0-1; ``python
-  benchmarks/action_smoothness.py`` prints it): without it AC2MPC seed 2 cycled (command
-  change 0.051 per step, dV_rms 0.355 m/s); with 0.01 (seeds 0 and 2) and with every larger
-  weight (seeds 0-3) none did (0.0002-0.0004) and each tracked at 0.345 m/s (0.345-0.355
-  without). AC, which makes
-  the whole throttle and must jump at the launch, was broken from 0.03 up (seed 1 final
-  reward 65 against 139 without; at 0.1 and 0.3 both seeds, dV_rms 1.19-1.27 m/s); at 0.01
-  its seeds ended at 169 and 132 (149 and 139 without; seed 1 had cycled without, 0.062 per
-  step). 0.01 is the largest weight that did not break AC.
+  0.001). ``python benchmarks/action_smoothness.py --weights 0,0.01,0.03`` (a training
+  condition: terrain-1, 3.0 m/s, straight path, 30 s; AC2MPC seeds 0-3, AC seeds 0-1):
+  without it AC2MPC seed 2 cycled (command change 0.051 per step, dV_rms 0.355 m/s, jerk
+  3.07 m/s^3); with 0.01 the four changed the command by 0.0002-0.0028 per step and tracked
+  at 0.345-0.347 m/s (0.345-0.355 without), jerk 2.09-2.12 (2.03-3.07 without); with 0.03
+  alike (0.0002-0.0004, 0.345). AC, which makes the whole throttle and must jump at the
+  launch, was broken at 0.03 (seed 1: final reward 65 against 139 without, dV_rms 1.20 m/s;
+  at 0.1 and 0.3, measured once each, both seeds); at 0.01 its seeds ended at 169 and 132
+  (149 and 139 without; seed 1 had cycled without, 0.062 per step). 0.01 is the largest
+  weight of the grid that did not break AC. With it the sweep: AC2MPC 0 collapsed, 0
+  degraded, median final reward 182.4 (186.7 without; ``paper`` 181.9), delivered
+  validation error 0.566-0.567 m/s; AC 0 collapsed, 0 degraded (2 without), median 151.1
+  (141.5 without).
 
 In-process environments change what one update sees (4 episodes of 75 steps in each
 300-step rollout instead of one and a half) and halve the wall time of the rollouts.

@@ -36,6 +36,7 @@ import numpy as np
 
 from ac2mpc.agents.policy import save_policy
 from ac2mpc.agents.recipes import LR_SCHEDULES, RECIPES
+from ac2mpc.agents.smoothness import attach_temporal_smoothness
 from ac2mpc.control.bases import DEFAULT_BASE, check_base
 from ac2mpc.control.reference import SpeedProfile
 from ac2mpc.envs.observations import ObservationBuilder, check_agent, check_compensate
@@ -513,8 +514,6 @@ def _train(cfg: TrainConfig, out: Path) -> TrainResult:
                            # the same Adam, in one kernel for all parameters (faster on CPU)
                            "optimizer_kwargs": {"fused": True}})
         rows = []
-
-    from ac2mpc.agents.smoothness import attach_temporal_smoothness
 
     attach_temporal_smoothness(model, cfg.action_smoothness, cfg.batch_size, cfg.seed)
     val_env = _validation_env(cfg)
