@@ -101,8 +101,9 @@ class TrainConfig:
       cycle after the launch in 6 of 10 AC2MPC seeds without it, in none of those measured
       with it; :data:`RECIPES`).
 
-    ``paper``: AC2MPC collapsed in 2 of 20 seeds, AC in 6; ``robust``: AC2MPC 0 of 20
-    (and 0 degraded), AC 0 of 20 (the sweeps: :data:`RECIPES` and the README).
+    The sweep of this revision (seeds 0-19, README): ``paper``: AC2MPC collapsed in 3 of 20
+    seeds, AC in 9; ``robust``: AC2MPC 0 of 20 and AC 0 of 20, neither degraded (earlier
+    sweeps: :data:`RECIPES`).
     """
 
     agent: str
