@@ -22,9 +22,8 @@ from pathlib import Path
 for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
     os.environ.setdefault(var, "1")
 
-import numpy as np  # noqa: E402
-
 from ac2mpc.evaluation.executors import make_executor  # noqa: E402
+from ac2mpc.evaluation.metrics import command_change_rms  # noqa: E402
 from ac2mpc.evaluation.runs import eval_job, train_job  # noqa: E402
 from ac2mpc.evaluation.trace import read_trace_csv  # noqa: E402
 
@@ -35,8 +34,7 @@ def one(agent: str, seed: int, weight: float, out: str) -> dict:
     rec = eval_job("train-ref", agent, seed, "terrain-1", "constant:3", "straight", 30.0,
                    str(folder / "policy_final.zip"), str(folder / "train_ref.json"))
     trace = read_trace_csv(folder / "train_ref.csv")
-    late = trace["t_s"][1:] >= 5.0
-    ripple = float(np.sqrt(np.mean(np.diff(trace["command"])[late] ** 2)))
+    ripple = command_change_rms(trace["t_s"], trace["command"], after=5.0)
     return {"agent": agent, "seed": seed, "weight": weight, "final": r["final_reward"],
             "dv": rec["v_rms_error_mps"], "jerk": rec["jerk_rms_mps3"], "ripple": ripple}
 

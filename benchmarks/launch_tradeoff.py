@@ -25,12 +25,7 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA
 from ac2mpc.control.mpc import MPCController  # noqa: E402
 from ac2mpc.evaluation.runs import resolve_terrain  # noqa: E402
 from ac2mpc.evaluation.simulation import SimulationSetup, make_plant, run_tracking  # noqa: E402
-from ac2mpc.scenarios import (  # noqa: E402
-    PAPER_SCENARIOS,
-    constant_profile,
-    resolve_path,
-    varying_profile,
-)
+from ac2mpc.scenarios import PAPER_SCENARIOS, resolve_path, resolve_profile  # noqa: E402
 from ac2mpc.signals import Command  # noqa: E402
 
 
@@ -64,7 +59,7 @@ def main() -> None:
     print("| scenario | " + " | ".join(heads) + " |")
     print("|---" * (len(heads) + 1) + "|")
     for name, sc in PAPER_SCENARIOS.items():
-        profile = constant_profile() if sc.reference == "constant" else varying_profile()
+        profile = resolve_profile(sc.reference)
         cells = []
         for rate in rates:
             setup = SimulationSetup("mpc", "vehicle", resolve_terrain(sc.terrain), profile,

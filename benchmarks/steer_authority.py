@@ -32,12 +32,7 @@ import numpy as np  # noqa: E402
 from ac2mpc.control.mpc import MPCController  # noqa: E402
 from ac2mpc.evaluation.runs import TURN_IN_S, resolve_terrain  # noqa: E402
 from ac2mpc.evaluation.simulation import SimulationSetup, make_plant, run_tracking  # noqa: E402
-from ac2mpc.scenarios import (  # noqa: E402
-    PAPER_SCENARIOS,
-    constant_profile,
-    resolve_path,
-    varying_profile,
-)
+from ac2mpc.scenarios import PAPER_SCENARIOS, resolve_path, resolve_profile  # noqa: E402
 from ac2mpc.signals import Command  # noqa: E402
 from ac2mpc.vehicle.params import STEERING  # noqa: E402
 from ac2mpc.vehicle.plant import CONTROL_PERIOD  # noqa: E402
@@ -67,7 +62,7 @@ class ScaledSteering(MPCController):
 
 def lateral_rms(scenario: str, gain: float, unaware: bool, seconds: float) -> float:
     sc = PAPER_SCENARIOS[scenario]
-    profile = constant_profile() if sc.reference == "constant" else varying_profile()
+    profile = resolve_profile(sc.reference)
     setup = SimulationSetup("mpc", "vehicle", resolve_terrain(sc.terrain), profile,
                             resolve_path(sc.path), seconds)
     result, _ = run_tracking(make_plant("vehicle", setup.terrain, 0),

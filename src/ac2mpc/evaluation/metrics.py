@@ -8,6 +8,8 @@
   soil-contact noise); the jerk is its first difference divided by the control period.
   No further filtering.
 * ``max_lateral_error_m``: largest distance from the path.
+* :func:`command_change_rms` (benchmarks): RMS change of the command from one control step
+  to the next after a given time, the signature of a limit cycle in the command.
 """
 
 from __future__ import annotations
@@ -24,6 +26,14 @@ def jerk_rms(t: np.ndarray, accel: np.ndarray) -> float:
         return 0.0
     jerk = np.diff(np.asarray(accel)) / np.diff(np.asarray(t))
     return float(np.sqrt(np.mean(jerk**2)))
+
+
+def command_change_rms(t: np.ndarray, command: np.ndarray, after: float = 0.0) -> float:
+    """RMS of the command's change per control step, over the steps that end at or after
+    ``after`` [s] (NaN if none do)."""
+    late = np.asarray(t)[1:] >= after
+    change = np.diff(np.asarray(command, dtype=float))[late]
+    return float(np.sqrt(np.mean(change**2))) if len(change) else float("nan")
 
 
 def tracking_metrics(t, speed, accel, v_ref, lateral_error) -> dict[str, float]:
