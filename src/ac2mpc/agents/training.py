@@ -385,11 +385,20 @@ def health_text(health: dict[str, Any]) -> str:
     text = (f"{word}: final {health['window_episodes']}-episode mean reward "
             f"{health['final_reward']:.1f}, best {health['best_reward']:.1f} "
             f"({100 * (health['final_over_best'] or 0):.0f}%)")
-    best, last = health.get("validation_best"), health.get("validation_last")
-    if word != "healthy" and best is not None and last is not None and best > 0:
+    ratio = last_validation_ratio(health)
+    if word != "healthy" and ratio is not None:
         # the training episodes differ (speeds, curved paths); the validation's do not
-        text += f"; the last policy validates at {100 * last / best:.0f}% of the best"
+        text += f"; the last policy validates at {100 * ratio:.0f}% of the best"
     return text
+
+
+def last_validation_ratio(health: dict[str, Any]) -> float | None:
+    """The last policy's validation score over the best one's, from a run's health (or its
+    ``training_summary.json``); None without a positive best validation."""
+    best, last = health.get("validation_best"), health.get("validation_last")
+    if best is None or last is None or best <= 0:
+        return None
+    return last / best
 
 
 def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
@@ -411,11 +420,11 @@ def _with_new_defaults(stored: dict[str, Any]) -> dict[str, Any]:
     behaviour."""
     defaults = json.loads(json.dumps(TrainConfig("ac", 1).to_dict()))
     out = dict(stored)
-    for key in ("compensate", "base", "rollback", "action_smoothness"):
-        if key not in out:
-            # runs from before rollback / the smoothness loss had neither
-            out[key] = defaults[key] if key in ("compensate", "base") else (
-                None if key == "rollback" else 0.0)
+    # what a run from before each field had: the defaults, no rollback, no smoothness loss
+    absent = {"compensate": defaults["compensate"], "base": defaults["base"],
+              "rollback": None, "action_smoothness": 0.0}
+    for key, value in absent.items():
+        out.setdefault(key, value)
     weights = out.get("reward_weights")
     if isinstance(weights, dict):
         out["reward_weights"] = {**defaults["reward_weights"], **weights}
@@ -663,5 +672,5 @@ def _moving_average(r: np.ndarray, window: int) -> np.ndarray:
     return np.convolve(r, np.ones(window) / window, mode="valid")
 
 
-__all__ = ["TrainConfig", "TrainResult", "curve_health", "health_text",
+__all__ = ["TrainConfig", "TrainResult", "curve_health", "health_text", "last_validation_ratio",
            "mpc_reference_error", "steps_below", "steps_to_fraction", "train"]

@@ -28,6 +28,7 @@ from ac2mpc.agents.training import (
     UNDERTRAINED_POLICY,
     _read_curve,
     curve_health,
+    last_validation_ratio,
     steps_below,
     steps_to_fraction,
 )
@@ -233,12 +234,10 @@ def training_efficiency(train_dir: Path, mpc_error: float) -> list[dict]:
         s90, final = steps_to_fraction(curve)
         summary = d / SUMMARY_FILE
         stored = json.loads(summary.read_text()) if summary.exists() else {}
-        best, last = stored.get("validation_best"), stored.get("validation_last")
         out.append({"agent": agent, "seed": seed, "steps_to_90": s90,
                     "final_reward_20pct": final, "steps_to_mpc": steps_below(curve, mpc_error),
                     "resumed_from": stored.get("resumed_from", 0), **curve_health(curve),
-                    "last_validation_over_best": last / best if best and last is not None
-                    and best > 0 else None})
+                    "last_validation_over_best": last_validation_ratio(stored)})
     return out
 
 
@@ -248,14 +247,16 @@ def health_counts(eff: list[dict], agent: str) -> str:
 
     def count(flag: str) -> str:
         bad = [e for e in runs if e[flag]]
-        seeds = (f" (seed{'s' if len(bad) > 1 else ''} {', '.join(str(e['seed']) for e in bad)}"
-                 if bad else "")
+        text = f"{flag} {len(bad)} of {len(runs)}"
+        if not bad:
+            return text
+        detail = f"seed{'s' if len(bad) > 1 else ''} {', '.join(str(e['seed']) for e in bad)}"
         ratios = [e["last_validation_over_best"] for e in bad
                   if e.get("last_validation_over_best") is not None]
         if ratios:
             lo, hi = f"{100 * min(ratios):.0f}", f"{100 * max(ratios):.0f}"
-            seeds += f"; last policy's validation {lo if lo == hi else lo + '-' + hi}% of the best"
-        return f"{flag} {len(bad)} of {len(runs)}{seeds}{')' if bad else ''}"
+            detail += f"; last policy's validation {lo if lo == hi else lo + '-' + hi}% of the best"
+        return f"{text} ({detail})"
 
     return f"{count('collapsed')}, {count('degraded')}"
 
