@@ -18,3 +18,28 @@ def turn_path(radius: float = 14.0, lead: float = 30.0) -> ReferencePath:
 @pytest.fixture(scope="session")
 def sharp_turn() -> ReferencePath:
     return turn_path()
+
+
+@pytest.fixture(scope="session")
+def drive():
+    """``drive(controller, plant, steps)``: reset both and run the closed loop; returns the
+    (measurement, command) of every control step."""
+
+    def run(controller, plant, steps):
+        m = plant.reset()
+        controller.reset()
+        rows = []
+        for _ in range(steps):
+            c = controller.act(m)
+            m = plant.step(c.pedal, c.steer_rate)
+            rows.append((m, c))
+        return rows
+
+    return run
+
+
+@pytest.fixture(scope="session")
+def drive_speeds(drive):
+    """``drive_speeds(controller, plant, steps)``: the measured speed after every step."""
+    return lambda controller, plant, steps: np.array([m.speed for m, _ in
+                                                      drive(controller, plant, steps)])

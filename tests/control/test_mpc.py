@@ -15,18 +15,7 @@ from ac2mpc.soil.params import PRESETS, RigidGround
 from ac2mpc.vehicle.kinematic import KinematicPlant
 
 
-def drive(controller, plant, steps):
-    m = plant.reset()
-    controller.reset()
-    rows = []
-    for _ in range(steps):
-        c = controller.act(m)
-        m = plant.step(c.pedal, c.steer_rate)
-        rows.append((m, c))
-    return rows
-
-
-def test_c1_constant_speed_from_rest_on_the_kinematic_plant():
+def test_c1_constant_speed_from_rest_on_the_kinematic_plant(drive):
     ctl = MPCController(ReferencePath.straight(), SpeedProfile.constant(10.0))
     rows = drive(ctl, KinematicPlant(), 120)
     for m, _ in rows:
@@ -35,7 +24,7 @@ def test_c1_constant_speed_from_rest_on_the_kinematic_plant():
     assert ctl.stats.fallbacks == 0
 
 
-def test_c1_curved_path_tracking_respects_every_constraint():
+def test_c1_curved_path_tracking_respects_every_constraint(drive):
     path = s_curve_path()
     cfg = MPCConfig()
     ctl = MPCController(path, SpeedProfile.constant(5.0), cfg)

@@ -14,17 +14,6 @@ from ac2mpc.scenarios import s_curve_path
 from ac2mpc.vehicle.kinematic import KinematicPlant
 
 
-def drive(controller, plant, steps):
-    m = plant.reset()
-    controller.reset()
-    speeds = []
-    for _ in range(steps):
-        c = controller.act(m)
-        m = plant.step(c.pedal, c.steer_rate)
-        speeds.append(m.speed)
-    return np.array(speeds)
-
-
 def test_observer_converges_to_a_constant_injected_acceleration_bias():
     # the augmented model itself, with a constant command and a bias of -0.8 m/s^2: the
     # estimate must settle on the injected value (the filter's error dynamics are stable, so
@@ -55,22 +44,24 @@ def test_observer_does_not_wind_up_against_a_saturated_command():
 
 
 @pytest.mark.parametrize("bias", [-0.8, -0.3, 0.4])
-def test_offset_free_mpc_removes_the_offset_of_a_known_constant_resistance(bias):
+def test_offset_free_mpc_removes_the_offset_of_a_known_constant_resistance(bias,
+                                                                          drive_speeds):
     path, profile = ReferencePath.straight(), SpeedProfile.constant(3.0)
-    plain = drive(MPCController(path, profile), KinematicPlant(accel_bias=bias), 400)
-    of = drive(OffsetFreeMPCController(path, profile), KinematicPlant(accel_bias=bias), 400)
+    plain = drive_speeds(MPCController(path, profile), KinematicPlant(accel_bias=bias), 400)
+    of = drive_speeds(OffsetFreeMPCController(path, profile), KinematicPlant(accel_bias=bias),
+                      400)
     # the MPC alone holds an offset proportional to the resistance (its input weight against
     # its speed weight), the offset-free one none: 1e-3 m/s after 30 s, as the issue asks
     assert abs(plain[-1] - 3.0) > 0.05
     assert np.max(np.abs(of[300:] - 3.0)) < 1e-3
 
 
-def test_offset_free_mpc_without_disturbance_is_the_mpc():
+def test_offset_free_mpc_without_disturbance_is_the_mpc(drive_speeds):
     # on its own model the estimate stays at zero and the commands are the MPC's
     path, profile = s_curve_path(), SpeedProfile.constant(4.0)
-    a = drive(MPCController(path, profile), KinematicPlant(), 150)
+    a = drive_speeds(MPCController(path, profile), KinematicPlant(), 150)
     of = OffsetFreeMPCController(path, profile)
-    b = drive(of, KinematicPlant(), 150)
+    b = drive_speeds(of, KinematicPlant(), 150)
     assert np.max(np.abs(np.array(of.disturbances))) < 1e-9
     assert np.max(np.abs(a - b)) < 1e-9
 
@@ -108,11 +99,11 @@ def test_observer_settings_are_checked():
 
 
 @pytest.mark.parametrize("base", BASES)
-def test_every_base_follows_a_new_profile(base):
+def test_every_base_follows_a_new_profile(base, drive_speeds):
     path = ReferencePath.straight()
     ctl = make_base(base, path, SpeedProfile.constant(1.0))
     ctl.set_profile(SpeedProfile.constant(3.0))
-    v = drive(ctl, KinematicPlant(accel_bias=-0.3), 300)
+    v = drive_speeds(ctl, KinematicPlant(accel_bias=-0.3), 300)
     # 3 m/s, not 1: within the MPC's steady offset (0.3 m/s for this resistance)
     assert abs(v[-1] - 3.0) < 0.35
 
