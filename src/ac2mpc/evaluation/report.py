@@ -358,8 +358,7 @@ def plot_paths(run_dir: Path, scenarios: list[str], controllers: list[str], out:
             if not f.exists():
                 continue
             tr = read_trace_csv(f)
-            d = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(tr["x_m"]),
-                                                         np.diff(tr["y_m"])))])
+            d = _distance_travelled(tr)
             axes[0, j].plot(tr["x_m"], tr["y_m"], color=COLOURS[c], lw=1, label=LABEL[c])
             axes[1, j].plot(d, tr["lateral_error_m"], color=COLOURS[c], lw=1)
         axes[0, j].set_title(f"scenario {sc}")
@@ -373,6 +372,18 @@ def plot_paths(run_dir: Path, scenarios: list[str], controllers: list[str], out:
     fig.suptitle(title)
     fig.tight_layout()
     return save_figure(fig, out / f"{name}.png")
+
+
+def _seed_traces(run_dir: Path, scenario: str, controller: str) -> list[dict[str, np.ndarray]]:
+    """Every seed's trace of one controller in one scenario, in seed order."""
+    return [read_trace_csv(p)
+            for p in sorted((run_dir / scenario).glob(f"{controller}_seed*.csv"))]
+
+
+def _distance_travelled(trace: dict[str, np.ndarray]) -> np.ndarray:
+    """[m] The distance along the driven x-y path at each sample of a trace."""
+    return np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(trace["x_m"]),
+                                                     np.diff(trace["y_m"])))])
 
 
 def _grid(traces: list[dict[str, np.ndarray]], column: str):
@@ -390,7 +401,7 @@ def scenario_series(run_dir: Path, scenario: str,
     wrong for every controller but one."""
     out = {}
     for c in controllers:
-        traces = [read_trace_csv(p) for p in sorted((run_dir / scenario).glob(f"{c}_seed*.csv"))]
+        traces = _seed_traces(run_dir, scenario, c)
         if not traces:
             continue
         t, speed = _grid(traces, "speed_mps")
@@ -413,12 +424,10 @@ def course_series(run_dir: Path, scenario: str, controllers: list[str],
     ground height (seeds x distance)."""
     out = {}
     for c in controllers:
-        traces = [read_trace_csv(p) for p in sorted((run_dir / scenario).glob(f"{c}_seed*.csv"))]
+        traces = _seed_traces(run_dir, scenario, c)
         if not traces:
             continue
-        dists = [np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(tr["x_m"]),
-                                                          np.diff(tr["y_m"])))])
-                 for tr in traces]
+        dists = [_distance_travelled(tr) for tr in traces]
         top = min(d[-1] for d in dists)
         grid = np.arange(0.0, top, step)
 
