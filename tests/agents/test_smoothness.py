@@ -69,3 +69,50 @@ def test_a_run_is_not_resumed_with_another_smoothness_weight(tmp_path):
     train(TrainConfig("ac", 600, seed=1, **small), tmp_path)
     with pytest.raises(ParameterError, match="other settings.*action_smoothness"):
         train(TrainConfig("ac", 900, seed=1, action_smoothness=1.0, **small), tmp_path)
+
+
+def test_the_smoothed_update_returns_sb3_values_and_adds_the_loss_gradient():
+    """One forward for minibatch and pairs: values, log-probabilities and entropy are SB3's,
+    and the gradient of any loss built from them is that loss's plus the smoothness loss's
+    (float32 with the matrices batched differently: agreement to 1e-5 relative)."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from ac2mpc.agents.networks import BoundedMeanPolicy
+    from ac2mpc.agents.smoothness import smoothed_evaluate_actions
+    from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
+
+    model = PPO(BoundedMeanPolicy, SpeedTrackingEnv("ac2mpc"), n_steps=50, batch_size=50,
+                seed=3, device="cpu", policy_kwargs={"net_arch": [8, 8]})
+    policy = model.policy
+    rng = np.random.default_rng(4)
+    obs = torch.as_tensor(rng.normal(size=(20, policy.observation_space.shape[0])),
+                          dtype=torch.float32)
+    actions = torch.as_tensor(rng.uniform(-1, 1, size=(20, 1)), dtype=torch.float32)
+    first = rng.normal(size=(7, obs.shape[1])).astype(np.float32)
+    second = first + rng.normal(scale=0.3, size=first.shape).astype(np.float32)
+
+    def gradient(evaluate, extra=None):
+        policy.zero_grad()
+        values, log_prob, entropy = evaluate(obs, actions)
+        loss = (values.flatten() ** 2).mean() - (torch.exp(log_prob) * 0.7).mean() \
+            - 0.1 * entropy.mean()
+        if extra is not None:
+            loss = loss + extra()
+        loss.backward()
+        return (values.detach(), log_prob.detach(), entropy.detach()), torch.cat(
+            [p.grad.flatten() for p in policy.parameters()])
+
+    plain = policy.evaluate_actions
+    expected_out, expected = gradient(
+        plain, lambda: temporal_smoothness_loss(policy, first, second, 0.4))
+    plain_out, plain_grad = gradient(plain)
+    smoothed = smoothed_evaluate_actions(policy, 0.4, lambda: (first, second))
+    out, grad = gradient(smoothed)
+    for a, b in zip(out, plain_out, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(grad, expected, rtol=1e-5, atol=1e-6)
+    assert not torch.allclose(grad, plain_grad, rtol=1e-3, atol=1e-5)  # the loss is there
+    # no pairs this step: SB3's own evaluation
+    _, none_grad = gradient(smoothed_evaluate_actions(policy, 0.4, lambda: None))
+    torch.testing.assert_close(none_grad, plain_grad)

@@ -11,9 +11,17 @@ corrections, which a policy keeps small while oscillating around its mean.
 What: on every PPO gradient step, ``batch`` pairs of consecutive observations
 ``(s_t, s_{t+1})`` of one episode are drawn from the current rollout, and
 ``weight * mean |mu(s_t) - mu(s_{t+1})|_1`` (``mu``: the policy's deterministic action, its
-Gaussian mean) is added to the loss: its gradient joins SB3's PPO gradient (after SB3's
-gradient-norm clip) just before Adam's step. The pairs come from a generator of their own,
-so SB3's streams (minibatch order, exploration noise) are those of a run without it.
+Gaussian mean) is added to SB3's PPO loss: the minibatch and the pairs go through the actor
+in one forward pass, and SB3's one backward pass, its gradient-norm clip and Adam's step
+take the sum (as CAPS adds its terms to the policy loss). The pairs come from a generator
+of their own, so SB3's streams (minibatch order, exploration noise) are those of a run
+without it.
+
+How, without rewriting SB3's update: the policy's ``evaluate_actions`` (called once per
+gradient step, its ``log_prob`` entering the loss once, through the probability ratio) is
+replaced by one that returns the same values and carries the smoothness loss on
+``log_prob`` with :class:`_CarryLoss`, an identity whose backward also sends gradient 1 to
+the carried loss: the backward of SB3's loss is then that of ``loss + smoothness``.
 """
 
 from __future__ import annotations
@@ -48,7 +56,8 @@ def pair_observations(observations: np.ndarray, t: np.ndarray, k: np.ndarray,
 
 
 def temporal_smoothness_loss(policy: Any, first, second, weight: float):
-    """``weight * mean_i |mu(first_i) - mu(second_i)|_1`` for a SB3 actor-critic policy."""
+    """``weight * mean_i |mu(first_i) - mu(second_i)|_1`` for a SB3 actor-critic policy (the
+    loss on its own, for tests and diagnostics; training computes it inside the update)."""
     import torch
 
     m0 = policy.get_distribution(torch.as_tensor(first)).distribution.mean
@@ -56,30 +65,75 @@ def temporal_smoothness_loss(policy: Any, first, second, weight: float):
     return weight * (m0 - m1).abs().sum(dim=1).mean()
 
 
-def attach_temporal_smoothness(model: Any, weight: float, batch: int, seed: int) -> None:
-    """Make every optimiser step of the SB3 PPO ``model`` include the temporal smoothness
-    loss (module docstring). Nothing is attached for ``weight = 0``. Call again after the
-    model's optimiser is rebuilt (``PPO.load``)."""
-    if weight <= 0.0:
-        return
+def _carry_loss_class():
     import torch
 
-    optimizer = model.policy.optimizer
-    step = optimizer.step
+    class _CarryLoss(torch.autograd.Function):
+        """``carrier`` unchanged forward; backward: the carrier's gradient passes through
+        and the scalar ``loss`` receives 1, as if it had been added to the final loss."""
+
+        @staticmethod
+        def forward(ctx, carrier, loss):
+            return carrier.clone()
+
+        @staticmethod
+        def backward(ctx, grad):
+            return grad, torch.ones((), dtype=grad.dtype)
+
+    return _CarryLoss
+
+
+def smoothed_evaluate_actions(policy: Any, weight: float, pairs):
+    """An ``evaluate_actions`` for the SB3 actor-critic ``policy`` (Gaussian, shared
+    features extractor) that returns what SB3's returns and carries
+    ``weight * mean |mu(first) - mu(second)|_1`` on ``log_prob`` (module docstring);
+    ``pairs()`` gives the (first, second) observations, or None for no pairs this step."""
+    import torch
+    from stable_baselines3.common.distributions import DiagGaussianDistribution
+
+    if not isinstance(policy.action_dist, DiagGaussianDistribution):
+        raise TypeError("the temporal smoothness loss needs a Gaussian policy (Box actions)")
+    if not policy.share_features_extractor:
+        raise TypeError("the temporal smoothness loss needs a shared features extractor")
+    original = policy.evaluate_actions
+    carry = _carry_loss_class()
+
+    def evaluate_actions(obs, actions):
+        drawn = pairs()
+        if drawn is None:
+            return original(obs, actions)
+        first, second = drawn
+        n, m = len(obs), len(first)
+        joint = torch.cat([obs, torch.as_tensor(first), torch.as_tensor(second)])
+        features = policy.extract_features(joint)
+        mean = policy.action_net(policy.mlp_extractor.forward_actor(features))
+        distribution = policy.action_dist.proba_distribution(mean[:n], policy.log_std)
+        log_prob = distribution.log_prob(actions)
+        values = policy.value_net(policy.mlp_extractor.forward_critic(features[:n]))
+        smooth = weight * (mean[n:n + m] - mean[n + m:]).abs().sum(dim=1).mean()
+        return values, carry.apply(log_prob, smooth), distribution.entropy()
+
+    return evaluate_actions
+
+
+def attach_temporal_smoothness(model: Any, weight: float, batch: int, seed: int) -> None:
+    """Make every gradient step of the SB3 PPO ``model`` include the temporal smoothness
+    loss (module docstring). Nothing is attached for ``weight = 0``. Call again on a model
+    made by ``PPO.load`` (a new policy object)."""
+    if weight <= 0.0:
+        return
     rng = np.random.default_rng([seed, 0xCA95])
 
-    def smoothed_step(closure=None):
+    def pairs():
         buffer = model.rollout_buffer
         starts = buffer.episode_starts
         t, k = episode_pairs(starts, rng, batch)
-        if len(t):
-            first, second = pair_observations(buffer.observations, t, k, starts.shape[0])
-            with torch.enable_grad():
-                temporal_smoothness_loss(model.policy, first, second, weight).backward()
-        return step(closure)
+        if not len(t):
+            return None
+        return pair_observations(buffer.observations, t, k, starts.shape[0])
 
-    optimizer.step = smoothed_step
+    model.policy.evaluate_actions = smoothed_evaluate_actions(model.policy, weight, pairs)
 
 
 __all__ = ["attach_temporal_smoothness", "episode_pairs", "pair_observations",
-           "temporal_smoothness_loss"]
+           "smoothed_evaluate_actions", "temporal_smoothness_loss"]

@@ -24,6 +24,7 @@ identical to an uninterrupted one) and does nothing if training had finished.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import importlib.util
 import json
@@ -446,7 +447,29 @@ def _comparable(config: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+@contextlib.contextmanager
+def _unchecked_distributions():
+    """torch.distributions without their argument checks while training: SB3 builds a
+    Normal at every policy call and gradient step, and checking that its mean is real and
+    its scale positive costs 5% of a run (``benchmarks/agent_speed.py``: 14.7 s against
+    15.5 s). A non-finite policy output is still refused, by the environment's action check.
+    The previous default is restored on the way out."""
+    from torch.distributions import Distribution
+
+    previous = Distribution._validate_args
+    Distribution.set_default_validate_args(False)
+    try:
+        yield
+    finally:
+        Distribution.set_default_validate_args(previous)
+
+
 def _train(cfg: TrainConfig, out: Path) -> TrainResult:
+    with _unchecked_distributions():
+        return _train_unchecked(cfg, out)
+
+
+def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
     import time
 
     import torch
