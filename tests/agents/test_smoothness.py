@@ -71,15 +71,16 @@ def test_a_run_is_not_resumed_with_another_smoothness_weight(tmp_path):
         train(TrainConfig("ac", 900, seed=1, action_smoothness=1.0, **small), tmp_path)
 
 
-def test_the_smoothed_update_returns_sb3_values_and_adds_the_loss_gradient():
+def test_the_smoothed_evaluation_returns_sb3_values_and_the_loss_gradient():
     """One forward for minibatch and pairs: values, log-probabilities and entropy are SB3's,
-    and the gradient of any loss built from them is that loss's plus the smoothness loss's
-    (float32 with the matrices batched differently: agreement to 1e-5 relative)."""
+    the gradient of a loss built from them is unchanged, and the gradient handed on is that
+    of the smoothness loss alone, with respect to the actor's parameters (float32 with the
+    matrices batched differently: agreement to 1e-5 relative)."""
     import torch
     from stable_baselines3 import PPO
 
     from ac2mpc.agents.networks import BoundedMeanPolicy
-    from ac2mpc.agents.smoothness import smoothed_evaluate_actions
+    from ac2mpc.agents.smoothness import actor_parameters, smoothed_evaluate_actions
     from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
 
     model = PPO(BoundedMeanPolicy, SpeedTrackingEnv("ac2mpc"), n_steps=50, batch_size=50,
@@ -91,28 +92,66 @@ def test_the_smoothed_update_returns_sb3_values_and_adds_the_loss_gradient():
     actions = torch.as_tensor(rng.uniform(-1, 1, size=(20, 1)), dtype=torch.float32)
     first = rng.normal(size=(7, obs.shape[1])).astype(np.float32)
     second = first + rng.normal(scale=0.3, size=first.shape).astype(np.float32)
+    actor = actor_parameters(policy)
+    assert {id(p) for p in actor} < {id(p) for p in policy.parameters()}  # not the critic
 
-    def gradient(evaluate, extra=None):
+    def gradient(evaluate):
         policy.zero_grad()
         values, log_prob, entropy = evaluate(obs, actions)
         loss = (values.flatten() ** 2).mean() - (torch.exp(log_prob) * 0.7).mean() \
             - 0.1 * entropy.mean()
-        if extra is not None:
-            loss = loss + extra()
         loss.backward()
         return (values.detach(), log_prob.detach(), entropy.detach()), torch.cat(
             [p.grad.flatten() for p in policy.parameters()])
 
-    plain = policy.evaluate_actions
-    expected_out, expected = gradient(
-        plain, lambda: temporal_smoothness_loss(policy, first, second, 0.4))
-    plain_out, plain_grad = gradient(plain)
-    smoothed = smoothed_evaluate_actions(policy, 0.4, lambda: (first, second))
-    out, grad = gradient(smoothed)
+    plain_out, plain_grad = gradient(policy.evaluate_actions)
+    pending: list = []
+    out, grad = gradient(smoothed_evaluate_actions(policy, 0.4, lambda: (first, second),
+                                                   pending))
     for a, b in zip(out, plain_out, strict=True):
         torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
-    torch.testing.assert_close(grad, expected, rtol=1e-5, atol=1e-6)
-    assert not torch.allclose(grad, plain_grad, rtol=1e-3, atol=1e-5)  # the loss is there
-    # no pairs this step: SB3's own evaluation
-    _, none_grad = gradient(smoothed_evaluate_actions(policy, 0.4, lambda: None))
+    torch.testing.assert_close(grad, plain_grad, rtol=1e-5, atol=1e-6)
+    policy.zero_grad()
+    temporal_smoothness_loss(policy, first, second, 0.4).backward()
+    expected = [p.grad.clone() for p in actor]
+    (handed,) = pending
+    assert len(handed) == len(actor)
+    for g, e in zip(handed, expected, strict=True):
+        torch.testing.assert_close(g, e, rtol=1e-5, atol=1e-7)
+    assert max(float(g.abs().max()) for g in handed) > 1e-4  # a loss that moves the actor
+    # no pairs this step: SB3's own evaluation, nothing handed on
+    pending.clear()
+    _, none_grad = gradient(smoothed_evaluate_actions(policy, 0.4, lambda: None, pending))
     torch.testing.assert_close(none_grad, plain_grad)
+    assert pending == []
+
+
+def test_the_optimiser_step_adds_the_smoothness_gradient_after_the_clip():
+    """attach_temporal_smoothness: the parameters move by Adam's step on (clipped PPO
+    gradient + smoothness gradient); with weight 0 nothing is attached."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from ac2mpc.agents.networks import BoundedMeanPolicy
+    from ac2mpc.agents.smoothness import attach_temporal_smoothness
+    from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
+
+    model = PPO(BoundedMeanPolicy, SpeedTrackingEnv("ac2mpc"), n_steps=50, batch_size=50,
+                seed=3, device="cpu", policy_kwargs={"net_arch": [8, 8]})
+    plain_evaluate = model.policy.evaluate_actions
+    attach_temporal_smoothness(model, 0.0, 50, 0)
+    assert model.policy.evaluate_actions == plain_evaluate  # weight 0: untouched
+    model.learn(50)  # fills the rollout buffer
+    attach_temporal_smoothness(model, 0.5, 50, 0)
+    policy = model.policy
+    size = policy.observation_space.shape[0]
+    obs = torch.as_tensor(model.rollout_buffer.observations.reshape(-1, size)[:10])
+    actions = torch.zeros(10, 1)
+    policy.optimizer.zero_grad()
+    values, log_prob, _ = policy.evaluate_actions(obs, actions)
+    (values.sum() * 0.0 + log_prob.sum() * 0.0).backward()  # a PPO gradient of zero
+    grads_before = [p.grad.clone() for p in policy.parameters()]
+    assert all(float(g.abs().max()) == 0.0 for g in grads_before)
+    policy.optimizer.step()
+    moved = [p for p in policy.parameters() if float(p.grad.abs().max()) > 0.0]
+    assert moved  # the smoothness gradient reached the actor's parameters before the step

@@ -9,19 +9,24 @@ The reward's smoothness term cannot see it: it penalises the spread of the last 
 corrections, which a policy keeps small while oscillating around its mean.
 
 What: on every PPO gradient step, ``batch`` pairs of consecutive observations
-``(s_t, s_{t+1})`` of one episode are drawn from the current rollout, and
+``(s_t, s_{t+1})`` of one episode are drawn from the current rollout, and the gradient of
 ``weight * mean |mu(s_t) - mu(s_{t+1})|_1`` (``mu``: the policy's deterministic action, its
-Gaussian mean) is added to SB3's PPO loss: the minibatch and the pairs go through the actor
-in one forward pass, and SB3's one backward pass, its gradient-norm clip and Adam's step
-take the sum (as CAPS adds its terms to the policy loss). The pairs come from a generator
-of their own, so SB3's streams (minibatch order, exploration noise) are those of a run
-without it.
+Gaussian mean) joins SB3's PPO gradient after SB3's gradient-norm clip, just before Adam's
+step. After the clip, so that the weight means the same whatever the size of the PPO
+gradient: SB3 clips the actor's and the critic's gradients together, and the critic's
+(returns of order 100) usually sets the clip, which would scale a smoothness term inside it
+by a factor that changes from step to step. Measured, with the term added to the loss
+instead (one backward for both): at weight 0.01 one of 4 AC2MPC seeds cycled again (command
+change 0.10 per step) and at 0.03 AC collapsed in 3 of 20 seeds
+(``benchmarks/action_smoothness.py``, ``benchmarks/collapse_rate.py``). The pairs come from
+a generator of their own, so SB3's streams (minibatch order, exploration noise) are those
+of a run without it.
 
 How, without rewriting SB3's update: the policy's ``evaluate_actions`` (called once per
-gradient step, its ``log_prob`` entering the loss once, through the probability ratio) is
-replaced by one that returns the same values and carries the smoothness loss on
-``log_prob`` with :class:`_CarryLoss`, an identity whose backward also sends gradient 1 to
-the carried loss: the backward of SB3's loss is then that of ``loss + smoothness``.
+gradient step) is replaced by one that passes the minibatch and the pairs through the actor
+in one forward and, besides SB3's values, takes the smoothness term's gradient with
+respect to the actor's parameters (``torch.autograd.grad``, keeping the graph for SB3's
+backward); the optimiser's ``step`` adds it to the clipped gradient.
 """
 
 from __future__ import annotations
@@ -83,11 +88,19 @@ def _carry_loss_class():
     return _CarryLoss
 
 
-def smoothed_evaluate_actions(policy: Any, weight: float, pairs):
+def actor_parameters(policy: Any) -> list:
+    """The parameters the deterministic action depends on: the actor's layers, its output
+    layer (and a features extractor's, if it has any)."""
+    return [*policy.features_extractor.parameters(), *policy.mlp_extractor.policy_net.parameters(),
+            *policy.action_net.parameters()]
+
+
+def smoothed_evaluate_actions(policy: Any, weight: float, pairs, pending: list):
     """An ``evaluate_actions`` for the SB3 actor-critic ``policy`` (Gaussian, shared
-    features extractor) that returns what SB3's returns and carries
-    ``weight * mean |mu(first) - mu(second)|_1`` on ``log_prob`` (module docstring);
-    ``pairs()`` gives the (first, second) observations, or None for no pairs this step."""
+    features extractor) that returns what SB3's returns and appends the gradient of
+    ``weight * mean |mu(first) - mu(second)|_1`` with respect to the policy's parameters to
+    ``pending`` (module docstring); ``pairs()`` gives the (first, second) observations, or
+    None for no pairs this step."""
     import torch
     from stable_baselines3.common.distributions import DiagGaussianDistribution
 
@@ -96,7 +109,7 @@ def smoothed_evaluate_actions(policy: Any, weight: float, pairs):
     if not policy.share_features_extractor:
         raise TypeError("the temporal smoothness loss needs a shared features extractor")
     original = policy.evaluate_actions
-    carry = _carry_loss_class()
+    params = actor_parameters(policy)
 
     def evaluate_actions(obs, actions):
         drawn = pairs()
@@ -111,7 +124,8 @@ def smoothed_evaluate_actions(policy: Any, weight: float, pairs):
         log_prob = distribution.log_prob(actions)
         values = policy.value_net(policy.mlp_extractor.forward_critic(features[:n]))
         smooth = weight * (mean[n:n + m] - mean[n + m:]).abs().sum(dim=1).mean()
-        return values, carry.apply(log_prob, smooth), distribution.entropy()
+        pending.append(torch.autograd.grad(smooth, params, retain_graph=True))
+        return values, log_prob, distribution.entropy()
 
     return evaluate_actions
 
@@ -122,7 +136,12 @@ def attach_temporal_smoothness(model: Any, weight: float, batch: int, seed: int)
     made by ``PPO.load`` (a new policy object)."""
     if weight <= 0.0:
         return
+    import torch
+
     rng = np.random.default_rng([seed, 0xCA95])
+    pending: list = []
+    policy = model.policy
+    params = actor_parameters(policy)
 
     def pairs():
         buffer = model.rollout_buffer
@@ -132,7 +151,17 @@ def attach_temporal_smoothness(model: Any, weight: float, batch: int, seed: int)
             return None
         return pair_observations(buffer.observations, t, k, starts.shape[0])
 
-    model.policy.evaluate_actions = smoothed_evaluate_actions(model.policy, weight, pairs)
+    policy.evaluate_actions = smoothed_evaluate_actions(policy, weight, pairs, pending)
+    optimizer = policy.optimizer
+    step = optimizer.step
+
+    def smoothed_step(closure=None):
+        if pending:
+            with torch.no_grad():
+                torch._foreach_add_([p.grad for p in params], pending.pop())
+        return step(closure)
+
+    optimizer.step = smoothed_step
 
 
 __all__ = ["attach_temporal_smoothness", "episode_pairs", "pair_observations",
