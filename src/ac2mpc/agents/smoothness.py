@@ -70,24 +70,6 @@ def temporal_smoothness_loss(policy: Any, first, second, weight: float):
     return weight * (m0 - m1).abs().sum(dim=1).mean()
 
 
-def _carry_loss_class():
-    import torch
-
-    class _CarryLoss(torch.autograd.Function):
-        """``carrier`` unchanged forward; backward: the carrier's gradient passes through
-        and the scalar ``loss`` receives 1, as if it had been added to the final loss."""
-
-        @staticmethod
-        def forward(ctx, carrier, loss):
-            return carrier.clone()
-
-        @staticmethod
-        def backward(ctx, grad):
-            return grad, torch.ones((), dtype=grad.dtype)
-
-    return _CarryLoss
-
-
 def actor_parameters(policy: Any) -> list:
     """The parameters the deterministic action depends on: the actor's layers, its output
     layer (and a features extractor's, if it has any)."""
