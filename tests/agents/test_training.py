@@ -502,3 +502,23 @@ def test_a_finished_run_from_before_new_settings_existed_is_not_refused(tmp_path
     state_file.write_text(json.dumps(state))
     with pytest.raises(ParameterError, match="other settings.*reward_weights"):
         train(cfg, tmp_path)
+
+
+@pytest.mark.parametrize("agent", ["ac", "ac2mpc"])
+def test_the_controllers_act_as_sb3_predict_does_to_the_bit(trained, agent):
+    """The evaluation controllers run the actor directly instead of model.predict: the same
+    torch operations, so the same actions exactly, inside the bounds and beyond them."""
+    from stable_baselines3 import PPO
+
+    from ac2mpc.agents.controllers import _deterministic
+
+    d, _ = trained[agent]
+    model = PPO.load(str(d / "policy_final.zip"), device="cpu")
+    act = _deterministic(model)
+    rng = np.random.default_rng(5)
+    size = model.observation_space.shape[0]
+    observations = rng.normal(scale=2.0, size=(300, size)).astype(np.float32)
+    observations[:20] *= 40.0  # far outside anything seen: saturated means
+    for obs in observations:
+        expected, _ = model.predict(obs, deterministic=True)
+        assert act(obs) == float(np.asarray(expected).reshape(-1)[0])

@@ -97,14 +97,14 @@ class TrainConfig:
     * the Gaussian mean squashed into the action bounds by tanh;
     * the best-validated policy kept as the result;
     * training rolled back to the best-validated policy when a validation falls below 80%
-      of the best (AC's last collapse: 1 of 20 seeds without, 0 of 40 with);
+      of the best (AC: 1 of 20 seeds collapsed without, 0 of 40 with, in that revision);
     * a temporal action-smoothness loss of weight 0.01 on the policy (a throttle limit
       cycle after the launch in 6 of 10 AC2MPC seeds without it, in none of those measured
       with it; :data:`RECIPES`).
 
     The sweep of this revision (seeds 0-19, README): ``paper``: AC2MPC collapsed in 3 of 20
-    seeds, AC in 9; ``robust``: AC2MPC 0 of 20 and AC 0 of 20, neither degraded (earlier
-    sweeps: :data:`RECIPES`).
+    seeds, AC in 9; ``robust``: AC2MPC 0 of 20 (none degraded), AC 3 of 20 (in earlier
+    revisions that differed at rounding level 0, 0 and 3: :data:`RECIPES`).
     """
 
     agent: str
