@@ -17,8 +17,10 @@ gradient: SB3 clips the actor's and the critic's gradients together, and the cri
 (returns of order 100) usually sets the clip, which would scale a smoothness term inside it
 by a factor that changes from step to step. Measured, with the term added to the loss
 instead (one backward for both): at weight 0.01 one of 4 AC2MPC seeds cycled again (command
-change 0.10 per step) and at 0.03 AC collapsed in 3 of 20 seeds
-(``benchmarks/action_smoothness.py``, ``benchmarks/collapse_rate.py``). The pairs come from
+change 0.10 per step; none after the clip), and at 0.03, where no AC2MPC seed cycled, AC
+collapsed in 3 of 20 seeds (``benchmarks/action_smoothness.py``,
+``benchmarks/collapse_rate.py``; after the clip at 0.01 also 3 of 20: AC's collapses at this
+rate are luck, :data:`ac2mpc.agents.recipes.RECIPES`). The pairs come from
 a generator of their own, so SB3's streams (minibatch order, exploration noise) are those
 of a run without it.
 
@@ -80,9 +82,9 @@ def actor_parameters(policy: Any) -> list:
 def smoothed_evaluate_actions(policy: Any, weight: float, pairs, pending: list):
     """An ``evaluate_actions`` for the SB3 actor-critic ``policy`` (Gaussian, shared
     features extractor) that returns what SB3's returns and appends the gradient of
-    ``weight * mean |mu(first) - mu(second)|_1`` with respect to the policy's parameters to
-    ``pending`` (module docstring); ``pairs()`` gives the (first, second) observations, or
-    None for no pairs this step."""
+    ``weight * mean |mu(first) - mu(second)|_1`` with respect to the actor's parameters
+    (:func:`actor_parameters`) to ``pending`` (module docstring); ``pairs()`` gives the
+    (first, second) observations, or None for no pairs this step."""
     import torch
     from stable_baselines3.common.distributions import DiagGaussianDistribution
 
