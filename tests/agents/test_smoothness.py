@@ -155,3 +155,19 @@ def test_the_optimiser_step_adds_the_smoothness_gradient_after_the_clip():
     policy.optimizer.step()
     moved = [p for p in policy.parameters() if float(p.grad.abs().max()) > 0.0]
     assert moved  # the smoothness gradient reached the actor's parameters before the step
+
+
+def test_training_restores_the_distribution_checks(tmp_path):
+    """Training switches torch.distributions' argument checks off for its own duration only:
+    whatever the default was before, it is again afterwards."""
+    from torch.distributions import Distribution
+
+    small = dict(episode_seconds=3.0, checkpoint_every=300, undertrained_steps=300)
+    before = Distribution._validate_args
+    try:
+        for default in (True, False):
+            Distribution.set_default_validate_args(default)
+            train(TrainConfig("ac2mpc", 300, seed=2, **small), tmp_path / str(default))
+            assert Distribution._validate_args is default
+    finally:
+        Distribution.set_default_validate_args(before)
