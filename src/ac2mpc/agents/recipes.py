@@ -122,7 +122,8 @@ sample then moves the vehicle, every rollout looks alike, and nothing is learned
   in 0 of 20 (twice) and 3 of 20: AC's collapse rate under ``robust`` is a few percent, and
   which seeds fall is luck. AC2MPC stayed at 0 of 20 in every variant. The three AC runs
   never learned to follow the speed (validation score 23-52 against 80 for a good run; seed
-  18 holds full throttle everywhere); a penalty on the tanh's input beyond +-2 (a throw-away
+  18 holds full throttle everywhere; 17 and 18 kept 98-99% of their best validation to
+  the end, 6 fell to 43%); a penalty on the tanh's input beyond +-2 (a throw-away
   patch, weight 0.1) left the same three collapsed.
 
 In-process environments change what one update sees (4 episodes of 75 steps in each
