@@ -118,8 +118,9 @@ sample then moves the vehicle, every rollout looks alike, and nothing is learned
   (final 104 and 65). After the clip, as before, at 0.01: the four AC2MPC seeds at
   0.0003-0.0012 per step, AC seed 1 cycling (0.17 per step). The sweep of this form
   (README): AC2MPC 0 collapsed, 0 degraded, median final 182.4; AC 3 collapsed (seeds 6,
-  17, 18). The same recipe with arithmetic that differed only in rounding had collapsed AC
-  in 0 of 20 (twice) and 3 of 20: AC's collapse rate under ``robust`` is a few percent, and
+  17, 18). The same recipe computed in two passes (the revision before, arithmetic different
+  only in rounding) had collapsed AC in 0 of the same 20, and the in-the-loss variants 0
+  (at 0.01) and 3 (at 0.03): AC's collapse rate under ``robust`` is a few percent, and
   which seeds fall is luck. AC2MPC stayed at 0 of 20 in every variant. The three AC runs
   never learned to follow the speed (validation score 23-52 against 80 for a good run; seed
   18 holds full throttle everywhere; 17 and 18 kept 98-99% of their best validation to
