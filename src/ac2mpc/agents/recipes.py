@@ -125,7 +125,8 @@ sample then moves the vehicle, every rollout looks alike, and nothing is learned
   never learned to follow the speed (validation score 23-52 against 80 for a good run; seed
   18 holds full throttle everywhere; 17 and 18 kept 98-99% of their best validation to
   the end, 6 fell to 43%); a penalty on the tanh's input beyond +-2 (a throw-away
-  patch, weight 0.1) left the same three collapsed.
+  patch, weight 0.1) left the same three collapsed, and so did a floor of 0.1 on the
+  exploration std (throw-away; median final 144.6 against 150.7).
 
 In-process environments change what one update sees (4 episodes of 75 steps in each
 300-step rollout instead of one and a half) and halve the wall time of the rollouts.
