@@ -103,8 +103,8 @@ class TrainConfig:
       with it; :data:`RECIPES`).
 
     The sweep of this revision (seeds 0-19, README): ``paper``: AC2MPC collapsed in 3 of 20
-    seeds, AC in 9; ``robust``: AC2MPC 0 of 20 (none degraded), AC 3 of 20 (in earlier
-    revisions that differed at rounding level 0, 0 and 3: :data:`RECIPES`).
+    seeds, AC in 9; ``robust``: AC2MPC 0 of 20 (none degraded), AC 3 of 20 (0 in the
+    revision before, which differed at rounding level: :data:`RECIPES`).
     """
 
     agent: str
