@@ -114,13 +114,14 @@ def test_the_smoothed_evaluation_returns_sb3_values_and_the_loss_gradient():
     policy.zero_grad()
     temporal_smoothness_loss(policy, first, second, 0.4).backward()
     expected = [p.grad.clone() for p in actor]
-    (handed,) = pending
+    ((handed_params, handed),) = pending
+    assert [id(q) for q in handed_params] == [id(q) for q in actor]
     assert len(handed) == len(actor)
     for g, e in zip(handed, expected, strict=True):
         torch.testing.assert_close(g, e, rtol=1e-5, atol=1e-7)
     assert max(float(g.abs().max()) for g in handed) > 1e-4  # a loss that moves the actor
-    # no pairs this step: SB3's own evaluation, nothing handed on
-    pending.clear()
+    # no pairs this step: SB3's own evaluation, and the last step's gradient is not handed on
+    assert len(pending) == 1
     _, none_grad = gradient(smoothed_evaluate_actions(policy, 0.4, lambda: None, pending))
     torch.testing.assert_close(none_grad, plain_grad)
     assert pending == []

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ac2mpc.agents.policy import load_policy, policy_base, policy_compensate
+from ac2mpc.agents.policy import actor_mean, load_policy, policy_base, policy_compensate
 from ac2mpc.control.reference import ReferencePath, SpeedProfile
 from ac2mpc.envs.compensation import CompensatedController
 from ac2mpc.vehicle.plant import CONTROL_PERIOD
@@ -25,10 +25,10 @@ def _deterministic(model):
     """The SB3 model's deterministic action (its Gaussian mean, clipped to the action space)
     as a function: a number for one action, an array for several (throttle and steering).
 
-    The actor alone, without ``model.predict``'s preprocessing and distribution: the same
-    torch operations on the same input, so the same action to the bit (tested), at a third
-    of the cost per step (70 against 190 us), which is most of an evaluation run's policy
-    time."""
+    The actor alone (:func:`~ac2mpc.agents.policy.actor_mean`), without ``model.predict``'s
+    preprocessing and distribution: the same torch operations on the same input, so the
+    same action to the bit (tested), at a third of the cost per step (70 against 190 us),
+    which is most of an evaluation run's policy time."""
     import torch
 
     policy = model.policy
@@ -38,8 +38,7 @@ def _deterministic(model):
     def act(obs: np.ndarray):
         with torch.no_grad():
             x = torch.as_tensor(np.asarray(obs, dtype=np.float32)).reshape(1, -1)
-            mean = policy.action_net(policy.mlp_extractor.forward_actor(
-                policy.extract_features(x)))
+            mean = actor_mean(policy, x)
         a = np.clip(mean.numpy().reshape(-1), low, high)
         return float(a[0]) if size == 1 else a
 

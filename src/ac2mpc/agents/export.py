@@ -25,7 +25,13 @@ from typing import Any
 import numpy as np
 
 from ac2mpc.agents.controllers import AC2MPCController, ACController
-from ac2mpc.agents.policy import load_policy, policy_base, policy_compensate, read_metadata
+from ac2mpc.agents.policy import (
+    actor_mean,
+    load_policy,
+    policy_base,
+    policy_compensate,
+    read_metadata,
+)
 from ac2mpc.control.mpc import MPCConfig
 from ac2mpc.control.reference import ReferencePath, SpeedProfile
 from ac2mpc.deploy import CONTROLLER_FILE, FORMAT, POLICY_FILE
@@ -75,9 +81,7 @@ def export_policy(policy: str | Path, out: str | Path) -> dict[str, Any]:
             self.policy = pol
 
         def forward(self, obs):
-            features = self.policy.extract_features(obs, self.policy.pi_features_extractor)
-            mean = self.policy.action_net(self.policy.mlp_extractor.forward_actor(features))
-            return torch.clamp(mean, -1.0, 1.0)
+            return torch.clamp(actor_mean(self.policy, obs), -1.0, 1.0)
 
     compensate = policy_compensate(meta)
     size = ObservationBuilder(agent, compensate).size

@@ -20,6 +20,18 @@ FORMAT = 2
 """2: the agent is stored as ``agent`` (1 called it ``mode``) and the recipe with it."""
 
 
+def actor_mean(policy, obs):
+    """The deterministic action of the SB3 actor-critic ``policy`` for a batch of observation
+    tensors ``obs``, before any clip: its Gaussian mean (tanh-bounded for the ``robust``
+    recipe), by the operations ``model.predict(obs, deterministic=True)`` runs (SB3's
+    ``get_distribution``: the actor's features extractor, latent network and output layer).
+    The evaluation controllers and the ONNX export run it."""
+    from stable_baselines3.common.policies import BaseModel
+
+    features = BaseModel.extract_features(policy, obs, policy.pi_features_extractor)
+    return policy.action_net(policy.mlp_extractor.forward_actor(features))
+
+
 def save_policy(model, path: str | Path, metadata: dict[str, Any]) -> Path:
     """Save ``model`` (SB3) to ``path`` atomically, with our metadata inside the zip."""
     p = Path(path)

@@ -69,7 +69,12 @@ def temporal_smoothness_loss(policy: Any, first, second, weight: float):
 
     m0 = policy.get_distribution(torch.as_tensor(first)).distribution.mean
     m1 = policy.get_distribution(torch.as_tensor(second)).distribution.mean
-    return weight * (m0 - m1).abs().sum(dim=1).mean()
+    return weight * mean_l1_change(m0, m1)
+
+
+def mean_l1_change(m0, m1):
+    """``mean_i |m0_i - m1_i|_1`` of two batches of actions (torch tensors)."""
+    return (m0 - m1).abs().sum(dim=1).mean()
 
 
 def actor_parameters(policy: Any) -> list:
@@ -83,8 +88,10 @@ def smoothed_evaluate_actions(policy: Any, weight: float, pairs, pending: list):
     """An ``evaluate_actions`` for the SB3 actor-critic ``policy`` (Gaussian, shared
     features extractor) that returns what SB3's returns and appends the gradient of
     ``weight * mean |mu(first) - mu(second)|_1`` with respect to the actor's parameters
-    (:func:`actor_parameters`) to ``pending`` (module docstring); ``pairs()`` gives the
-    (first, second) observations, or None for no pairs this step."""
+    (:func:`actor_parameters`) to ``pending``, as ``(parameters, gradients)`` (module
+    docstring); ``pairs()`` gives the (first, second) observations, or None for no pairs
+    this step. ``pending`` holds the current step's only: a step whose update SB3 skips
+    (its ``target_kl`` early stop) leaves nothing for the next."""
     import torch
     from stable_baselines3.common.distributions import DiagGaussianDistribution
 
@@ -96,6 +103,7 @@ def smoothed_evaluate_actions(policy: Any, weight: float, pairs, pending: list):
     params = actor_parameters(policy)
 
     def evaluate_actions(obs, actions):
+        pending.clear()
         drawn = pairs()
         if drawn is None:
             return original(obs, actions)
@@ -107,8 +115,8 @@ def smoothed_evaluate_actions(policy: Any, weight: float, pairs, pending: list):
         distribution = policy.action_dist.proba_distribution(mean[:n], policy.log_std)
         log_prob = distribution.log_prob(actions)
         values = policy.value_net(policy.mlp_extractor.forward_critic(features[:n]))
-        smooth = weight * (mean[n:n + m] - mean[n + m:]).abs().sum(dim=1).mean()
-        pending.append(torch.autograd.grad(smooth, params, retain_graph=True))
+        smooth = weight * mean_l1_change(mean[n:n + m], mean[n + m:])
+        pending.append((params, torch.autograd.grad(smooth, params, retain_graph=True)))
         return values, log_prob, distribution.entropy()
 
     return evaluate_actions
@@ -125,7 +133,6 @@ def attach_temporal_smoothness(model: Any, weight: float, batch: int, seed: int)
     rng = np.random.default_rng([seed, 0xCA95])
     pending: list = []
     policy = model.policy
-    params = actor_parameters(policy)
 
     def pairs():
         buffer = model.rollout_buffer
@@ -141,12 +148,14 @@ def attach_temporal_smoothness(model: Any, weight: float, batch: int, seed: int)
 
     def smoothed_step(closure=None):
         if pending:
+            params, grads = pending.pop()
             with torch.no_grad():
-                torch._foreach_add_([p.grad for p in params], pending.pop())
+                torch._foreach_add_([p.grad for p in params], grads)
         return step(closure)
 
     optimizer.step = smoothed_step
 
 
-__all__ = ["attach_temporal_smoothness", "episode_pairs", "pair_observations",
-           "smoothed_evaluate_actions", "temporal_smoothness_loss"]
+__all__ = ["actor_parameters", "attach_temporal_smoothness", "episode_pairs",
+           "mean_l1_change", "pair_observations", "smoothed_evaluate_actions",
+           "temporal_smoothness_loss"]
