@@ -2,6 +2,10 @@
 steps of AC2MPC training with the default recipe, on one core.
 
     python benchmarks/agent_speed.py [--train-steps 20000] [--repeats 3]
+        [--action-smoothness W]
+
+``--action-smoothness`` overrides the recipe's weight of the smoothness loss (0: without it,
+to time what the loss costs).
 
 The one-time imports of a fresh process (torch, stable-baselines3, and torch's compiler
 stack that its optimisers import) are timed apart from the training, which includes
@@ -44,6 +48,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--train-steps", type=int, default=20000)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--action-smoothness", type=float, default=None)
     args = ap.parse_args()
     for mode in ("ac", "ac2mpc"):
         print(f"{mode:>7} environment: {env_rate(mode):.0f} steps/s (median of 3 x 2000, "
@@ -61,10 +66,13 @@ def main() -> None:
     for k in range(args.repeats):
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
-            r = train(TrainConfig("ac2mpc", args.train_steps, seed=k), tmp)
+            r = train(TrainConfig("ac2mpc", args.train_steps, seed=k,
+                                  action_smoothness=args.action_smoothness), tmp)
             walls.append(time.perf_counter() - t0)
     wall = statistics.median(walls)
-    print(f"AC2MPC training (recipe {TrainConfig('ac2mpc', 1).recipe}), {r.steps} steps on one "
+    cfg = TrainConfig("ac2mpc", 1, action_smoothness=args.action_smoothness)
+    print(f"AC2MPC training (recipe {cfg.recipe}, action smoothness "
+          f"{cfg.action_smoothness:g}), {r.steps} steps on one "
           f"core: {wall:.1f} s wall, median of {args.repeats} seeds "
           f"({', '.join(f'{w:.1f}' for w in walls)}); {r.steps / wall:.0f} steps/s, "
           "environments, validations and files included")
