@@ -305,7 +305,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "among them); default: the recipe's")
     tr.add_argument("--learning-rate", type=_finite("--learning-rate", 0.0, 1.0,
                                                     low_open=True),
-                    help="learning rate at step 0 [default 0.01]")
+                    help="learning rate at step 0; default: the recipe's (paper 0.01, robust "
+                         "0.005)")
     tr.add_argument("--clip-range", type=_finite("--clip-range", 0.0, 1.0, low_open=True),
                     help="PPO clip range [default 0.2]")
     tr.add_argument("--batch-size", type=_count("--batch-size"), help="minibatch [default 50]")

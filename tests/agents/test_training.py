@@ -174,6 +174,7 @@ def test_recipe_round_trips_into_policy_metadata(tmp_path, recipe, capsys):
     for name in ("policy_final.zip", "policy_undertrained.zip"):
         meta = read_metadata(tmp_path / name)
         assert meta["recipe"] == recipe and meta["envs"] == want.envs
+        assert meta["learning_rate"] == want.learning_rate
         assert meta["lr_schedule"] == want.lr_schedule
         assert meta["bounded_mean"] == want.bounded_mean
         assert meta["action_smoothness"] == want.action_smoothness
@@ -280,10 +281,11 @@ def test_resume_keeps_the_recipe_and_its_learning_rate_schedule(tmp_path, monkey
     used.clear()
     r = train(cfg, tmp_path)
     assert r.resumed_from == 600 and r.steps == 1200
-    # the linear schedule continues from the checkpoint's step: 0.01 * (1 - steps / 1200)
+    # the linear schedule continues from the checkpoint's step: 0.005 * (1 - steps / 1200)
     # at the updates after 900 and 1200 steps (a schedule restarted at the resumed step
-    # would give 0.01 * (1 - 300 / 600) = 0.005 at the first)
-    assert used == [(900, pytest.approx(0.0025)), (1200, pytest.approx(0.0))]
+    # would give 0.005 * (1 - 300 / 600) = 0.0025 at the first)
+    assert RECIPES["robust"].learning_rate == 0.005
+    assert used == [(900, pytest.approx(0.00125)), (1200, pytest.approx(0.0))]
     assert read_metadata(tmp_path / "policy_final.zip")["recipe"] == "robust"
     with pytest.raises(ParameterError, match="other settings.*recipe"):
         train(TrainConfig("ac2mpc", 1200, seed=4, recipe="paper", **SMALL), tmp_path)

@@ -16,6 +16,8 @@ LR_SCHEDULES = ("constant", "linear")
 class Recipe:
     """The training settings a recipe fixes (everything else is common to all recipes)."""
 
+    learning_rate: float
+    """The learning rate at step 0 (the paper's: 0.01)."""
     lr_schedule: str
     """``constant``: the learning rate throughout; ``linear``: from the learning rate at
     step 0 down to 0 at the last step (SB3's progress-remaining schedule)."""
@@ -45,12 +47,13 @@ SMOOTHNESS = 0.01
 """The ``robust`` recipe's action-smoothness weight (see :data:`RECIPES`)."""
 
 RECIPES: dict[str, Recipe] = {
-    "paper": Recipe(lr_schedule="constant", envs=1, bounded_mean=False, target_kl=None,
-                    keep_best=False),
-    "robust": Recipe(lr_schedule="linear", envs=4, bounded_mean=True, target_kl=None,
-                     keep_best=True, rollback=True, action_smoothness=SMOOTHNESS),
+    "paper": Recipe(learning_rate=0.01, lr_schedule="constant", envs=1, bounded_mean=False,
+                    target_kl=None, keep_best=False),
+    "robust": Recipe(learning_rate=0.005, lr_schedule="linear", envs=4, bounded_mean=True,
+                     target_kl=None, keep_best=True, rollback=True,
+                     action_smoothness=SMOOTHNESS),
 }
-"""``robust`` departs from ``paper`` in six settings, chosen by experiment for both agents
+"""``robust`` departs from ``paper`` in seven settings, chosen by experiment for both agents
 alike (``python benchmarks/collapse_rate.py --recipe R --seeds 20``: seeds 0-19 of both
 agents, 20,000 steps on terrain-1; collapsed: final 5-episode mean training reward below 80%
 of its best, degraded: below 90%). With ``paper``, AC2MPC collapsed in 2 of 20 seeds and AC

@@ -85,7 +85,7 @@ class LinearSchedule:
 @dataclass(frozen=True)
 class TrainConfig:
     """Every setting of a training run. ``recipe`` fixes the fields that differ between the
-    recipes (``envs``, ``lr_schedule``, ``bounded_mean``, ``target_kl``, ``keep_best``,
+    recipes (``learning_rate``, ``envs``, ``lr_schedule``, ``bounded_mean``, ``target_kl``, ``keep_best``,
     ``rollback``, ``action_smoothness``, each ``None``/``"recipe"`` until resolved); given
     explicitly, a field overrides it.
 
@@ -125,8 +125,8 @@ class TrainConfig:
     envs: int | None = None
     lr_schedule: str | None = None
     bounded_mean: bool | None = None
-    learning_rate: float = 0.01
-    """The learning rate at step 0."""
+    learning_rate: float | None = None
+    """The learning rate at step 0; None: the recipe's."""
     clip_range: float = 0.2
     batch_size: int = 50
     rollout_steps: int = 300
@@ -179,6 +179,8 @@ class TrainConfig:
         recipe = RECIPES[self.recipe]
         if self.envs is None:
             object.__setattr__(self, "envs", recipe.envs)
+        if self.learning_rate is None:
+            object.__setattr__(self, "learning_rate", recipe.learning_rate)
         if self.lr_schedule is None:
             object.__setattr__(self, "lr_schedule", recipe.lr_schedule)
         if self.bounded_mean is None:
@@ -513,7 +515,8 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
     meta = {"agent": cfg.agent, **ObservationBuilder(cfg.agent, cfg.compensate).metadata(),
             "terrain": cfg.terrain, "seed": cfg.seed, "recipe": cfg.recipe,
             **({"base": cfg.base} if cfg.agent == "ac2mpc" else {}),
-            "lr_schedule": cfg.lr_schedule, "envs": cfg.envs, "bounded_mean": cfg.bounded_mean,
+            "learning_rate": cfg.learning_rate, "lr_schedule": cfg.lr_schedule,
+            "envs": cfg.envs, "bounded_mean": cfg.bounded_mean,
             "target_kl": cfg.target_kl, "keep_best": cfg.keep_best, "rollback": cfg.rollback,
             "action_smoothness": cfg.action_smoothness,
             "reward_weights": cfg.reward_weights.to_dict()}
