@@ -131,6 +131,61 @@ sample then moves the vehicle, every rollout looks alike, and nothing is learned
   patch, weight 0.1) left the same three collapsed, and so did a floor of 0.1 on the
   exploration std (throw-away; median final 144.6 against 150.7).
 
+* + ``learning_rate=0.005`` at step 0 instead of 0.01 (kept; still falling linearly to 0).
+  Why AC is fragile at 0.01: the vehicle holds the whole reference range with the pedal in a
+  band 0.08 wide (PI at 1.5 m/s: 0.17, at 4.0 m/s: 0.25, on terrain-1), and it leaves its
+  settling hole only above 0.20 (``ac2mpc simulate --controller open-loop --throttle 0.2``
+  stays at rest, 0.21 drives off to 3.5 m/s). At 0.01, 60 Adam steps per rollout move the
+  mean by more than that band, and the three runs that never learned (seeds 6, 17, 18)
+  had settled on three wrong policies, each deaf to the target speed (their last policies
+  driven 10 s at 2.33 m/s): a throttle of 0.16 once the vehicle has slowed, below the
+  breakaway, so it stops and stays (6); a constant 0.20 at every speed (17, which drifts past
+  3 m/s); full throttle latched by the policy's own action history (18: tanh input 10 when
+  the history is all 1, whatever the speed). ``python benchmarks/collapse_rate.py --recipe
+  robust --seeds 20 [--first-seed 20]`` (measured as ``--set learning_rate=0.005`` before it
+  became the recipe's; bit-identical) against the same with ``--set learning_rate=0.01``:
+
+  ======================  ==============  ==============  ==============  ==============
+  seeds, agent            0-19 AC         20-39 AC        0-19 AC2MPC     20-39 AC2MPC
+  ======================  ==============  ==============  ==============  ==============
+  collapsed, 0.01         3 (6, 17, 18)   0               0               —
+  collapsed, 0.005        0               0               0               0
+  degraded, 0.01 / 0.005  4 / 0           0 / 1           0 / 0           — / 0
+  final median, 0.01      150.7           151.9           182.4           —
+  final median, 0.005     147.6           145.2           182.5           179.2
+  validation error        0.889 / 0.801   0.875 / 0.764   0.566 / 0.562   — / 0.566
+  median, 0.01 / 0.005
+  validation error        2.071 / 1.085   1.154 / 1.265   0.567 / 0.570   — / 0.572
+  worst, 0.01 / 0.005
+  reach the MPC's error   6 / 12          11 / 15         20 / 20         — / 20
+  rolled back             7 / 3           11 / 6          0 / 1           — / 0
+  ======================  ==============  ==============  ==============  ==============
+
+  (validation error [m/s]: the delivered policy's on the validation references; reach: runs
+  whose training speed error fell below the MPC's own, of 20; AC2MPC's median steps to it
+  4040 at 0.01, 3636 at 0.005 on seeds 0-19 and 4040 on 20-39.) 0 of 40 against 3 of 40 is
+  not proof on its own (the collapse rate at 0.01 is a few percent); the other figures agree:
+  more AC runs learn to beat the MPC's error, fewer need a rollback, the median delivered
+  error is lower in both seed sets, and AC2MPC is unchanged. Tried in the same round and not
+  kept (AC, seeds 0-19, one change each at 0.01): ``envs=10`` 5 collapsed, ``envs=6`` 1 (seed 13),
+  ``n_epochs=5`` 2 (7 degraded, median final 108.3); the reward weight W12 = 0.3 instead of 1
+  (a diagnosis: it changes the reward) 0 collapsed but 6 runs never learned (last
+  validation error 1.7-2.8 m/s; seed 19 holds 0.13 at rest and never moves).
+
+  What it costs: the smoothness loss smooths less. Its gradient joins PPO's before Adam,
+  whose step is the learning rate times a direction normalised by PPO's gradients, so at
+  0.005 the weight 0.01 pulls half as hard. In a reproduction (``ac2mpc reproduce``, seeds
+  0-9) some compensators ring after the launch (1A: the command's change per step after
+  5 s 0.0028, against 0.0009 at 0.01, the launch's jerk 5.56 m/s^3 over the first 5 s
+  against 5.22; ``python benchmarks/jerk_split.py OUT``) and AC2MPC's jerk is below the
+  MPC's in 3 of 6 scenarios instead of 6 of 6 (aggregate 1.892 against the MPC's 1.937 and
+  1.820 before). Doubling the weight to 0.02 (the product 0.01 x 0.01 again; a worktree
+  with ``SMOOTHNESS = 0.02``) brought the smoothness back (0.0009, 5.22; jerk below the
+  MPC's in 6 of 6 with the CI below 0, aggregate 1.761) but cost both agents: seeds 0-19, AC
+  collapsed in 1 (19) and degraded in 3, median final 132.6; AC2MPC 0 / 0 but median
+  final 178.5, below ``paper``'s 181.9; seeds 20-39 stopped after AC's seed 21 had
+  collapsed too. Not kept: training on every seed comes first.
+
 In-process environments change what one update sees (4 episodes of 75 steps in each
 300-step rollout instead of one and a half) and halve the wall time of the rollouts.
 """

@@ -85,14 +85,15 @@ class LinearSchedule:
 @dataclass(frozen=True)
 class TrainConfig:
     """Every setting of a training run. ``recipe`` fixes the fields that differ between the
-    recipes (``learning_rate``, ``envs``, ``lr_schedule``, ``bounded_mean``, ``target_kl``, ``keep_best``,
-    ``rollback``, ``action_smoothness``, each ``None``/``"recipe"`` until resolved); given
-    explicitly, a field overrides it.
+    recipes (``learning_rate``, ``envs``, ``lr_schedule``, ``bounded_mean``, ``target_kl``,
+    ``keep_best``, ``rollback``, ``action_smoothness``, each ``None``/``"recipe"`` until
+    resolved); given explicitly, a field overrides it.
 
     Departures of ``robust`` (the default) from ``paper``, measured over 20 seeds of both
     agents (the sweep of :data:`ac2mpc.agents.recipes.RECIPES`):
 
-    * learning rate decaying linearly from 0.01 to 0 instead of constant;
+    * learning rate 0.005 at step 0 instead of 0.01 (AC: 0 of 40 seeds collapsed against 3
+      of 40; :data:`RECIPES`), decaying linearly to 0 instead of constant;
     * 4 in-process environments per 300-step rollout instead of 1;
     * the Gaussian mean squashed into the action bounds by tanh;
     * the best-validated policy kept as the result;
@@ -102,9 +103,9 @@ class TrainConfig:
       cycle after the launch in 6 of 10 AC2MPC seeds without it, in none of those measured
       with it; :data:`RECIPES`).
 
-    The sweep of this revision (seeds 0-19, README): ``paper``: AC2MPC collapsed in 3 of 20
-    seeds, AC in 9; ``robust``: AC2MPC 0 of 20 (none degraded), AC 3 of 20 (0 in the
-    revision before, which differed at rounding level: :data:`RECIPES`).
+    The sweep of this revision (README): ``paper`` (seeds 0-19): AC2MPC collapsed in 3 of 20
+    seeds, AC in 9; ``robust``: AC2MPC 0 of 40 (seeds 0-39, none degraded), AC 0 of 40 (1
+    degraded).
     """
 
     agent: str
