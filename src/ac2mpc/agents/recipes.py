@@ -184,7 +184,8 @@ sample then moves the vehicle, every rollout looks alike, and nothing is learned
   MPC's in 6 of 6 with the CI below 0, aggregate 1.761) but cost both agents: seeds 0-19, AC
   collapsed in 1 (19) and degraded in 3, median final 132.6; AC2MPC 0 / 0 but median
   final 178.5, below ``paper``'s 181.9; seeds 20-39 stopped after AC's seed 21 had
-  collapsed too. Not kept: training on every seed comes first.
+  collapsed too. At 0.015 (seeds 0-19): AC collapsed in 1 (seed 1), AC2MPC's median final
+  179.0. Not kept: training on every seed comes first.
 
 In-process environments change what one update sees (4 episodes of 75 steps in each
 300-step rollout instead of one and a half) and halve the wall time of the rollouts.
