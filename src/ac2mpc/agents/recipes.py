@@ -115,21 +115,20 @@ sample then moves the vehicle, every rollout looks alike, and nothing is learned
   Then the loss was computed in one actor pass for minibatch and pairs (the wall time of
   20,000 AC2MPC steps from 18.6 s to 15.6 s; ``benchmarks/agent_speed.py``). Where its
   gradient joins matters: added to SB3's loss instead, it is clipped together with the
-  critic's gradient, and ``benchmarks/action_smoothness.py`` found at 0.01 an AC2MPC seed
-  (1) cycling again (0.10 per step) and an AC seed (1) too (0.074), at 0.03 no AC2MPC cycle
-  but AC collapsed in 3 of 20 sweep seeds (3, 15, 18), at 0.1 and 0.3 AC seed 1 broken
-  (final 104 and 65). After the clip, as before, at 0.01: the four AC2MPC seeds at
-  0.0003-0.0012 per step, AC seed 1 cycling (0.17 per step). The sweep of this form
-  (README): AC2MPC 0 collapsed, 0 degraded, median final 182.4; AC 3 collapsed (seeds 6,
-  17, 18). The same recipe computed in two passes (the revision before, arithmetic different
-  only in rounding) had collapsed AC in 0 of the same 20, and the in-the-loss variants 0
-  (at 0.01) and 3 (at 0.03): AC's collapse rate under ``robust`` is a few percent, and
-  which seeds fall is luck. AC2MPC stayed at 0 of 20 in every variant. The three AC runs
-  never learned to follow the speed (validation score 23-52 against 80 for a good run; seed
-  18 holds full throttle everywhere; 17 and 18 kept 98-99% of their best validation to
-  the end, 6 fell to 43%); a penalty on the tanh's input beyond +-2 (a throw-away
-  patch, weight 0.1) left the same three collapsed, and so did a floor of 0.1 on the
-  exploration std (throw-away; median final 144.6 against 150.7).
+  critic's gradient, and ``benchmarks/action_smoothness.py`` found at 0.01 an AC2MPC seed (1)
+  cycling again (0.10 per step) and an AC seed (1) too (0.074), at 0.03 no AC2MPC cycle but AC
+  collapsed in 3 of 20 sweep seeds (3, 15, 18), at 0.1 and 0.3 AC seed 1 broken (final 104 and
+  65). After the clip, as before, at 0.01: the four AC2MPC seeds at 0.0003-0.0012 per step, AC
+  seed 1 cycling (0.17 per step). The sweep of this form (at the learning rate 0.01): AC2MPC 0
+  collapsed, 0 degraded, median final 182.4; AC 3 collapsed (seeds 6, 17, 18). The same recipe
+  computed in two passes (the revision before, arithmetic different only in rounding) had
+  collapsed AC in 0 of the same 20, and the in-the-loss variants 0 (at 0.01) and 3 (at 0.03):
+  AC's collapse rate under ``robust`` is a few percent, and which seeds fall is luck. AC2MPC
+  stayed at 0 of 20 in every variant. The three AC runs never learned to follow the speed
+  (validation score 23-52 against 80 for a good run; seed 18 holds full throttle everywhere;
+  17 and 18 kept 98-99% of their best validation to the end, 6 fell to 43%); a penalty on the
+  tanh's input beyond +-2 (a throw-away patch, weight 0.1) left the same three collapsed, and
+  so did a floor of 0.1 on the exploration std (throw-away; median final 144.6 against 150.7).
 
 * + ``learning_rate=0.005`` at step 0 instead of 0.01 (kept; still falling linearly to 0).
   Why AC is fragile at 0.01: the vehicle holds the whole reference range with the pedal in a
