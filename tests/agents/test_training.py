@@ -198,6 +198,27 @@ def test_unknown_recipe_is_a_clear_error():
         TrainConfig("ac", 100, recipe="fast")
 
 
+def test_the_recipe_sets_the_learning_rate_unless_given(tmp_path, monkeypatch):
+    from stable_baselines3 import PPO
+
+    assert TrainConfig("ac", 1, recipe="paper").learning_rate == 0.01  # the paper's
+    assert TrainConfig("ac", 1).learning_rate == RECIPES["robust"].learning_rate == 0.005
+    assert TrainConfig("ac", 1, learning_rate=0.002).learning_rate == 0.002
+    # and it is what Adam uses at the first update: the linear schedule at progress
+    # 1 - 300 / 600 halves it, a constant one keeps it
+    used = []
+    real_train = PPO.train
+
+    def recording(self):
+        real_train(self)
+        used.append(self.policy.optimizer.param_groups[0]["lr"])
+
+    monkeypatch.setattr(PPO, "train", recording)
+    train(TrainConfig("ac", 600, seed=3, **SMALL), tmp_path / "robust")
+    train(TrainConfig("ac", 300, seed=3, recipe="paper", **SMALL), tmp_path / "paper")
+    assert used == [pytest.approx(0.005 * 0.5), pytest.approx(0.0), pytest.approx(0.01)]
+
+
 def test_collapse_and_degradation_are_flagged():
     def curve(rewards):
         return [[k + 1, 202 * (k + 1), r, 0.5, 3.0] for k, r in enumerate(rewards)]
