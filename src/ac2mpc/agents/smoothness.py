@@ -24,6 +24,14 @@ rate are luck, :data:`ac2mpc.agents.recipes.RECIPES`). The pairs come from
 a generator of their own, so SB3's streams (minibatch order, exploration noise) are those
 of a run without it.
 
+On the correction, not on the command the plant gets: measured the other way (a worktree,
+``|clip(u_mpc,t + mu_t) - clip(u_mpc,t+1 + mu_t+1)|`` with the MPC's throttle from the
+observation; for AC the same arithmetic), a reproduction of seeds 0-9 tracked as well but
+was jerkier: AC2MPC's jerk below the MPC's in 1 of 6 scenarios (3 of 6 with this form), the
+command's change per step after the launch in 1A 0.0039 (0.0028), ``ac2mpc reproduce`` and
+``python benchmarks/jerk_split.py OUT``. Asking the correction to cancel the MPC's changes
+makes it move more.
+
 How, without rewriting SB3's update: the policy's ``evaluate_actions`` (called once per
 gradient step) is replaced by one that passes the minibatch and the pairs through the actor
 in one forward and, besides SB3's values, takes the smoothness term's gradient with
