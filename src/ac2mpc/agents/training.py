@@ -29,14 +29,14 @@ import csv
 import importlib.util
 import json
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ac2mpc.agents.policy import save_policy
-from ac2mpc.agents.recipes import LR_SCHEDULES, RECIPES
+from ac2mpc.agents.recipes import LR_SCHEDULES, RECIPES, Recipe
 from ac2mpc.agents.smoothness import attach_temporal_smoothness
 from ac2mpc.control.bases import DEFAULT_BASE, check_base
 from ac2mpc.control.reference import SpeedProfile
@@ -47,6 +47,10 @@ from ac2mpc.errors import ParameterError, check_range
 from ac2mpc.files import claim_output, release_output, write_atomic, write_json
 from ac2mpc.plotting import plt, save_figure
 from ac2mpc.scenarios import training_path
+
+RECIPE_FIELDS = tuple(f.name for f in fields(Recipe))
+"""The :class:`TrainConfig` fields a recipe fixes unless given (and the policy's metadata
+records)."""
 
 #: The files of a training run, by what they hold.
 FINAL_POLICY = "policy_final.zip"
@@ -103,9 +107,8 @@ class TrainConfig:
       cycle after the launch in 6 of 10 AC2MPC seeds without it, in none of those measured
       with it; :data:`RECIPES`).
 
-    The sweep of this revision (README): ``paper`` (seeds 0-19): AC2MPC collapsed in 3 of 20
-    seeds, AC in 9; ``robust``: AC2MPC 0 of 40 (seeds 0-39, none degraded), AC 0 of 40 (1
-    degraded).
+    The sweep of this revision (seeds 0-39, README): ``paper``: AC2MPC collapsed in 5 of 40
+    seeds, AC in 24; ``robust``: AC2MPC 0 of 40 (none degraded), AC 0 of 40 (1 degraded).
     """
 
     agent: str
@@ -178,26 +181,15 @@ class TrainConfig:
             raise ParameterError(f"recipe = {self.recipe!r}; choose one of "
                                  f"{', '.join(RECIPES)}")
         recipe = RECIPES[self.recipe]
-        if self.envs is None:
-            object.__setattr__(self, "envs", recipe.envs)
-        if self.learning_rate is None:
-            object.__setattr__(self, "learning_rate", recipe.learning_rate)
-        if self.lr_schedule is None:
-            object.__setattr__(self, "lr_schedule", recipe.lr_schedule)
-        if self.bounded_mean is None:
-            object.__setattr__(self, "bounded_mean", recipe.bounded_mean)
-        if self.keep_best is None:
-            object.__setattr__(self, "keep_best", recipe.keep_best)
-        if self.rollback is None:
-            object.__setattr__(self, "rollback", recipe.rollback)
-        if self.action_smoothness is None:
-            object.__setattr__(self, "action_smoothness", recipe.action_smoothness)
+        for name in RECIPE_FIELDS:
+            # target_kl's "not given" is "recipe": None is a setting of its own (no stop)
+            unset = "recipe" if name == "target_kl" else None
+            if getattr(self, name) == unset:
+                object.__setattr__(self, name, getattr(recipe, name))
         check_range("action_smoothness", self.action_smoothness, 0.0, 100.0)
         if self.rollback and not self.keep_best:
             raise ParameterError("rollback = true needs keep_best = true (it goes back to the "
                                  "best-validated policy)")
-        if self.target_kl == "recipe":
-            object.__setattr__(self, "target_kl", recipe.target_kl)
         if self.lr_schedule not in LR_SCHEDULES:
             raise ParameterError(f"lr_schedule = {self.lr_schedule!r}; choose one of "
                                  f"{', '.join(LR_SCHEDULES)}")
@@ -516,10 +508,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
     meta = {"agent": cfg.agent, **ObservationBuilder(cfg.agent, cfg.compensate).metadata(),
             "terrain": cfg.terrain, "seed": cfg.seed, "recipe": cfg.recipe,
             **({"base": cfg.base} if cfg.agent == "ac2mpc" else {}),
-            "learning_rate": cfg.learning_rate, "lr_schedule": cfg.lr_schedule,
-            "envs": cfg.envs, "bounded_mean": cfg.bounded_mean,
-            "target_kl": cfg.target_kl, "keep_best": cfg.keep_best, "rollback": cfg.rollback,
-            "action_smoothness": cfg.action_smoothness,
+            **{name: getattr(cfg, name) for name in RECIPE_FIELDS},
             "reward_weights": cfg.reward_weights.to_dict()}
     rows = _read_curve(curve_file)
     validation: list[list[float]] = []
