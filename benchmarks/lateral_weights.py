@@ -1,13 +1,17 @@
-"""Choose the lateral reward weights of lateral compensation by experiment.
+"""Choose the lateral reward weights of lateral compensation by experiment, and measure how
+often a lateral compensator learns at all.
 
-    python benchmarks/lateral_weights.py [--steps 20000] [--seeds 1] [--w24 0.5,1,2]
-        [--w25 0.1] [--out out/lateral_weights]
+    python benchmarks/lateral_weights.py [--steps 20000] [--seeds 1] [--first-seed 0]
+        [--w24 0.5,1,2] [--w25 0.1] [--compensate both|steering] [--net-arch 8,32,16,8]
+        [--out out/lateral_weights]
 
-Trains AC2MPC compensating ``both`` with each lateral tracking weight W24 (and steering
-smoothness W25) and judges it on data that is not an evaluation scenario: the validation
-path of lateral training (``training_path`` with ``VALIDATION_PATH_SEED``) on terrain-1 at
-3.0 m/s for 30 s. Prints, per weight: lateral RMS and peak after 10 s, the steering-rate
-RMS, the speed RMS error, and the MPC's on the same run. Resumable (trainings are).
+Trains AC2MPC compensating ``--compensate`` (default ``both``) with each lateral tracking
+weight W24 (and steering smoothness W25), the networks ``--net-arch`` (default the paper's),
+and judges it on data that is not an evaluation scenario, terrain-1 at 3.0 m/s for 30 s: the
+validation path of lateral training (``training_path`` with ``VALIDATION_PATH_SEED``, a
+gentle curve) and the three S-curves of ``ac2mpc.scenarios.PROBE_CURVES`` (curvature like
+the evaluation path's). Prints, per run and path: lateral RMS after 10 s, the steering-rate
+RMS and the speed RMS error, and the MPC's on the same runs. Resumable (trainings are).
 """
 
 from __future__ import annotations
@@ -29,12 +33,15 @@ from ac2mpc.control.reference import SpeedProfile  # noqa: E402
 from ac2mpc.evaluation.executors import make_executor  # noqa: E402
 from ac2mpc.evaluation.runs import train_job  # noqa: E402
 from ac2mpc.evaluation.simulation import SimulationSetup, make_plant, run_tracking  # noqa: E402
-from ac2mpc.scenarios import training_path  # noqa: E402
+from ac2mpc.scenarios import probe_paths, training_path  # noqa: E402
 from ac2mpc.soil.params import PRESETS  # noqa: E402
 
 
-def judge(controller_factory) -> dict:
-    path = training_path(np.random.default_rng(VALIDATION_PATH_SEED))
+def judge_paths() -> list:
+    return [training_path(np.random.default_rng(VALIDATION_PATH_SEED)), *probe_paths()]
+
+
+def judge(controller_factory, path) -> dict:
     profile = SpeedProfile.constant(3.0)
     setup = SimulationSetup("judge", "vehicle", PRESETS["terrain-1"], profile, path, 30.0)
     plant = make_plant("vehicle", setup.terrain, 0)
@@ -48,40 +55,55 @@ def judge(controller_factory) -> dict:
             "v_rms": metrics["v_rms_error_mps"]}
 
 
+def cell(r: dict) -> str:
+    return f"{r['lat_rms']:.3f} / {r['steer']:.4f} / {r['v_rms']:.3f}"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--seeds", type=int, default=1)
+    ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--w24", default="0.5,1,2")
     ap.add_argument("--w25", default="0.1")
+    ap.add_argument("--compensate", choices=("both", "steering"), default="both")
+    ap.add_argument("--net-arch", default=None,
+                    help="hidden layers of both networks, e.g. 64,64 (default: the paper's)")
     ap.add_argument("--out", default="out/lateral_weights")
     args = ap.parse_args()
     grid = [(float(a), float(b)) for a in args.w24.split(",") for b in args.w25.split(",")]
-    jobs = []
-    for w24, w25 in grid:
-        for seed in range(args.seeds):
-            out = Path(args.out) / f"w24={w24:g}_w25={w25:g}" / f"seed{seed}"
-            jobs.append((train_job, ("ac2mpc-both", seed, args.steps, str(out), "terrain-1",
-                                     "robust", {"reward_weights": {"w24": w24, "w25": w25}})))
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    extra = {} if args.net_arch is None else \
+        {"net_arch": tuple(int(n) for n in args.net_arch.split(","))}
+    run = f"ac2mpc-{args.compensate}"
+
+    def folder(w24: float, w25: float, seed: int) -> Path:
+        return Path(args.out) / f"w24={w24:g}_w25={w25:g}" / f"seed{seed}"
+
+    jobs = [(train_job, (run, seed, args.steps, str(folder(w24, w25, seed)), "terrain-1",
+                         "robust", {"reward_weights": {"w24": w24, "w25": w25}, **extra}))
+            for w24, w25 in grid for seed in seeds]
     ex = make_executor("process", 2)
     try:
         list(ex.run(jobs))
     finally:
         ex.close()
-    mpc = judge(lambda p, s, dt: MPCController(p, s, control_period=dt))
-    print(f"validation path, terrain-1, 3.0 m/s: MPC lateral RMS {mpc['lat_rms']:.3f} m, peak "
-          f"{mpc['lat_max']:.3f} m, steering-rate RMS {mpc['steer']:.4f} rad/s, dV_rms "
-          f"{mpc['v_rms']:.3f} m/s")
-    print("| W24 | W25 | seed | lateral RMS [m] | peak [m] | steering-rate RMS [rad/s] | "
-          "dV_rms [m/s] |")
-    print("|---|---|---|---|---|---|---|")
+    paths = judge_paths()
+    nets = args.net_arch or "8,32,16,8 (the paper's)"
+    print(f"{run}, networks {nets}, {args.steps} steps; terrain-1, "
+          "3.0 m/s, 30 s; cells: lateral RMS after 10 s [m] / steering-rate RMS [rad/s] / "
+          "dV_rms [m/s]\n")
+    print("| W24 | W25 | seed | " + " | ".join(p.name for p in paths) + " |")
+    print("|---|---|---|" + "---|" * len(paths))
+    mpc = [judge(lambda p, s, dt: MPCController(p, s, control_period=dt), p) for p in paths]
+    print("| MPC | | | " + " | ".join(cell(r) for r in mpc) + " |", flush=True)
     for w24, w25 in grid:
-        for seed in range(args.seeds):
-            policy = Path(args.out) / f"w24={w24:g}_w25={w25:g}" / f"seed{seed}" / \
-                "policy_final.zip"
-            r = judge(lambda p, s, dt, f=policy: AC2MPCController(f, p, s, control_period=dt))
-            print(f"| {w24:g} | {w25:g} | {seed} | {r['lat_rms']:.3f} | {r['lat_max']:.3f} | "
-                  f"{r['steer']:.4f} | {r['v_rms']:.3f} |")
+        for seed in seeds:
+            policy = folder(w24, w25, seed) / "policy_final.zip"
+            rs = [judge(lambda p, s, dt, f=policy: AC2MPCController(f, p, s, control_period=dt),
+                        path) for path in paths]
+            print(f"| {w24:g} | {w25:g} | {seed} | " + " | ".join(cell(r) for r in rs) + " |",
+                  flush=True)
 
 
 if __name__ == "__main__":

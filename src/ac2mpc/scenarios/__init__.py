@@ -44,10 +44,18 @@ def varying_profile() -> SpeedProfile:
     return SpeedProfile(s, v, name="varying")
 
 
+def s_curve(amplitude: float, wavelength: float, length: float = COURSE_LENGTH,
+            name: str | None = None) -> ReferencePath:
+    """The S-curve family of every path here: ``y = A (1 - cos(2 pi x / lambda))`` for
+    ``x`` in [0, ``length``] every 0.5 m, leaving the origin along the x axis."""
+    x = np.arange(0.0, length + 0.25, 0.5)
+    y = amplitude * (1.0 - np.cos(2 * math.pi * x / wavelength))
+    return ReferencePath(np.column_stack([x, y]),
+                         name=name or f"A={amplitude:g} lambda={wavelength:g}")
+
+
 def s_curve_path() -> ReferencePath:
-    x = np.arange(0.0, COURSE_LENGTH + 0.25, 0.5)
-    y = PATH_AMPLITUDE * (1.0 - np.cos(2 * math.pi * x / PATH_WAVELENGTH))
-    return ReferencePath(np.column_stack([x, y]), name="s-curve")
+    return s_curve(PATH_AMPLITUDE, PATH_WAVELENGTH, name="s-curve")
 
 
 TRAINING_AMPLITUDE = (0.5, 3.0)  # [m]
@@ -68,9 +76,18 @@ def training_path(rng: np.random.Generator) -> ReferencePath:
         if a * (2 * math.pi / lam) ** 2 <= TRAINING_MAX_CURVATURE and not near_eval:
             break
     sign = 1.0 if rng.uniform() < 0.5 else -1.0
-    x = np.arange(0.0, 400.0 + 0.25, 0.5)
-    y = sign * a * (1.0 - np.cos(2 * math.pi * x / lam))
-    return ReferencePath(np.column_stack([x, y]), name=f"training A={a:.2f} lambda={lam:.1f}")
+    return s_curve(sign * a, lam, 400.0, name=f"training A={a:.2f} lambda={lam:.1f}")
+
+
+PROBE_CURVES = ((1.0, 40.0), (3.0, 75.0), (-1.5, 50.0))
+"""(A [m], lambda [m]) of three training-family S-curves (:func:`s_curve`, 400 m) on which
+benchmarks judge lateral compensation off the evaluation path: inside TRAINING_AMPLITUDE and
+TRAINING_WAVELENGTH, outside the draw's exclusion around the evaluation path, curvature 0.025,
+0.021 and 0.024 1/m (the evaluation path's: 0.022)."""
+
+
+def probe_paths() -> list[ReferencePath]:
+    return [s_curve(a, lam, 400.0) for a, lam in PROBE_CURVES]
 
 
 def resolve_profile(spec: str) -> SpeedProfile:
@@ -134,9 +151,7 @@ def tight_s_curve_path() -> ReferencePath:
     """The harder lateral case's path: ``y = 2 (1 - cos(2 pi x / 32 m))``, curvature up to
     0.077 1/m (the S-curve's: 0.022), so at 4.5 m/s the lateral acceleration reaches
     1.56 m/s^2, over the MPC's 1.5 limit, and the steering needs more than its 0.05 rad/s."""
-    x = np.arange(0.0, COURSE_LENGTH + 0.25, 0.5)
-    y = TIGHT_AMPLITUDE * (1.0 - np.cos(2 * math.pi * x / TIGHT_WAVELENGTH))
-    return ReferencePath(np.column_stack([x, y]), name="tight-s-curve")
+    return s_curve(TIGHT_AMPLITUDE, TIGHT_WAVELENGTH, name="tight-s-curve")
 
 
 LATERAL_SCENARIOS: dict[str, Scenario] = {
