@@ -15,7 +15,9 @@ for the offset removed), the lowest error wins.
   with the speed noise fixed at 0.02 m/s only their ratio matters).
 
 Prints one table per baseline (mean dV_rms, mean jerk, the winner marked) and the chosen
-values; the defaults in ``ac2mpc.control.pid.PIDSpeed`` and
+values, then the offset-free MPC's sensitivity to the MPC's own weights (speed and
+acceleration; not tuned, the paper's are kept: they move its error by under 1%, see the
+table); the defaults in ``ac2mpc.control.pid.PIDSpeed`` and
 ``ac2mpc.control.offset_free.ObserverConfig`` are these.
 """
 
@@ -30,7 +32,7 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA
 
 import numpy as np  # noqa: E402
 
-from ac2mpc.control.mpc import MPCController  # noqa: E402
+from ac2mpc.control.mpc import MPCConfig, MPCController  # noqa: E402
 from ac2mpc.control.offset_free import ObserverConfig, OffsetFreeMPCController  # noqa: E402
 from ac2mpc.control.pid import PIDController, PIDSpeed  # noqa: E402
 from ac2mpc.control.reference import ReferencePath, SpeedProfile  # noqa: E402
@@ -97,6 +99,20 @@ def main() -> None:
             p, s, observer=ObserverConfig(disturbance_walk=w), control_period=dt), speeds,
             args.seconds)
     table("offset-free MPC", ("disturbance_walk",), of, cap)
+
+    # Not tuned, printed to show it is no lever: the MPC's own weights (speed q_v with its
+    # terminal 5 q_v, acceleration r_a) at the chosen observer, against the PID's error above.
+    walk = pick(of, cap)[0]
+    print(f"\noffset-free MPC with disturbance_walk {walk:g}: the MPC's weights (not tuned)")
+    print("| q_v | r_a | mean δV_rms [m/s] | mean jerk [m/s³] |")
+    print("|---|---|---|---|")
+    base = MPCConfig()
+    for qv, ra in itertools.product((5.0, 10.0, 40.0), (0.1, 1.0, 4.0)):
+        cfg = MPCConfig(q=(*base.q[:4], qv), p=(*base.p[:4], 5 * qv), r=(ra, base.r[1]))
+        e, j = score(lambda p, s, dt, c=cfg: OffsetFreeMPCController(
+            p, s, config=c, observer=ObserverConfig(disturbance_walk=walk), control_period=dt),
+            speeds, args.seconds)
+        print(f"| {qv:g} | {ra:g} | {e:.4f} | {j:.3f} |")
 
 
 if __name__ == "__main__":
