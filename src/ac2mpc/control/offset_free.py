@@ -61,12 +61,12 @@ class ObserverConfig:
     weight 5-40, acceleration weight 0.1-4, 0.4128-0.4184 m/s, so the paper's are kept) nor a
     time-varying filter that starts unsure of the disturbance (initial standard deviation
     0.3-3 m/s^2, walk 0.001-0.005: 0.4138-0.4194 m/s, jerk 3.1-3.4 m/s^3; a throw-away
-    patch). The difference
-    is the launch, where 99.7% of a 30 s run's squared speed error lies (``ac2mpc simulate
-    --controller offset-free-mpc|pid --terrain terrain-1 --profile constant:3 --duration 30
-    --out OUT``): the MPC, whose model has no drivetrain lag, cuts the throttle sooner (0.91 /
-    0.63 / 0.38 at 0.4 / 0.6 / 0.8 s against the PID's 1.00 / 0.78 / 0.48), peaks lower
-    (3.05 against 3.15 m/s at 1.0 s) and then falls further (2.64 against 2.80 m/s at 1.5 s).
+    patch). The difference is the launch, where 99.7% of a 30 s run's squared speed error
+    lies (``ac2mpc simulate --controller offset-free-mpc|pid --terrain terrain-1 --profile
+    constant:3 --duration 30 --out OUT``): the MPC, whose model has no drivetrain lag, cuts
+    the throttle sooner (0.91 / 0.63 / 0.38 at 0.4 / 0.6 / 0.8 s against the PID's 1.00 /
+    0.78 / 0.48), peaks lower (3.05 against 3.15 m/s at 1.0 s) and then falls further (2.64
+    against 2.80 m/s at 1.5 s).
     """
 
     speed_noise: float = 0.02
