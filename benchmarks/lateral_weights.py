@@ -1,17 +1,18 @@
 """Choose the lateral reward weights of lateral compensation by experiment, and measure how
 often a lateral compensator learns at all.
 
-    python benchmarks/lateral_weights.py [--steps 20000] [--seeds 1] [--first-seed 0]
-        [--w24 0.5,1,2] [--w25 0.1] [--compensate both|steering] [--net-arch 8,32,16,8]
-        [--out out/lateral_weights]
+    python benchmarks/lateral_weights.py [--steps 60000] [--seeds 1] [--first-seed 0]
+        [--w24 0.5,1,2] [--w25 0.1] [--compensate both|steering] [--net-arch 64,64]
+        [--activation leaky_relu] [--out out/lateral_weights]
 
 Trains AC2MPC compensating ``--compensate`` (default ``both``) with each lateral tracking
-weight W24 (and steering smoothness W25), the networks ``--net-arch`` (default the paper's),
-and judges it on data that is not an evaluation scenario, terrain-1 at 3.0 m/s for 30 s: the
-validation path of lateral training (``training_path`` with ``VALIDATION_PATH_SEED``, a
-gentle curve) and the three S-curves of ``ac2mpc.scenarios.PROBE_CURVES`` (curvature like
-the evaluation path's). Prints, per run and path: lateral RMS after 10 s, the steering-rate
-RMS and the speed RMS error, and the MPC's on the same runs. Resumable (trainings are).
+weight W24 (and steering smoothness W25), the networks ``--net-arch`` and ``--activation``
+(default the lateral modes' own, ``TrainConfig.net_arch``), and judges it on data that is
+not an evaluation scenario, terrain-1 at 3.0 m/s for 30 s: the validation path of lateral
+training (``ac2mpc.scenarios.validation_path``) and the three S-curves of
+``ac2mpc.scenarios.PROBE_CURVES`` (curvature like the evaluation path's). Prints, per run
+and path: lateral RMS after 10 s, the steering-rate RMS and the speed RMS error, and the
+MPC's on the same runs. Resumable (trainings are).
 """
 
 from __future__ import annotations
@@ -27,18 +28,17 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ac2mpc.agents.controllers import AC2MPCController  # noqa: E402
-from ac2mpc.agents.training import VALIDATION_PATH_SEED  # noqa: E402
 from ac2mpc.control.mpc import MPCController  # noqa: E402
 from ac2mpc.control.reference import SpeedProfile  # noqa: E402
 from ac2mpc.evaluation.executors import make_executor  # noqa: E402
 from ac2mpc.evaluation.runs import train_job  # noqa: E402
 from ac2mpc.evaluation.simulation import SimulationSetup, make_plant, run_tracking  # noqa: E402
-from ac2mpc.scenarios import probe_paths, training_path  # noqa: E402
+from ac2mpc.scenarios import probe_paths, validation_path  # noqa: E402
 from ac2mpc.soil.params import PRESETS  # noqa: E402
 
 
 def judge_paths() -> list:
-    return [training_path(np.random.default_rng(VALIDATION_PATH_SEED)), *probe_paths()]
+    return [validation_path(), *probe_paths()]
 
 
 def judge(controller_factory, path) -> dict:
@@ -61,20 +61,24 @@ def cell(r: dict) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--steps", type=int, default=20000)
+    ap.add_argument("--steps", type=int, default=60000)
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--w24", default="0.5,1,2")
     ap.add_argument("--w25", default="0.1")
     ap.add_argument("--compensate", choices=("both", "steering"), default="both")
     ap.add_argument("--net-arch", default=None,
-                    help="hidden layers of both networks, e.g. 64,64 (default: the paper's)")
+                    help="hidden layers of both networks, e.g. 8,32,16,8 (default: the "
+                         "lateral modes')")
+    ap.add_argument("--activation", default=None, choices=("relu", "leaky_relu"))
     ap.add_argument("--out", default="out/lateral_weights")
     args = ap.parse_args()
     grid = [(float(a), float(b)) for a in args.w24.split(",") for b in args.w25.split(",")]
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     extra = {} if args.net_arch is None else \
         {"net_arch": tuple(int(n) for n in args.net_arch.split(","))}
+    if args.activation is not None:
+        extra["activation"] = args.activation
     run = f"ac2mpc-{args.compensate}"
 
     def folder(w24: float, w25: float, seed: int) -> Path:
@@ -89,7 +93,7 @@ def main() -> None:
     finally:
         ex.close()
     paths = judge_paths()
-    nets = args.net_arch or "8,32,16,8 (the paper's)"
+    nets = (f"{args.net_arch or 'default'} {args.activation or 'default'}")
     print(f"{run}, networks {nets}, {args.steps} steps; terrain-1, "
           "3.0 m/s, 30 s; cells: lateral RMS after 10 s [m] / steering-rate RMS [rad/s] / "
           "dV_rms [m/s]\n")

@@ -13,9 +13,11 @@ from ac2mpc.scenarios import (
     TRAINING_AMPLITUDE,
     TRAINING_MAX_CURVATURE,
     TRAINING_WAVELENGTH,
+    VALIDATION_CURVE,
     probe_paths,
     s_curve_path,
     training_path,
+    validation_path,
 )
 
 
@@ -43,9 +45,8 @@ def test_training_paths_stay_in_their_family_and_away_from_the_evaluation_path()
         assert peak_curvature(path) <= TRAINING_MAX_CURVATURE * 1.01
 
 
-@pytest.mark.parametrize("amplitude, wavelength", PROBE_CURVES)
-def test_probe_curves_are_training_family_members_not_the_evaluation_path(amplitude,
-                                                                           wavelength):
+@pytest.mark.parametrize("amplitude, wavelength", [*PROBE_CURVES, VALIDATION_CURVE])
+def test_probe_and_validation_curves_are_training_family_members(amplitude, wavelength):
     assert TRAINING_AMPLITUDE[0] <= abs(amplitude) <= TRAINING_AMPLITUDE[1]
     assert TRAINING_WAVELENGTH[0] <= wavelength <= TRAINING_WAVELENGTH[1]
     # the training draw's exclusion around the evaluation path (scenarios.training_path)
@@ -61,3 +62,11 @@ def test_probe_paths_curve_like_the_evaluation_path():
     for path in probe_paths():
         assert peak_curvature(path) == pytest.approx(evaluation, rel=0.15)
         assert path.s[-1] > 30 * 4.0
+
+
+def test_lateral_validation_is_its_curve_and_neither_probe_nor_evaluation_path():
+    path = validation_path()
+    amplitude, wavelength = VALIDATION_CURVE
+    assert peak_curvature(path) == pytest.approx(amplitude * (2 * math.pi / wavelength) ** 2,
+                                                 rel=5e-3)  # 0.039 1/m; sampling as above
+    assert VALIDATION_CURVE not in PROBE_CURVES

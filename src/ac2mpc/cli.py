@@ -297,7 +297,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "(the paper: mpc)")
     tr.add_argument("--compensate", choices=COMPENSATE, default="throttle",
                     help="ac2mpc: what the agent corrects: the throttle (the paper), the "
-                         "steering rate, or both (trains on curved paths)")
+                         "steering rate, or both (trains on curved paths, with 64x64 leaky "
+                         "ReLU networks; give it about 60000 steps)")
     tr.add_argument("--out", required=True, help="output folder (re-use it to resume)")
     tr.add_argument("--terrain", default="terrain-1", help="training terrain")
     tr.add_argument("--envs", type=_count("--envs"),

@@ -12,7 +12,7 @@ from ac2mpc.control.reference import ReferencePath, SpeedProfile
 from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
 from ac2mpc.errors import ParameterError
 from ac2mpc.soil.params import PRESETS
-from ac2mpc.vehicle.plant import Plant
+from ac2mpc.vehicle.plant import CONTROL_PERIOD, Plant
 
 SMALL = dict(episode_seconds=3.0, checkpoint_every=300, undertrained_steps=300)
 
@@ -288,10 +288,12 @@ def test_resume_keeps_the_recipe_and_its_learning_rate_schedule(tmp_path, monkey
     monkeypatch.setattr(PPO, "train", recording)
     real_step = speed_tracking.SpeedTrackingEnv.step
     calls = {"n": 0}
+    # the compensator's validation before training drives its validation environments first
+    before = cfg.validation_speeds * round(cfg.validation_seconds / CONTROL_PERIOD)
 
     def flaky(self, action):
         calls["n"] += 1
-        if calls["n"] == 700:
+        if calls["n"] == before + 700:
             raise KeyboardInterrupt
         return real_step(self, action)
 
@@ -338,6 +340,48 @@ def test_best_validated_policy_is_kept_where_the_recipe_says(tmp_path, monkeypat
     else:
         assert final["steps"] == 900 and not (tmp_path / "policy_last.zip").exists()
         assert r.health["validation_final"] == 3.0
+
+
+def test_the_compensator_before_training_is_a_candidate(tmp_path, monkeypatch):
+    """AC2MPC validates once before training (its correction near 0: the MPC alone), so a run
+    that only gets worse ends with it; AC, whose untrained throttle means nothing, does not."""
+    from ac2mpc.agents import training
+
+    scores = iter([4.0, 1.0, 3.5, 3.9])  # before training, then at 300, 600 and 900 steps
+    monkeypatch.setattr(training, "validate", lambda model, env: (next(scores), 0.5))
+    cfg = TrainConfig("ac2mpc", 900, seed=5, validate_every=300, **SMALL)
+    r = train(cfg, tmp_path / "c")
+    assert [v[:2] for v in r.validation] == [[0, 4.0], [300, 1.0], [600, 3.5], [900, 3.9]]
+    # 1.0 fell below 80% of 4.0: rolled back to the untrained policy; none beat it after
+    assert r.health["rollbacks"] == [300]
+    assert read_metadata(tmp_path / "c" / "policy_final.zip")["steps"] == 0
+    scores = iter([1.0, 2.0, 3.0])
+    r = train(TrainConfig("ac", 900, seed=5, validate_every=300, **SMALL), tmp_path / "a")
+    assert [v[0] for v in r.validation] == [300, 600, 900]
+
+
+def test_lateral_modes_get_their_network_and_the_paper_modes_keep_theirs(tmp_path):
+    from ac2mpc.agents.training import LATERAL_NET, PAPER_NET
+
+    for agent, compensate in (("ac", "throttle"), ("ac2mpc", "throttle")):
+        cfg = TrainConfig(agent, 300, compensate=compensate)
+        assert cfg.net_arch == PAPER_NET == (8, 32, 16, 8) and cfg.activation == "relu"
+    for compensate in ("steering", "both"):
+        cfg = TrainConfig("ac2mpc", 300, compensate=compensate)
+        assert cfg.net_arch == LATERAL_NET and cfg.activation == "leaky_relu"
+    assert TrainConfig("ac2mpc", 300, net_arch=[16, 16], activation="relu").net_arch == (16, 16)
+    with pytest.raises(ParameterError, match="activation = 'tanh'; choose one of relu"):
+        TrainConfig("ac2mpc", 300, activation="tanh")
+    with pytest.raises(ParameterError, match="net_arch = \\(8, 0\\) must be"):
+        TrainConfig("ac2mpc", 300, net_arch=(8, 0))
+    # the network trained is the one named, and the metadata says so
+    cfg = TrainConfig("ac2mpc", 300, seed=1, compensate="steering", **SMALL)
+    train(cfg, tmp_path)
+    model, meta = load_policy(tmp_path / "policy_final.zip", "ac2mpc", compensate="steering")
+    layers = [m for m in model.policy.mlp_extractor.policy_net]
+    assert [m.out_features for m in layers if hasattr(m, "out_features")] == [64, 64]
+    assert all(type(m).__name__ == "LeakyReLU" for m in layers[1::2])
+    assert meta["net_arch"] == [64, 64] and meta["activation"] == "leaky_relu"
 
 
 def test_validation_drives_the_deterministic_policy_on_fixed_speeds(trained):
@@ -510,7 +554,7 @@ def test_a_finished_run_from_before_new_settings_existed_is_not_refused(tmp_path
     train(cfg, tmp_path)
     state_file = tmp_path / "train_state.json"
     state = json.loads(state_file.read_text())
-    for key in ("compensate", "base"):
+    for key in ("compensate", "base", "activation"):
         state["config"].pop(key)
     for key in ("w24", "w25", "lateral_scale"):
         state["config"]["reward_weights"].pop(key)

@@ -46,7 +46,7 @@ from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
 from ac2mpc.errors import ParameterError, check_range
 from ac2mpc.files import claim_output, release_output, write_atomic, write_json
 from ac2mpc.plotting import plt, save_figure
-from ac2mpc.scenarios import training_path
+from ac2mpc.scenarios import validation_path
 
 RECIPE_FIELDS = tuple(f.name for f in fields(Recipe))
 """The :class:`TrainConfig` fields a recipe fixes unless given (and the policy's metadata
@@ -64,9 +64,21 @@ CURVE_FILE = "training_curve.csv"
 SUMMARY_FILE = "training_summary.json"
 STATE_FILE = "train_state.json"
 
-VALIDATION_PATH_SEED = 7
-"""The curved path lateral compensation validates on: the draw of
-:func:`ac2mpc.scenarios.training_path` with this seed."""
+PAPER_NET = (8, 32, 16, 8)
+"""The paper's hidden layers (policy and value networks alike, ReLU)."""
+LATERAL_NET = (64, 64)
+"""Hidden layers of the lateral modes (not in the paper), with leaky ReLUs. Their correction
+must stay a function of the path errors, and in the paper's network the temporal smoothness
+loss, whose gradient always points the same way (towards an output that does not change),
+switches off every ReLU of the 8-wide last layer: 7 of the 10 ``both`` policies of a
+reproduction (seeds 0-9, the paper's network) have none active on the S-curve in 1A and
+correct by a constant; with 64 x 64 ReLUs 2 of 4 (seeds 0-3, 60,000 steps) lost all 64 of
+the second layer. A leaky ReLU (slope 0.01 below 0) cannot switch off for good. Measured
+with ``python benchmarks/lateral_weights.py`` (the README's lateral section)."""
+ACTIVATIONS = {"relu": "ReLU", "leaky_relu": "LeakyReLU"}
+"""Hidden-layer activations by name (the torch.nn class)."""
+LATERAL_STEPS_FACTOR = 3
+"""The reproduction trains the lateral modes this many times the throttle's steps."""
 CURVE_COLUMNS = ["episode", "steps", "episode_reward", "episode_v_rms_mps", "reference_speed_mps"]
 HEALTH_WINDOW = 5
 """Episodes in the moving average of the training reward that collapse is judged on."""
@@ -124,7 +136,7 @@ class TrainConfig:
     """AC2MPC: what the agent corrects, ``throttle`` (the paper), ``steering`` or ``both``.
     Compensating the steering, every training episode follows a curved path drawn by
     :func:`ac2mpc.scenarios.training_path` (never the evaluation S-curve), and the
-    validation a fixed one of that family."""
+    validation a fixed one of that family (:func:`ac2mpc.scenarios.validation_path`)."""
     terrain: str = "terrain-1"
     envs: int | None = None
     lr_schedule: str | None = None
@@ -142,7 +154,13 @@ class TrainConfig:
     target_kl: float | None | str = "recipe"
     """SB3's early stop of an update's epochs once the approximate KL divergence exceeds
     1.5 x this (None: no stop, as in the paper); ``"recipe"``: the recipe's."""
-    net_arch: tuple[int, ...] = (8, 32, 16, 8)
+    net_arch: tuple[int, ...] | None = None
+    """Hidden layers of the policy and value networks; None: the paper's :data:`PAPER_NET`
+    for the throttle compensator and AC, :data:`LATERAL_NET` for the lateral modes."""
+    activation: str | None = None
+    """The hidden layers' activation, one of :data:`ACTIVATIONS`; None: ``relu`` (the
+    paper's) for the throttle compensator and AC, ``leaky_relu`` for the lateral modes
+    (:data:`LATERAL_NET`)."""
     log_std_init: float = -0.5
     """Initial log standard deviation of the Gaussian policy: std 0.61. Not a paper setting;
     chosen by experiment (both agents alike): with SB3's default std 1 on actions in [-1, 1]
@@ -181,6 +199,20 @@ class TrainConfig:
             raise ParameterError(f"recipe = {self.recipe!r}; choose one of "
                                  f"{', '.join(RECIPES)}")
         recipe = RECIPES[self.recipe]
+        if self.net_arch is None:
+            object.__setattr__(self, "net_arch",
+                               PAPER_NET if self.compensate == "throttle" else LATERAL_NET)
+        object.__setattr__(self, "net_arch", tuple(self.net_arch))
+        if self.activation is None:
+            object.__setattr__(self, "activation",
+                               "relu" if self.compensate == "throttle" else "leaky_relu")
+        if self.activation not in ACTIVATIONS:
+            raise ParameterError(f"activation = {self.activation!r}; choose one of "
+                                 f"{', '.join(ACTIVATIONS)}")
+        if not self.net_arch or any(isinstance(n, bool) or not isinstance(n, int) or n < 1
+                                    for n in self.net_arch):
+            raise ParameterError(f"net_arch = {self.net_arch!r} must be one or more integers "
+                                 ">= 1 (hidden layer widths)")
         for name in RECIPE_FIELDS:
             # target_kl's "not given" is "recipe": None is a setting of its own (no stop)
             unset = "recipe" if name == "target_kl" else None
@@ -299,7 +331,7 @@ def _validation_env(cfg: TrainConfig):
     def make(v: float):
         def build():
             path = ("straight" if cfg.compensate == "throttle"
-                    else training_path(np.random.default_rng(VALIDATION_PATH_SEED)))
+                    else validation_path())
             return SpeedTrackingEnv(cfg.agent, cfg.terrain,
                                     profile=SpeedProfile.constant(round(float(v), 6)),
                                     episode_seconds=cfg.validation_seconds,
@@ -416,9 +448,10 @@ def _with_new_defaults(stored: dict[str, Any]) -> dict[str, Any]:
     behaviour."""
     defaults = json.loads(json.dumps(TrainConfig("ac", 1).to_dict()))
     out = dict(stored)
-    # what a run from before each field had: the defaults, no rollback, no smoothness loss
+    # what a run from before each field had: the defaults, no rollback, no smoothness loss,
+    # ReLUs
     absent = {"compensate": defaults["compensate"], "base": defaults["base"],
-              "rollback": None, "action_smoothness": 0.0}
+              "rollback": None, "action_smoothness": 0.0, "activation": "relu"}
     for key, value in absent.items():
         out.setdefault(key, value)
     weights = out.get("reward_weights")
@@ -509,6 +542,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
             "terrain": cfg.terrain, "seed": cfg.seed, "recipe": cfg.recipe,
             **({"base": cfg.base} if cfg.agent == "ac2mpc" else {}),
             **{name: getattr(cfg, name) for name in RECIPE_FIELDS},
+            "net_arch": list(cfg.net_arch), "activation": cfg.activation,
             "reward_weights": cfg.reward_weights.to_dict()}
     rows = _read_curve(curve_file)
     validation: list[list[float]] = []
@@ -537,7 +571,8 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
             clip_range=cfg.clip_range, ent_coef=cfg.ent_coef, target_kl=cfg.target_kl,
             seed=cfg.seed, device="cpu", verbose=0,
             policy_kwargs={"net_arch": {"pi": list(cfg.net_arch), "vf": list(cfg.net_arch)},
-                           "activation_fn": torch.nn.ReLU, "log_std_init": cfg.log_std_init,
+                           "activation_fn": getattr(torch.nn, ACTIVATIONS[cfg.activation]),
+                           "log_std_init": cfg.log_std_init,
                            # the same Adam, in one kernel for all parameters (faster on CPU)
                            "optimizer_kwargs": {"fused": True}})
         rows = []
@@ -600,6 +635,11 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
             return True
 
     model.set_logger(_logger(cfg))
+    if resumed_from == 0 and cfg.keep_best and cfg.agent == "ac2mpc":
+        # the compensator before training (a correction near 0: the base controller alone)
+        # is a candidate like any other, so a run that only gets worse ends with it, and
+        # one that falls below 80% of it at once is rolled back to it
+        run_validation(0)
     remaining = cfg.steps - resumed_from
     if remaining > 0:
         # with reset_num_timesteps=False SB3 counts the total from the resumed step, so the

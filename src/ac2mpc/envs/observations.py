@@ -30,13 +30,19 @@ index     AC2MPC, compensate = steering                         normalisation
 2..11     own steering-rate corrections, newest first [-]       none (in [-1, 1] of the limit)
 12..21    the MPC's steering-rate commands, newest first        / 0.05 rad/s (the rate limit)
           [rad/s] (index 12: the one the correction is added to)
-22..31    lateral errors to the path, newest first [m]          / 1 m (left of the path +)
-32..41    heading errors to the path, newest first [rad]        / 0.2 rad
+22..31    lateral errors to the path, newest first [m]          / 0.1 m (left of the path +)
+32..41    heading errors to the path, newest first [rad]        / 0.05 rad
 ========  ====================================================  ==============================
 
 ``both`` (72 values): the 32 of ``throttle`` followed by the 40 of ``steering`` from its
 index 2 on (own steering corrections at 32..41, MPC steering rates 42..51, lateral errors
 52..61, heading errors 62..71).
+
+The path errors are scaled so that what the MPC leaves on a curve (0.1-0.2 m, a few
+hundredths of a radian) reads about 1, as the other inputs do; they saturate beyond 0.5 m
+and 0.25 rad. At 1 m and 0.2 rad 1 of 6 ``steering`` compensators learned to correct
+(seeds 0-5, 20,000 steps), at these 3 of 8 (a throw-away patch; the figures are in the
+lateral section of the README).
 
 Every value is clipped to [-5, 5]. Histories start filled with zeros. The scales are fixed
 constants (no running statistics), so a saved policy needs nothing else to be used again;
@@ -59,8 +65,8 @@ COMPENSATE = ("throttle", "steering", "both")
 HISTORY = 10
 SPEED_SCALE = 5.0  # [m/s]
 ERROR_SCALE = 2.0  # [m/s]
-LATERAL_SCALE = 1.0  # [m]
-HEADING_SCALE = 0.2  # [rad]
+LATERAL_SCALE = 0.1  # [m]
+HEADING_SCALE = 0.05  # [rad]
 STEER_RATE_SCALE = 0.05  # [rad/s], the steering-rate limit
 CLIP = 5.0
 OBS_SIZE = {"ac": 2 + HISTORY, "ac2mpc": 2 + 3 * HISTORY}

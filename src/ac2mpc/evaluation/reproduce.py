@@ -24,6 +24,7 @@ from ac2mpc.agents.training import (
     DEGRADED_FRACTION,
     FINAL_POLICY,
     HEALTH_WINDOW,
+    LATERAL_STEPS_FACTOR,
     SUMMARY_FILE,
     UNDERTRAINED_POLICY,
     _read_curve,
@@ -59,6 +60,7 @@ from ac2mpc.evaluation.runs import (
     LEARNED,
     REPRODUCED,
     REPRODUCED_RUNS,
+    RUNS,
     eval_job,
     motivating_job,
     run_name,
@@ -137,6 +139,12 @@ def _run_all(executor, jobs, desc: str) -> list:
     return results
 
 
+def _train_steps(run: str, cfg: ReproduceConfig) -> int:
+    """Training steps of a run: the configured ones, times ``LATERAL_STEPS_FACTOR`` for the
+    lateral modes (their networks learn the path errors slowly)."""
+    return cfg.train_steps * (1 if RUNS[run][2] == "throttle" else LATERAL_STEPS_FACTOR)
+
+
 def _path(sc, cfg: ReproduceConfig) -> str:
     """The scenario's own path where it has one (5A), else the reproduction's."""
     return sc.path if sc.path != "s-curve" else cfg.path
@@ -172,9 +180,11 @@ def reproduce(cfg: ReproduceConfig, out: str | Path) -> dict:
     executor = make_executor(cfg.executor, cfg.workers)
     done = False
     try:
-        phase1 = [(train_job, (a, s, cfg.train_steps, str(train_dir / f"{a}_seed{s}"),
+        # the lateral runs, trained longest, first: two workers then finish together
+        runs = sorted(REPRODUCED_RUNS, key=lambda a: RUNS[a][2] == "throttle")
+        phase1 = [(train_job, (a, s, _train_steps(a, cfg), str(train_dir / f"{a}_seed{s}"),
                                "terrain-1", cfg.recipe))
-                  for s in cfg.seed_list for a in REPRODUCED_RUNS]
+                  for a in runs for s in cfg.seed_list]
         phase1.append((yardstick_job, (str(out / "mpc_training_error.json"),)))
         phase1 += [(motivating_job, (c, cfg.eval_seconds, str(run_dir / "motivating" /
                                                                 f"{c}.json")))
@@ -320,7 +330,8 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
         "# AC²MPC reproduction",
         "",
         f"Recipe **{cfg.recipe}**; {cfg.seeds} {seeds}; {cfg.train_steps} training steps per "
-        f"agent on terrain-1 with constant references; {cfg.eval_seconds:g} s evaluation runs "
+        f"agent ({cfg.train_steps * LATERAL_STEPS_FACTOR} for AC²MPC (both)) on terrain-1 with "
+        "constant references (curved paths for (both)); {cfg.eval_seconds:g} s evaluation runs "
         f"from rest on the {cfg.path} path; wall time {wall / 60:.1f} min with {cfg.workers} "
         f"workers ({cfg.executor}). MPC and PID are deterministic (one value per scenario). "
         "Paper: its single runs in its own simulator, with faster references (see "

@@ -86,6 +86,18 @@ TRAINING_WAVELENGTH, outside the draw's exclusion around the evaluation path, cu
 0.021 and 0.024 1/m (the evaluation path's: 0.022)."""
 
 
+VALIDATION_CURVE = (2.5, 50.0)
+"""(A [m], lambda [m]) of the S-curve lateral training validates on (:func:`validation_path`):
+a training-family member (curvature 0.039 1/m, the family's middle; outside the draw's
+exclusion around the evaluation path). Chosen over the gentle draw used before (A 2.06 m,
+lambda 110.7 m, 0.0066 1/m), on which a policy that tracks the path but not the speed on
+tighter curves validated as well as one that tracks both (the README's lateral section)."""
+
+
+def validation_path() -> ReferencePath:
+    return s_curve(*VALIDATION_CURVE, 400.0, name="lateral validation")
+
+
 def probe_paths() -> list[ReferencePath]:
     return [s_curve(a, lam, 400.0) for a, lam in PROBE_CURVES]
 
