@@ -7,6 +7,7 @@ import time
 import numpy as np
 import pytest
 
+from ac2mpc.agents.training import LATERAL_STEPS_FACTOR
 from ac2mpc.evaluation.executors import make_executor
 from ac2mpc.evaluation.report import RESULT_COLUMNS
 from ac2mpc.evaluation.reproduce import ReproduceConfig, evaluate, reproduce
@@ -47,6 +48,10 @@ def test_results_summary_and_figures(tiny_run):
                  "steps to MPC", "Motivating cases", "**", "P(AC²MPC/OF < OF-MPC)",
                  "Offset-free MPC (not in the paper) below", "scenarios 4A and 4B"):
         assert part in summary, part
+    # the lateral run's own step count, and no unformatted field left in the text
+    steps, lateral = TINY.train_steps, LATERAL_STEPS_FACTOR * TINY.train_steps
+    assert f"{steps} training steps per agent ({lateral} for AC²MPC (both))" in summary
+    assert "{" not in summary.split("## The paper's claims")[0]
     for fig in ("fig3_motivating", "fig4_terrain-1", "fig5_terrain-2", "fig6_terrain-3",
                 "fig7a_training", "fig7b_undertrained", "fig8_course"):
         assert (out / "figures" / f"{fig}.png").stat().st_size > 10_000

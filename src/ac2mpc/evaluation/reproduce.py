@@ -331,7 +331,7 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
         "",
         f"Recipe **{cfg.recipe}**; {cfg.seeds} {seeds}; {cfg.train_steps} training steps per "
         f"agent ({cfg.train_steps * LATERAL_STEPS_FACTOR} for AC²MPC (both)) on terrain-1 with "
-        "constant references (curved paths for (both)); {cfg.eval_seconds:g} s evaluation runs "
+        f"constant references (curved paths for (both)); {cfg.eval_seconds:g} s evaluation runs "
         f"from rest on the {cfg.path} path; wall time {wall / 60:.1f} min with {cfg.workers} "
         f"workers ({cfg.executor}). MPC and PID are deterministic (one value per scenario). "
         "Paper: its single runs in its own simulator, with faster references (see "
