@@ -33,7 +33,11 @@ class Recipe:
     keep_best: bool
     """``policy_final.zip`` is the best-validated policy (the last is ``policy_last.zip``);
     else the last. Every recipe validates (``TrainConfig.validate_every``), so that runs of
-    all recipes are judged alike."""
+    all recipes are judged alike. Keeping the best, a compensator (AC2MPC) also validates
+    before training: the untrained one (a correction near 0, its base controller alone) is
+    a candidate, so no run delivers a compensator that validates worse than its base. In
+    the reproduction of seeds 0-9 that was the result for 3 of the 10 compensators of the
+    offset-free MPC (seeds 0, 4, 6) and for none of the MPC's."""
     rollback: bool = False
     """When a validation scores below ``COLLAPSE_FRACTION`` (80%) of the best so far, training
     goes on from the best-validated policy (its weights and optimiser state) instead of the
