@@ -369,6 +369,9 @@ def test_lateral_modes_get_their_network_and_the_paper_modes_keep_theirs(tmp_pat
     for compensate in ("steering", "both"):
         cfg = TrainConfig("ac2mpc", 300, compensate=compensate)
         assert cfg.net_arch == LATERAL_NET and cfg.activation == "leaky_relu"
+        # validated over a whole training episode, the throttle modes over their 10 s
+        assert cfg.validation_seconds == cfg.episode_seconds == 20.0
+    assert TrainConfig("ac2mpc", 300).validation_seconds == 10.0
     assert TrainConfig("ac2mpc", 300, net_arch=[16, 16], activation="relu").net_arch == (16, 16)
     with pytest.raises(ParameterError, match="activation = 'tanh'; choose one of relu"):
         TrainConfig("ac2mpc", 300, activation="tanh")

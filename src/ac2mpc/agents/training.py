@@ -178,7 +178,12 @@ class TrainConfig:
     is the mean episode reward. 10 s hold the start-up and a settled cruise at half the cost
     of a training episode's 20 s (a collapsed policy shows within the first seconds)."""
     validation_speeds: int = 4
-    validation_seconds: float = 10.0
+    validation_seconds: float | None = None
+    """None: 10 s for the throttle compensator and AC; for the lateral modes a training
+    episode's length (``episode_seconds``), because a lateral correction that destabilises
+    the path tracking does so after the launch: with 10 s, seed 100 of a reproduction
+    delivered a compensator that leaves the S-curve (1A lateral RMS 4.0 m), with 20 s the
+    same seed's ends at a 0.05 m peak (a one-seed check)."""
     keep_best: bool | None = None
     rollback: bool | None = None
     action_smoothness: float | None = None
@@ -247,6 +252,9 @@ class TrainConfig:
         if self.tensorboard is not None and importlib.util.find_spec("tensorboard") is None:
             raise ParameterError("--tensorboard needs TensorBoard: pip install "
                                  "'ac2mpc[tensorboard]'")
+        if self.validation_seconds is None:
+            object.__setattr__(self, "validation_seconds", 10.0 if self.compensate == "throttle"
+                               else self.episode_seconds)
         check_range("validation_seconds", self.validation_seconds, 0.0, 3600.0, low_open=True,
                     unit="s")
         if self.target_kl is not None:
