@@ -62,7 +62,9 @@ class RewardWeights:
     0.433, 0.385 m/s: 0.5 had the lowest median of both. (Before the progress scaling, one
     seed each: (W24, W25) = (2, 0.1) tracked the path best, 0.027 m, but in the reproduction
     4 of 10 seeds stood still on the path; W25 of 0.5 or 1 did not lower the lateral error
-    below the MPC's.)"""
+    below the MPC's.) Chosen with the paper's network, errors / 1 m and the gentler
+    validation path, before the lateral modes got their own (``TrainConfig.net_arch``);
+    not chosen again since."""
     w25: float = 0.1
     """Steering smoothness (lateral compensation only); see W24."""
     lateral_scale: float = 0.1
