@@ -1,19 +1,20 @@
 """What a lateral compensator could do with what it observes: a fixed feedback correction.
 
-    python benchmarks/lateral_feedback.py [--gains 1:0,2:0,5:1,2:1] [--scenarios 1A,3A]
+    python benchmarks/lateral_feedback.py [--gains 1:0,2:0,5:5,2:5] [--scenarios 1A,3A]
         [--seconds 30]
 
 The lateral compensator (``--compensate steering|both``) adds ``s * 0.05 rad/s`` to the MPC's
 steering rate, ``s`` its action in [-1, 1]; its observation carries the newest lateral and
-heading errors to the path (``ac2mpc.envs.observations``: / 1 m and / 0.2 rad). This runs,
+heading errors to the path (scaled, ``ac2mpc.envs.observations``). This runs,
 through the compensation step the trained policies use (``CompensatedController``, mode
 ``steering``, so the speed is the MPC's own and the lateral errors compare with the MPC's at
 the same speed), the correction
 
-    s = -(k_e * lateral / 1 m + k_h * heading / 0.2 rad)
+    s = -(k_e [1/m] * lateral error [m] + k_h [1/rad] * heading error [rad])
 
 a linear function of two observation entries that the policy's network can represent
-exactly, for each ``k_e:k_h`` of ``--gains``. Printed: the lateral RMS error after the
+exactly, for each ``k_e:k_h`` of ``--gains`` (physical units, so the figures do not depend on
+the observation's scales). Printed: the lateral RMS error after the
 turn-in (from 10 s on) and the steering-rate RMS, on three S-curves of the training family
 (``ac2mpc.scenarios.PROBE_CURVES``, not the evaluation path) at 3.0 m/s on terrain-1, and on
 the evaluation scenarios ``--scenarios`` (the S-curve). It measures the
@@ -35,7 +36,7 @@ from ac2mpc.control.mpc import MPCController  # noqa: E402
 from ac2mpc.control.reference import SpeedProfile  # noqa: E402
 from ac2mpc.envs.compensation import CompensatedController  # noqa: E402
 from ac2mpc.envs.observations import HEADING_SCALE, HISTORY, LATERAL_SCALE  # noqa: E402
-from ac2mpc.evaluation.runs import TURN_IN_S, resolve_terrain  # noqa: E402
+from ac2mpc.evaluation.runs import TURN_IN_S, lateral_metrics, resolve_terrain  # noqa: E402
 from ac2mpc.evaluation.simulation import SimulationSetup, make_plant, run_tracking  # noqa: E402
 from ac2mpc.scenarios import (  # noqa: E402
     PAPER_SCENARIOS,
@@ -51,7 +52,8 @@ HEADING_INDEX = 2 + 3 * HISTORY
 def feedback(k_e: float, k_h: float):
     """The policy stand-in: the correction from the observation's newest path errors."""
     def act(obs: np.ndarray) -> np.ndarray:
-        s = -(k_e * float(obs[LATERAL_INDEX]) + k_h * float(obs[HEADING_INDEX]))
+        s = -(k_e * float(obs[LATERAL_INDEX]) * LATERAL_SCALE
+              + k_h * float(obs[HEADING_INDEX]) * HEADING_SCALE)
         return np.array([min(1.0, max(-1.0, s))])
     return act
 
@@ -62,16 +64,15 @@ def run(controller, terrain: str, profile: SpeedProfile, path,
     setup = SimulationSetup("lateral", "vehicle", resolve_terrain(terrain), profile, path,
                             seconds)
     result, _ = run_tracking(make_plant("vehicle", setup.terrain, 0), controller, setup)
-    tr = result.trace
-    e = tr.column("lateral_error_m")[tr.column("t_s") >= TURN_IN_S]
-    return (float(np.sqrt(np.mean(e ** 2))),
-            float(np.sqrt(np.mean(tr.column("steer_rate_radps") ** 2))))
+    m = lateral_metrics(result.trace)
+    return m["lateral_rms_after_m"], m["steer_rate_rms_radps"]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--gains", default="1:0,2:0,5:1,2:1",
-                    help="k_e:k_h pairs (lateral and heading gains on the normalised errors)")
+    ap.add_argument("--gains", default="1:0,2:0,5:5,2:5",
+                    help="k_e:k_h pairs: gains on the lateral error [1/m] and the heading "
+                         "error [1/rad]")
     ap.add_argument("--scenarios", default="1A,3A")
     ap.add_argument("--seconds", type=float, default=30.0)
     args = ap.parse_args()
@@ -82,9 +83,10 @@ def main() -> None:
         cases.append((f"scenario {name}", sc.terrain, resolve_profile(sc.reference),
                       resolve_path(sc.path)))
     print(f"Lateral RMS after {TURN_IN_S:g} s [m] / steering-rate RMS [rad/s]; correction "
-          f"s = -(k_e e / {LATERAL_SCALE:g} m + k_h psi / {HEADING_SCALE:g} rad), "
+          "s = -(k_e e + k_h psi), e [m], psi [rad], "
           "the MPC's throttle\n")
-    print("| path | MPC | " + " | ".join(f"k_e {k:g}, k_h {h:g}" for k, h in gains) + " |")
+    print("| path | MPC | " + " | ".join(f"k_e {k:g}/m, k_h {h:g}/rad" for k, h in gains)
+          + " |")
     print("|---" * (len(gains) + 2) + "|")
     for label, terrain, profile, path in cases:
         base = run(MPCController(path, profile), terrain, profile, path, args.seconds)

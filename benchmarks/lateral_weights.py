@@ -25,13 +25,11 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA
 
 from pathlib import Path  # noqa: E402
 
-import numpy as np  # noqa: E402
-
 from ac2mpc.agents.controllers import AC2MPCController  # noqa: E402
 from ac2mpc.control.mpc import MPCController  # noqa: E402
 from ac2mpc.control.reference import SpeedProfile  # noqa: E402
 from ac2mpc.evaluation.executors import make_executor  # noqa: E402
-from ac2mpc.evaluation.runs import train_job  # noqa: E402
+from ac2mpc.evaluation.runs import lateral_metrics, train_job  # noqa: E402
 from ac2mpc.evaluation.simulation import SimulationSetup, make_plant, run_tracking  # noqa: E402
 from ac2mpc.scenarios import probe_paths, validation_path  # noqa: E402
 from ac2mpc.soil.params import PRESETS  # noqa: E402
@@ -47,16 +45,12 @@ def judge(controller_factory, path) -> dict:
     plant = make_plant("vehicle", setup.terrain, 0)
     result, metrics = run_tracking(plant, controller_factory(path, profile,
                                                              plant.control_period), setup)
-    tr = result.trace
-    late = tr.column("t_s") >= 10.0
-    lat = tr.column("lateral_error_m")[late]
-    return {"lat_rms": float(np.sqrt(np.mean(lat ** 2))), "lat_max": float(np.abs(lat).max()),
-            "steer": float(np.sqrt(np.mean(tr.column("steer_rate_radps") ** 2))),
-            "v_rms": metrics["v_rms_error_mps"]}
+    return {**lateral_metrics(result.trace), "v_rms": metrics["v_rms_error_mps"]}
 
 
 def cell(r: dict) -> str:
-    return f"{r['lat_rms']:.3f} / {r['steer']:.4f} / {r['v_rms']:.3f}"
+    return (f"{r['lateral_rms_after_m']:.3f} / {r['steer_rate_rms_radps']:.4f} / "
+            f"{r['v_rms']:.3f}")
 
 
 def main() -> None:

@@ -204,13 +204,12 @@ class TrainConfig:
             raise ParameterError(f"recipe = {self.recipe!r}; choose one of "
                                  f"{', '.join(RECIPES)}")
         recipe = RECIPES[self.recipe]
+        lateral = self.compensate != "throttle"
         if self.net_arch is None:
-            object.__setattr__(self, "net_arch",
-                               PAPER_NET if self.compensate == "throttle" else LATERAL_NET)
+            object.__setattr__(self, "net_arch", LATERAL_NET if lateral else PAPER_NET)
         object.__setattr__(self, "net_arch", tuple(self.net_arch))
         if self.activation is None:
-            object.__setattr__(self, "activation",
-                               "relu" if self.compensate == "throttle" else "leaky_relu")
+            object.__setattr__(self, "activation", "leaky_relu" if lateral else "relu")
         if self.activation not in ACTIVATIONS:
             raise ParameterError(f"activation = {self.activation!r}; choose one of "
                                  f"{', '.join(ACTIVATIONS)}")
@@ -253,8 +252,8 @@ class TrainConfig:
             raise ParameterError("--tensorboard needs TensorBoard: pip install "
                                  "'ac2mpc[tensorboard]'")
         if self.validation_seconds is None:
-            object.__setattr__(self, "validation_seconds", 10.0 if self.compensate == "throttle"
-                               else self.episode_seconds)
+            object.__setattr__(self, "validation_seconds",
+                               self.episode_seconds if lateral else 10.0)
         check_range("validation_seconds", self.validation_seconds, 0.0, 3600.0, low_open=True,
                     unit="s")
         if self.target_kl is not None:

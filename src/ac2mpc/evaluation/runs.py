@@ -98,6 +98,19 @@ def yardstick_job(out_json: str, terrain: str = "terrain-1") -> dict:
     return record
 
 
+def lateral_metrics(trace) -> dict[str, float]:
+    """A run's lateral tracking: RMS and peak lateral error after the turn-in (from
+    ``TURN_IN_S`` on; NaN for a shorter run) and the steering-rate command's RMS over the
+    run."""
+    lateral = trace.column("lateral_error_m")[trace.column("t_s") >= TURN_IN_S]
+    return {"lateral_rms_after_m": float(np.sqrt(np.mean(lateral ** 2))) if len(lateral)
+            else math.nan,
+            "lateral_max_after_m": float(np.max(np.abs(lateral))) if len(lateral)
+            else math.nan,
+            "steer_rate_rms_radps": float(np.sqrt(np.mean(
+                trace.column("steer_rate_radps") ** 2)))}
+
+
 def eval_job(scenario: str, controller: str, seed: int, terrain: str, profile: str,
              path: str, seconds: float, policy: str | None, out_json: str) -> dict[str, Any]:
     """Run one controller on one scenario; write ``out_json`` (metrics) and a trace CSV."""
@@ -111,19 +124,11 @@ def eval_job(scenario: str, controller: str, seed: int, terrain: str, profile: s
     plant = make_plant("vehicle", setup.terrain, seed)
     result, metrics = run_tracking(plant, make_controller(setup, plant.control_period), setup)
     result.trace.write_csv(out.with_suffix(".csv"))
-    tr = result.trace
-    late = tr.column("t_s") >= TURN_IN_S
-    lateral = tr.column("lateral_error_m")[late]
     record = {"scenario": scenario, "controller": controller, "seed": seed,
               "v_rms_error_mps": metrics["v_rms_error_mps"],
               "jerk_rms_mps3": metrics["jerk_rms_mps3"],
               "max_lateral_error_m": metrics["max_lateral_error_m"],
-              "lateral_rms_after_m": float(np.sqrt(np.mean(lateral ** 2))) if len(lateral)
-              else math.nan,
-              "lateral_max_after_m": float(np.max(np.abs(lateral))) if len(lateral)
-              else math.nan,
-              "steer_rate_rms_radps": float(np.sqrt(np.mean(
-                  tr.column("steer_rate_radps") ** 2))),
+              **lateral_metrics(result.trace),
               "mpc_fallbacks": int(metrics.get("mpc_fallbacks") or 0),
               "wall_seconds": result.wall_seconds}
     record = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
