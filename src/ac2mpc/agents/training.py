@@ -72,9 +72,10 @@ must stay a function of the path errors, and in the paper's network the temporal
 loss, whose gradient always points the same way (towards an output that does not change),
 switches off every ReLU of the 8-wide last layer: 7 of the 10 ``both`` policies of a
 reproduction (seeds 0-9, the paper's network) have none active on the S-curve in 1A and
-correct by a constant; with 64 x 64 ReLUs 2 of 4 (seeds 0-3, 60,000 steps) lost all 64 of
-the second layer. A leaky ReLU (slope 0.01 below 0) cannot switch off for good. Measured
-with ``python benchmarks/lateral_weights.py`` (the README's lateral section)."""
+correct by a constant; with 64 x 64 ReLUs 2 of 4 ``both`` runs (seeds 0-3, 60,000 steps)
+lost all 64 of the second layer. A leaky ReLU (slope 0.01 below 0) cannot switch off for
+good. Measured with throw-away patches (the README's lateral section);
+``python benchmarks/lateral_weights.py --net-arch ... --activation ...`` repeats such runs."""
 ACTIVATIONS = {"relu": "ReLU", "leaky_relu": "LeakyReLU"}
 """Hidden-layer activations by name (the torch.nn class)."""
 LATERAL_STEPS_FACTOR = 3

@@ -61,6 +61,7 @@ def s_curve_path() -> ReferencePath:
 TRAINING_AMPLITUDE = (0.5, 3.0)  # [m]
 TRAINING_WAVELENGTH = (30.0, 120.0)  # [m]
 TRAINING_MAX_CURVATURE = 0.06  # [1/m]
+TRAINING_PATH_LENGTH = 400.0  # [m], longer than any training or judging run
 
 
 def training_path(rng: np.random.Generator) -> ReferencePath:
@@ -76,14 +77,14 @@ def training_path(rng: np.random.Generator) -> ReferencePath:
         if a * (2 * math.pi / lam) ** 2 <= TRAINING_MAX_CURVATURE and not near_eval:
             break
     sign = 1.0 if rng.uniform() < 0.5 else -1.0
-    return s_curve(sign * a, lam, 400.0, name=f"training A={a:.2f} lambda={lam:.1f}")
+    return s_curve(sign * a, lam, TRAINING_PATH_LENGTH, name=f"training A={a:.2f} lambda={lam:.1f}")
 
 
 PROBE_CURVES = ((1.0, 40.0), (3.0, 75.0), (-1.5, 50.0))
-"""(A [m], lambda [m]) of three training-family S-curves (:func:`s_curve`, 400 m) on which
-benchmarks judge lateral compensation off the evaluation path: inside TRAINING_AMPLITUDE and
-TRAINING_WAVELENGTH, outside the draw's exclusion around the evaluation path, curvature 0.025,
-0.021 and 0.024 1/m (the evaluation path's: 0.022)."""
+"""(A [m], lambda [m]) of three training-family S-curves (:func:`s_curve`, as long as the
+training paths) on which benchmarks judge lateral compensation off the evaluation path:
+inside TRAINING_AMPLITUDE and TRAINING_WAVELENGTH, outside the draw's exclusion around the
+evaluation path, curvature 0.025, 0.021 and 0.024 1/m (the evaluation path's: 0.022)."""
 
 
 VALIDATION_CURVE = (2.5, 50.0)
@@ -95,11 +96,11 @@ tighter curves validated as well as one that tracks both (the README's lateral s
 
 
 def validation_path() -> ReferencePath:
-    return s_curve(*VALIDATION_CURVE, 400.0, name="lateral validation")
+    return s_curve(*VALIDATION_CURVE, TRAINING_PATH_LENGTH, name="lateral validation")
 
 
 def probe_paths() -> list[ReferencePath]:
-    return [s_curve(a, lam, 400.0) for a, lam in PROBE_CURVES]
+    return [s_curve(a, lam, TRAINING_PATH_LENGTH) for a, lam in PROBE_CURVES]
 
 
 def resolve_profile(spec: str) -> SpeedProfile:
