@@ -3,11 +3,13 @@ often a lateral compensator learns at all.
 
     python benchmarks/lateral_weights.py [--steps 60000] [--seeds 1] [--first-seed 0]
         [--w24 0.5,1,2] [--w25 0.1] [--compensate both|steering] [--net-arch 64,64]
-        [--activation leaky_relu] [--out out/lateral_weights]
+        [--activation leaky_relu] [--set FIELD=VALUE ...] [--out out/lateral_weights]
 
 Trains AC2MPC compensating ``--compensate`` (default ``both``) with each lateral tracking
 weight W24 (and steering smoothness W25), the networks ``--net-arch`` and ``--activation``
-(default the lateral modes' own, ``TrainConfig.net_arch``), and judges it on data that is
+(default the lateral modes' own, ``TrainConfig.net_arch``) and any other ``TrainConfig``
+field given by ``--set`` (a JSON value: ``--set rollback=false --set action_smoothness=0``),
+and judges it on data that is
 not an evaluation scenario, terrain-1 at 3.0 m/s for 30 s: the validation path of lateral
 training (``ac2mpc.scenarios.validation_path``) and the three S-curves of
 ``ac2mpc.scenarios.PROBE_CURVES`` (curvature like the evaluation path's). Prints, per run
@@ -18,6 +20,7 @@ MPC's on the same runs. Resumable (trainings are).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 
 for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
@@ -26,6 +29,7 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA
 from pathlib import Path  # noqa: E402
 
 from ac2mpc.agents.controllers import AC2MPCController  # noqa: E402
+from ac2mpc.agents.training import TrainConfig  # noqa: E402
 from ac2mpc.control.mpc import MPCController  # noqa: E402
 from ac2mpc.control.reference import SpeedProfile  # noqa: E402
 from ac2mpc.evaluation.executors import make_executor  # noqa: E402
@@ -65,6 +69,8 @@ def main() -> None:
                     help="hidden layers of both networks, e.g. 8,32,16,8 (default: the "
                          "lateral modes')")
     ap.add_argument("--activation", default=None, choices=("relu", "leaky_relu"))
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="a further TrainConfig field, its value in JSON (repeatable)")
     ap.add_argument("--out", default="out/lateral_weights")
     args = ap.parse_args()
     grid = [(float(a), float(b)) for a in args.w24.split(",") for b in args.w25.split(",")]
@@ -73,6 +79,15 @@ def main() -> None:
         {"net_arch": tuple(int(n) for n in args.net_arch.split(","))}
     if args.activation is not None:
         extra["activation"] = args.activation
+    for item in args.set:
+        name, sep, value = item.partition("=")
+        try:
+            extra[name] = json.loads(value)
+        except json.JSONDecodeError:
+            sep = ""
+        if not sep or name not in TrainConfig.__dataclass_fields__:
+            ap.error(f"--set {item!r}: give FIELD=VALUE with a TrainConfig field and a JSON "
+                     "value (true, 0.01, null, ...)")
     run = f"ac2mpc-{args.compensate}"
 
     def folder(w24: float, w25: float, seed: int) -> Path:
@@ -88,13 +103,15 @@ def main() -> None:
         ex.close()
     paths = judge_paths()
     nets = (f"{args.net_arch or 'default'} {args.activation or 'default'}")
-    print(f"{run}, networks {nets}, {args.steps} steps; terrain-1, "
+    sets = "".join(f", {item}" for item in args.set)
+    print(f"{run}, networks {nets}{sets}, {args.steps} steps; terrain-1, "
           "3.0 m/s, 30 s; cells: lateral RMS after 10 s [m] / steering-rate RMS [rad/s] / "
           "dV_rms [m/s]\n")
     print("| W24 | W25 | seed | " + " | ".join(p.name for p in paths) + " |")
     print("|---|---|---|" + "---|" * len(paths))
     mpc = [judge(lambda p, s, dt: MPCController(p, s, control_period=dt), p) for p in paths]
     print("| MPC | | | " + " | ".join(cell(r) for r in mpc) + " |", flush=True)
+    learned = {}
     for w24, w25 in grid:
         for seed in seeds:
             policy = folder(w24, w25, seed) / "policy_final.zip"
@@ -102,6 +119,13 @@ def main() -> None:
                         path) for path in paths]
             print(f"| {w24:g} | {w25:g} | {seed} | " + " | ".join(cell(r) for r in rs) + " |",
                   flush=True)
+            learned[w24, w25] = learned.get((w24, w25), 0) + all(
+                r["lateral_rms_after_m"] <= 0.5 * m["lateral_rms_after_m"]
+                for r, m in zip(rs, mpc, strict=True))
+    print()
+    for (w24, w25), k in learned.items():
+        print(f"W24 {w24:g}, W25 {w25:g}: {k} of {len(seeds)} runs at most half the MPC's "
+              "lateral RMS on every path")
 
 
 if __name__ == "__main__":

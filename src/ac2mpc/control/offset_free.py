@@ -67,6 +67,15 @@ class ObserverConfig:
     the throttle sooner (0.91 / 0.63 / 0.38 at 0.4 / 0.6 / 0.8 s against the PID's 1.00 /
     0.78 / 0.48), peaks lower (3.05 against 3.15 m/s at 1.0 s) and then falls further (2.64
     against 2.80 m/s at 1.5 s).
+
+    Two more levers, measured with throw-away patches on the same data: the filter predicting
+    with the command through a first-order drivetrain lag (time constant 0.1-0.3 s), so that
+    the launch's lagged acceleration is not read as a disturbance, and starting unsure
+    (initial standard deviation 0.5-4 m/s^2): at best 0.4057 m/s (lag 0.2 s, jerk 2.94
+    m/s^3), still above the PID, and on the six evaluation scenarios worse than without in 4
+    of 6 (1A 0.3511 against 0.3504 m/s); and the MPC's 10 stages of 0.5 s made 20 of 0.25 s
+    over the same 5 s horizon: 0.4045 m/s, 0.3986 with the lagged filter (below the PID),
+    but jerk 3.6-3.9 m/s^3, over the 1.2x cap, and twice the stages to solve.
     """
 
     speed_noise: float = 0.02
