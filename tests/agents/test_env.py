@@ -137,6 +137,24 @@ def test_lateral_observation_table_holds_the_path_errors_and_the_mpc_steering():
                                     "lateral_tracking", "steering_smoothness"}
 
 
+def test_leaving_the_path_ends_the_episode_with_the_penalty_of_the_steps_left():
+    """A steering correction held at its limit turns the vehicle off the path: the episode
+    ends at the first step beyond the departure limit, and its last reward carries minus the
+    best reward per step (speed plus lateral tracking, 1 + 0.5) for each step it lost."""
+    env = SpeedTrackingEnv("ac2mpc", compensate="both", path="curved", episode_seconds=30.0,
+                           max_lateral_error=0.5)
+    env.reset(seed=3)
+    steps = 0
+    while True:
+        _, _, term, trunc, info = env.step(np.array([0.0, 1.0], np.float32))
+        steps += 1
+        if term or trunc:
+            break
+    assert term and not trunc and abs(info["lateral_error"]) > 0.5
+    assert steps < env.max_steps
+    assert info["rewards"]["early_end"] == pytest.approx(-1.5 * (env.max_steps - steps))
+
+
 @pytest.mark.parametrize("base_rate, action, expected", [(0.04, 1.0, 0.05), (-0.03, -1.0, -0.05),
                                                           (0.01, 0.5, 0.035), (0.0, -0.2, -0.01)])
 def test_steering_correction_respects_the_rate_limit(base_rate, action, expected):

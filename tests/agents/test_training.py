@@ -387,6 +387,26 @@ def test_lateral_modes_get_their_network_and_the_paper_modes_keep_theirs(tmp_pat
     assert meta["net_arch"] == [64, 64] and meta["activation"] == "leaky_relu"
 
 
+def test_the_departure_limit_reaches_the_training_and_validation_environments():
+    """Every mode ends its episodes 10 m off the path unless told otherwise, and a limit
+    given is the one both environments apply."""
+    from ac2mpc.agents.training import _make_env, _validation_env
+
+    for agent, compensate in (("ac", "throttle"), ("ac2mpc", "throttle"), ("ac2mpc", "both")):
+        assert TrainConfig(agent, 300, compensate=compensate).max_lateral_error == 10.0
+    cfg = TrainConfig("ac2mpc", 300, compensate="both", max_lateral_error=2.0)
+    assert _make_env(cfg, 0)().max_lateral_error == 2.0
+    assert {e.max_lateral_error for e in _validation_env(cfg).envs} == {2.0}
+    with pytest.raises(ParameterError, match="max_lateral_error"):
+        TrainConfig("ac2mpc", 300, compensate="both", max_lateral_error=0.0)
+    # a run stored before the field had the environment's 10 m
+    from ac2mpc.agents.training import _with_new_defaults
+
+    old = TrainConfig("ac2mpc", 300).to_dict()
+    del old["max_lateral_error"]
+    assert _with_new_defaults(old)["max_lateral_error"] == 10.0
+
+
 def test_validation_drives_the_deterministic_policy_on_fixed_speeds(trained):
     """The real validation: one episode per speed, the same score every time."""
     from ac2mpc.agents.training import _validation_env, validate

@@ -168,6 +168,14 @@ class TrainConfig:
     AC2MPC needed 11.5k-23.6k steps (3 seeds) to reach 90% of its final reward and AC ended
     at 88-116; with std 0.61 7.1k and 116 (seed 0); with std 0.37 AC collapsed (final 48)."""
     episode_seconds: float = 20.0
+    max_lateral_error: float = 10.0
+    """[m] Lateral error that ends a training or validation episode, with the environment's
+    penalty for the steps left. The lateral modes keep 10 m too: measured over seeds 0-9 of
+    ``both`` (``python benchmarks/lateral_weights.py --seeds 10 --w24 0.5 --set
+    max_lateral_error=2``, judged on the validation and probe paths), 2 m (about 3x the
+    MPC's largest lateral error on the training family: 0.71 m over 15 draws at 1.7-3.8 m/s,
+    terrain-1) kept every run on the paths but 3 of 10 learned (at most half the MPC's
+    lateral RMS on all four) against 4 of 10 with 10 m; with learning rate 0.002 1 of 10."""
     speed_range: tuple[float, float] = (1.5, 4.0)
     undertrained_steps: int = 2000
     checkpoint_every: int = 3000
@@ -252,6 +260,8 @@ class TrainConfig:
         if self.tensorboard is not None and importlib.util.find_spec("tensorboard") is None:
             raise ParameterError("--tensorboard needs TensorBoard: pip install "
                                  "'ac2mpc[tensorboard]'")
+        check_range("max_lateral_error", self.max_lateral_error, 0.0, None, low_open=True,
+                    unit="m")
         if self.validation_seconds is None:
             object.__setattr__(self, "validation_seconds",
                                self.episode_seconds if lateral else 10.0)
@@ -277,6 +287,7 @@ def _make_env(cfg: TrainConfig, rank: int):
                                episode_seconds=cfg.episode_seconds,
                                reward_weights=cfg.reward_weights, base=cfg.base,
                                compensate=cfg.compensate,
+                               max_lateral_error=cfg.max_lateral_error,
                                path="straight" if cfg.compensate == "throttle" else "curved")
         env.reset(seed=cfg.seed * 1000 + rank)
         return env
@@ -344,7 +355,8 @@ def _validation_env(cfg: TrainConfig):
                                     profile=SpeedProfile.constant(round(float(v), 6)),
                                     episode_seconds=cfg.validation_seconds,
                                     reward_weights=cfg.reward_weights, base=cfg.base,
-                                    compensate=cfg.compensate, path=path)
+                                    compensate=cfg.compensate, path=path,
+                                    max_lateral_error=cfg.max_lateral_error)
 
         return build
 
@@ -457,9 +469,10 @@ def _with_new_defaults(stored: dict[str, Any]) -> dict[str, Any]:
     defaults = json.loads(json.dumps(TrainConfig("ac", 1).to_dict()))
     out = dict(stored)
     # what a run from before each field had: the defaults, no rollback, no smoothness loss,
-    # ReLUs
+    # ReLUs, the environment's 10 m departure limit
     absent = {"compensate": defaults["compensate"], "base": defaults["base"],
-              "rollback": None, "action_smoothness": 0.0, "activation": "relu"}
+              "rollback": None, "action_smoothness": 0.0, "activation": "relu",
+              "max_lateral_error": 10.0}
     for key, value in absent.items():
         out.setdefault(key, value)
     weights = out.get("reward_weights")
