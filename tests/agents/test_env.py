@@ -140,7 +140,7 @@ def test_lateral_observation_table_holds_the_path_errors_and_the_mpc_steering():
 def test_leaving_the_path_ends_the_episode_with_the_penalty_of_the_steps_left():
     """A steering correction held at its limit turns the vehicle off the path: the episode
     ends at the first step beyond the departure limit, and its last reward carries minus the
-    best reward per step (speed plus lateral tracking, 1 + 0.5) for each step it lost."""
+    best reward per step (speed plus lateral tracking, W21 + W24) for each step it lost."""
     env = SpeedTrackingEnv("ac2mpc", compensate="both", path="curved", episode_seconds=30.0,
                            max_lateral_error=0.5)
     env.reset(seed=3)
@@ -152,7 +152,8 @@ def test_leaving_the_path_ends_the_episode_with_the_penalty_of_the_steps_left():
             break
     assert term and not trunc and abs(info["lateral_error"]) > 0.5
     assert steps < env.max_steps
-    assert info["rewards"]["early_end"] == pytest.approx(-1.5 * (env.max_steps - steps))
+    best = env.weights.w21 + env.weights.w24
+    assert info["rewards"]["early_end"] == pytest.approx(-best * (env.max_steps - steps))
 
 
 @pytest.mark.parametrize("base_rate, action, expected", [(0.04, 1.0, 0.05), (-0.03, -1.0, -0.05),

@@ -52,7 +52,7 @@ class RewardWeights:
     w21: float = 1.0
     w22: float = 0.1
     w23: float = 0.5
-    w24: float = 0.5
+    w24: float = 1.0
     """Lateral tracking (lateral compensation only). W24 and W25 were chosen by experiment
     (``python benchmarks/lateral_weights.py --seeds 3``: 20,000 steps, judged on the
     validation path of lateral training, terrain-1, 3.0 m/s; the MPC there: lateral RMS
@@ -62,9 +62,12 @@ class RewardWeights:
     0.433, 0.385 m/s: 0.5 had the lowest median of both. (Before the progress scaling, one
     seed each: (W24, W25) = (2, 0.1) tracked the path best, 0.027 m, but in the reproduction
     4 of 10 seeds stood still on the path; W25 of 0.5 or 1 did not lower the lateral error
-    below the MPC's.) Chosen with the paper's network, errors / 1 m and the gentler
-    validation path, before the lateral modes got their own (``TrainConfig.net_arch``);
-    not chosen again since."""
+    below the MPC's.) Those runs had the paper's network, errors / 1 m and the gentler
+    validation path. Chosen again with the lateral modes' own setup (``TrainConfig.net_arch``,
+    60,000 steps; ``python benchmarks/lateral_weights.py --seeds 10 --w24 W``, seeds 0-9,
+    judged on the validation path and the three probe curves): W24 = 0.5 / 1 gave 4 / 5 of
+    10 runs at most half the MPC's lateral RMS on all four paths, 5 / 9 of 10 on the three
+    probe curves, 0 / 1 beyond 1 m on the validation path at 3.0 m/s; 1 since."""
     w25: float = 0.1
     """Steering smoothness (lateral compensation only); see W24."""
     lateral_scale: float = 0.1
