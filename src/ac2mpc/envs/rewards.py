@@ -65,9 +65,11 @@ class RewardWeights:
     below the MPC's.) Those runs had the paper's network, errors / 1 m and the gentler
     validation path. Chosen again with the lateral modes' own setup (``TrainConfig.net_arch``,
     60,000 steps; ``python benchmarks/lateral_weights.py --seeds 10 --w24 W``, seeds 0-9,
-    judged on the validation path and the three probe curves): W24 = 0.5 / 1 gave 4 / 5 of
-    10 runs at most half the MPC's lateral RMS on all four paths, 5 / 9 of 10 on the three
-    probe curves, 0 / 1 beyond 1 m on the validation path at 3.0 m/s; 1 since."""
+    judged on the validation path and the three probe curves): W24 = 0.5 / 1 / 1.5 gave 4 /
+    5 / 5 of 10 runs at most half the MPC's lateral RMS on all four paths, 5 / 9 / 9-10 of 10
+    on the three probe curves, and 0 / 1 / 4 of 10 beyond 1 m on the validation path at
+    3.0 m/s (its curve is the tightest of the four): 1 learns as often as 1.5 and leaves the
+    tighter curve less often."""
     w25: float = 0.1
     """Steering smoothness (lateral compensation only); see W24."""
     lateral_scale: float = 0.1
