@@ -2,10 +2,11 @@
 steps of AC2MPC training with the default recipe, on one core.
 
     python benchmarks/agent_speed.py [--train-steps 20000] [--repeats 3]
-        [--action-smoothness W]
+        [--action-smoothness W] [--compensate throttle|steering|both]
 
 ``--action-smoothness`` overrides the recipe's weight of the smoothness loss (0: without it,
-to time what the loss costs).
+to time what the loss costs). ``--compensate`` times the lateral modes' training instead
+(their own networks, curved paths and 20 s validations).
 
 The one-time imports of a fresh process (torch, stable-baselines3, and torch's compiler
 stack that its optimisers import) are timed apart from the training, which includes
@@ -49,6 +50,8 @@ def main() -> None:
     ap.add_argument("--train-steps", type=int, default=20000)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--action-smoothness", type=float, default=None)
+    ap.add_argument("--compensate", choices=("throttle", "steering", "both"),
+                    default="throttle")
     args = ap.parse_args()
     for mode in ("ac", "ac2mpc"):
         print(f"{mode:>7} environment: {env_rate(mode):.0f} steps/s (median of 3 x 2000, "
@@ -67,11 +70,13 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
             r = train(TrainConfig("ac2mpc", args.train_steps, seed=k,
+                                  compensate=args.compensate,
                                   action_smoothness=args.action_smoothness), tmp)
             walls.append(time.perf_counter() - t0)
     wall = statistics.median(walls)
-    cfg = TrainConfig("ac2mpc", 1, action_smoothness=args.action_smoothness)
-    print(f"AC2MPC training (recipe {cfg.recipe}, action smoothness "
+    cfg = TrainConfig("ac2mpc", 1, compensate=args.compensate,
+                      action_smoothness=args.action_smoothness)
+    print(f"AC2MPC training ({cfg.compensate}, recipe {cfg.recipe}, action smoothness "
           f"{cfg.action_smoothness:g}), {r.steps} steps on one "
           f"core: {wall:.1f} s wall, median of {args.repeats} seeds "
           f"({', '.join(f'{w:.1f}' for w in walls)}); {r.steps / wall:.0f} steps/s, "
