@@ -48,6 +48,8 @@ from ac2mpc.scenarios import (  # noqa: E402
 LATERAL_INDEX = 2 + 2 * HISTORY
 """The newest lateral error in the ``steering`` observation (its table)."""
 HEADING_INDEX = 2 + 3 * HISTORY
+"""The newest heading error in the same observation."""
+
 
 def feedback(k_e: float, k_h: float):
     """The policy stand-in: the correction from the observation's newest path errors."""

@@ -42,7 +42,7 @@ from ac2mpc.control.bases import DEFAULT_BASE, check_base
 from ac2mpc.control.reference import SpeedProfile
 from ac2mpc.envs.observations import ObservationBuilder, check_agent, check_compensate
 from ac2mpc.envs.rewards import RewardWeights
-from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
+from ac2mpc.envs.speed_tracking import DEFAULT_MAX_LATERAL_ERROR, SpeedTrackingEnv
 from ac2mpc.errors import ParameterError, check_range
 from ac2mpc.files import claim_output, release_output, write_atomic, write_json
 from ac2mpc.plotting import plt, save_figure
@@ -173,7 +173,7 @@ class TrainConfig:
     AC2MPC needed 11.5k-23.6k steps (3 seeds) to reach 90% of its final reward and AC ended
     at 88-116; with std 0.61 7.1k and 116 (seed 0); with std 0.37 AC collapsed (final 48)."""
     episode_seconds: float = 20.0
-    max_lateral_error: float = 10.0
+    max_lateral_error: float = DEFAULT_MAX_LATERAL_ERROR
     """[m] Lateral error that ends a training or validation episode, with the environment's
     penalty for the steps left. The lateral modes keep 10 m too: measured over seeds 0-9 of
     ``both`` (``python benchmarks/lateral_weights.py --seeds 10 --w24 0.5 --set
@@ -477,7 +477,7 @@ def _with_new_defaults(stored: dict[str, Any]) -> dict[str, Any]:
     # ReLUs, the environment's 10 m departure limit
     absent = {"compensate": defaults["compensate"], "base": defaults["base"],
               "rollback": None, "action_smoothness": 0.0, "activation": "relu",
-              "max_lateral_error": 10.0}
+              "max_lateral_error": DEFAULT_MAX_LATERAL_ERROR}
     for key, value in absent.items():
         out.setdefault(key, value)
     weights = out.get("reward_weights")

@@ -57,6 +57,7 @@ from ac2mpc.soil.params import Terrain, resolve_terrain
 from ac2mpc.vehicle.plant import Plant
 
 DEFAULT_SPEED_RANGE = (1.5, 4.0)  # [m/s], reachable on terrain-1 with throttle to spare
+DEFAULT_MAX_LATERAL_ERROR = 10.0  # [m], the path departure that ends an episode
 
 
 class StepInfo(dict):
@@ -80,7 +81,7 @@ class SpeedTrackingEnv(gym.Env):
         path: ReferencePath | str = "straight",
         episode_seconds: float = 20.0,
         reward_weights: RewardWeights | None = None,
-        max_lateral_error: float = 10.0,
+        max_lateral_error: float = DEFAULT_MAX_LATERAL_ERROR,
         mpc_config=None,
         render_mode: str | None = None,
         base: str = DEFAULT_BASE,
