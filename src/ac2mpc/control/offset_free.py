@@ -76,6 +76,18 @@ class ObserverConfig:
     of 6 (1A 0.3511 against 0.3504 m/s); and the MPC's 10 stages of 0.5 s made 20 of 0.25 s
     over the same 5 s horizon: 0.4045 m/s, 0.3986 with the lagged filter (below the PID),
     but jerk 3.6-3.9 m/s^3, over the 1.2x cap, and twice the stages to solve.
+
+    What is at stake, measured with throw-away patches on the same data: given the true
+    steady disturbance from the first step (an oracle: each reference's estimate after 30 s,
+    -0.85 to -1.24 m/s^2), the offset-free MPC scores 0.3990 m/s (jerk 2.55), below the PID;
+    this filter's estimate is still -0.26 m/s^2 at 1.0 s (true -0.98 at 3 m/s), while the
+    command sits at its bound and the estimate is held. A time-varying Kalman filter that
+    waits until the vehicle is out of its hole (0.3-1.2 m/s), then starts unsure (standard
+    deviation 0.5-4 m/s^2), predicts through a 0.25-0.4 s drivetrain lag and has no
+    anti-windup reached 0.4031-0.4090 on the tuning data (a tie with the PID at best), and
+    on the six evaluation scenarios beat the PID on terrain-1 (1A 0.3447 against 0.3466) but
+    lost on terrain-2 and terrain-3 (3A 0.4527-0.4586 against 0.4231; this filter 0.4248):
+    the launch it learns from is a different one on each soil.
     """
 
     speed_noise: float = 0.02
