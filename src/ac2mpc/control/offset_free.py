@@ -80,11 +80,11 @@ class ObserverConfig:
     What is at stake, measured with throw-away patches on the same data: given the true
     steady disturbance from the first step (an oracle: each reference's estimate after 30 s,
     -0.85 to -1.24 m/s^2), the offset-free MPC scores 0.3990 m/s (jerk 2.55), below the PID;
-    this filter's estimate is still -0.26 m/s^2 at 1.0 s (true -0.98 at 3 m/s), while the
-    command sits at its bound and the estimate is held. A time-varying Kalman filter that
-    waits until the vehicle is out of its hole (0.3-1.2 m/s), then starts unsure (standard
-    deviation 0.5-4 m/s^2), predicts through a 0.25-0.4 s drivetrain lag and has no
-    anti-windup reached 0.4031-0.4090 on the tuning data (a tie with the PID at best), and
+    at 3 m/s this filter's estimate is still -0.26 m/s^2 at 1.0 s (steady: -0.96), held at 0
+    while the command sits at its bound (to 0.4 s), then following at 0.7 1/s. A
+    time-varying Kalman filter that waits until the vehicle is out of its hole (0.3-1.2
+    m/s), then starts unsure (standard deviation 0.5-4 m/s^2), predicts through a 0.25-0.4 s
+    drivetrain lag and has no anti-windup reached 0.4031-0.4090 on the tuning data (a tie with the PID at best), and
     on the six evaluation scenarios beat the PID on terrain-1 (1A 0.3447 against 0.3466) but
     lost on terrain-2 and terrain-3 (3A 0.4527-0.4586 against 0.4231; this filter 0.4248):
     the launch it learns from is a different one on each soil.
