@@ -319,7 +319,7 @@ def test_best_validated_policy_is_kept_where_the_recipe_says(tmp_path, monkeypat
     from ac2mpc.agents import training
 
     scores = iter([1.0, 5.0, 3.0])  # validations after 300, 600 and 900 steps: best at 600
-    monkeypatch.setattr(training, "validate", lambda model, env: (next(scores), 0.5))
+    monkeypatch.setattr(training, "validate", lambda model, env: (next(scores), 0.5, [0.0]))
     cfg = TrainConfig("ac", 900, seed=5, recipe=recipe, validate_every=300, **SMALL)
     r = train(cfg, tmp_path)
     assert [v[:2] for v in r.validation] == [[300, 1.0], [600, 5.0], [900, 3.0]]
@@ -348,7 +348,7 @@ def test_the_compensator_before_training_is_a_candidate(tmp_path, monkeypatch):
     from ac2mpc.agents import training
 
     scores = iter([4.0, 1.0, 3.5, 3.9])  # before training, then at 300, 600 and 900 steps
-    monkeypatch.setattr(training, "validate", lambda model, env: (next(scores), 0.5))
+    monkeypatch.setattr(training, "validate", lambda model, env: (next(scores), 0.5, [0.0]))
     cfg = TrainConfig("ac2mpc", 900, seed=5, validate_every=300, **SMALL)
     r = train(cfg, tmp_path / "c")
     assert [v[:2] for v in r.validation] == [[0, 4.0], [300, 1.0], [600, 3.5], [900, 3.9]]
@@ -422,6 +422,56 @@ def test_validation_drives_the_deterministic_policy_on_fixed_speeds(trained):
     assert 0.0 < first[0] <= 30.0 and first[1] > 0.0
 
 
+def test_validation_measures_each_episodes_lateral_error():
+    """validate's lateral errors are each validation episode's RMS lateral error, as an
+    episode driven step by step gives it (here with no correction: the MPC alone)."""
+    from ac2mpc.agents.training import _validation_env, validate
+
+    cfg = TrainConfig("ac2mpc", 600, compensate="both", validation_seconds=3.0,
+                      validation_speeds=2)
+
+    class NoCorrection:
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            return np.zeros((len(obs), 2), np.float32), None
+
+    _, _, lateral = validate(NoCorrection(), _validation_env(cfg))
+    expected = []
+    for env in _validation_env(cfg).envs:
+        env.reset()
+        errors, done = [], False
+        while not done:
+            _, _, term, trunc, info = env.step(np.zeros(2, np.float32))
+            errors.append(info["lateral_error"])
+            done = term or trunc
+        expected.append(float(np.sqrt(np.mean(np.square(errors)))))
+    assert lateral == pytest.approx(expected, rel=1e-12)
+    assert 0.0 < lateral[0] < lateral[1]  # the faster episode leaves more on the curve
+
+
+def test_the_lateral_health_compares_the_delivered_policy_with_the_base_alone():
+    """Compensating the steering, the health says at how many validation speeds the
+    delivered policy's lateral RMS is worse than the untrained compensator's (step 0)."""
+    from ac2mpc.agents.training import health_text, validation_health
+
+    rows = [[0, 100.0, 0.6, [0.1, 0.4]], [2500, 150.0, 0.5, [0.05, 0.9]],
+            [5000, 120.0, 0.5, [0.05, 0.2]]]
+    h = validation_health(rows, keep_best=True, lateral=True)
+    assert h["final_policy_steps"] == 2500
+    assert h["validation_lateral_final"] == pytest.approx(0.475)
+    assert h["validation_lateral_untrained"] == pytest.approx(0.25)
+    assert (h["lateral_worse_speeds"], h["lateral_speeds"]) == (1, 2)
+    h_last = validation_health(rows, keep_best=False, lateral=True)
+    assert h_last["lateral_worse_speeds"] == 0
+    curve = {"best_reward": 5.0, "final_reward": 5.0, "final_over_best": 1.0,
+             "collapsed": False, "degraded": False, "window_episodes": 5}
+    assert "LATERALLY WORSE at 1 of 2 speeds" in health_text({**curve, **h})
+    assert "better at every speed" in health_text({**curve, **h_last})
+    # the throttle modes, and runs from before the lateral errors, say nothing of it
+    assert "lateral_speeds" not in validation_health(rows, keep_best=True)
+    old = validation_health([r[:3] for r in rows], keep_best=True, lateral=True)
+    assert old["lateral_speeds"] is None and "lateral" not in health_text({**curve, **old})
+
+
 def test_training_leaves_nothing_in_the_temp_folder(tmp_path, monkeypatch):
     """SB3's default logger makes an empty SB3-<date> folder in the temp folder per run."""
     import tempfile
@@ -479,7 +529,7 @@ def test_a_fallen_validation_rolls_back_to_the_best_policy_where_the_recipe_says
     from ac2mpc.agents import training
 
     scores = iter([5.0, 1.0, 4.5])  # after 300, 600, 900 steps: 600 is below 80% of 5.0
-    monkeypatch.setattr(training, "validate", lambda model, env: (next(scores), 0.5))
+    monkeypatch.setattr(training, "validate", lambda model, env: (next(scores), 0.5, [0.0]))
     loaded = []
     original = PPO.set_parameters
 

@@ -150,6 +150,23 @@ def test_late_collapse_of_a_training_run_is_reported(tmp_path):
         "degraded 1 of 2 (seed 0; last policy's validation 95% of the best)")
 
 
+def test_lateral_policies_worse_than_the_base_at_a_validation_speed_are_counted(tmp_path):
+    from ac2mpc.agents.training import write_curve
+    from ac2mpc.evaluation.reproduce import lateral_counts, training_efficiency
+
+    for seed, worse in ((0, 1), (1, 0), (2, None)):
+        d = tmp_path / f"ac2mpc-both_seed{seed}"
+        d.mkdir()
+        write_curve([[k + 1, 202 * (k + 1), 100.0, 0.5, 3.0] for k in range(10)],
+                    d / "training_curve.csv")
+        if worse is not None:  # seed 2: a run from before the lateral validation errors
+            (d / "training_summary.json").write_text(json.dumps(
+                {"lateral_worse_speeds": worse, "lateral_speeds": 4}))
+    eff = training_efficiency(tmp_path, mpc_error=0.5)
+    assert lateral_counts(eff) == "1 of 2 (seeds 0 (1 of 4)); 1 not recorded"
+    assert lateral_counts(eff, "ac2mpc").startswith("not recorded")
+
+
 def test_figures_draw_each_controller_against_its_own_reference(tmp_path):
     """Position-based profiles: the reference a controller was given depends on where it
     was, so the figure data carry one reference per controller (mean over its seeds)."""

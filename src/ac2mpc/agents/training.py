@@ -94,6 +94,7 @@ DEGRADED_FRACTION = 0.9
 """... and below this fraction, degraded."""
 
 
+
 class LinearSchedule:
     """Learning rate ``initial * progress_remaining`` (picklable, so checkpoints keep it)."""
 
@@ -368,33 +369,61 @@ def _validation_env(cfg: TrainConfig):
     return DummyVecEnv([make(v) for v in np.linspace(*cfg.speed_range, cfg.validation_speeds)])
 
 
-def validate(model, env) -> tuple[float, float]:
-    """(mean episode reward, mean episode speed RMS error [m/s]) of the deterministic policy,
-    one episode in each environment of ``env`` (SB3's ``evaluate_policy``)."""
+def validate(model, env) -> tuple[float, float, list[float]]:
+    """(mean episode reward, mean episode speed RMS error [m/s], the lateral RMS error [m] of
+    each environment's episode) of the deterministic policy, one episode in each environment
+    of ``env`` (SB3's ``evaluate_policy``)."""
     from stable_baselines3.common.evaluation import evaluate_policy
 
     errors: list[float] = []
+    squares = np.zeros(env.num_envs)
+    counts = np.zeros(env.num_envs)
 
     def record(local: dict, _globals: dict) -> None:
+        i = local["i"]  # called only while environment i is in its one episode
+        squares[i] += local["info"]["lateral_error"] ** 2
+        counts[i] += 1
         if local["done"]:
             errors.append(float(local["info"]["episode_v_rms"]))
 
     rewards, _ = evaluate_policy(model, env, n_eval_episodes=env.num_envs, deterministic=True,
                                  return_episode_rewards=True, warn=False, callback=record)
-    return float(np.mean(rewards)), float(np.mean(errors))
+    return (float(np.mean(rewards)), float(np.mean(errors)),
+            [float(x) for x in np.sqrt(squares / np.maximum(counts, 1))])
 
 
-def validation_health(validation: list[list[float]], keep_best: bool) -> dict[str, Any]:
-    """From the validations ([steps, score, speed error] rows): the best and the last score,
-    and the score of the policy written as ``policy_final.zip`` (the best if ``keep_best``,
-    else the last)."""
+def validation_health(validation: list[list], keep_best: bool,
+                      lateral: bool = False) -> dict[str, Any]:
+    """From the validations ([steps, score, speed error, lateral errors] rows, the last the
+    lateral RMS of each validation episode; runs from before it have three): the best and the
+    last score, and the score of the policy written as ``policy_final.zip`` (the best if
+    ``keep_best``, else the last).
+
+    Compensating the steering (``lateral``), also that policy's lateral RMS on the
+    validation episodes (their mean) against the untrained compensator's (the base
+    controller alone: the validation at step 0), and at how many of the validation speeds it
+    is worse than that (``lateral_worse_speeds`` of ``lateral_speeds``; None where either
+    validation is missing). The reward's collapse flags do not say this: the validation
+    score of a compensator that leaves the path at one speed can still be the best."""
+    out: dict[str, Any] = {"validation_best": None, "validation_last": None,
+                           "validation_final": None, "final_policy_steps": None}
+    if lateral:
+        out.update(validation_lateral_final=None, validation_lateral_untrained=None,
+                   lateral_worse_speeds=None, lateral_speeds=None)
     if not validation:
-        return {"validation_best": None, "validation_last": None, "validation_final": None,
-                "final_policy_steps": None}
+        return out
     scores = [v[1] for v in validation]
     k = int(np.argmax(scores)) if keep_best else len(validation) - 1
-    return {"validation_best": max(scores), "validation_last": scores[-1],
-            "validation_final": scores[k], "final_policy_steps": int(validation[k][0])}
+    out.update(validation_best=max(scores), validation_last=scores[-1],
+               validation_final=scores[k], final_policy_steps=int(validation[k][0]))
+    base = next((v[3] for v in validation if v[0] == 0 and len(v) > 3), None)
+    if lateral and len(validation[k]) > 3 and base is not None:
+        final = validation[k][3]
+        out.update(validation_lateral_final=float(np.mean(final)),
+                   validation_lateral_untrained=float(np.mean(base)),
+                   lateral_worse_speeds=sum(f > b for f, b in zip(final, base, strict=True)),
+                   lateral_speeds=len(final))
+    return out
 
 
 @dataclass
@@ -442,6 +471,12 @@ def health_text(health: dict[str, Any]) -> str:
     if word != "healthy" and ratio is not None:
         # the training episodes differ (speeds, curved paths); the validation's do not
         text += f"; the last policy validates at {100 * ratio:.0f}% of the best"
+    if health.get("lateral_speeds"):
+        worse = health["lateral_worse_speeds"]
+        text += (f"; lateral RMS on the validation {health['validation_lateral_final']:.3f} m "
+                 f"against {health['validation_lateral_untrained']:.3f} m uncompensated, "
+                 + (f"LATERALLY WORSE at {worse} of {health['lateral_speeds']} speeds" if worse
+                    else "better at every speed"))
     return text
 
 
@@ -607,11 +642,11 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
     val_env = _validation_env(cfg)
 
     def run_validation(steps: int, last: bool = False) -> None:
-        score, error = validate(model, val_env)
+        score, error, lateral = validate(model, val_env)
         best = max((v[1] for v in validation), default=-math.inf)
         if cfg.keep_best and score > best:
             save_policy(model, best_file, {**meta, "steps": steps, "validation_score": score})
-        validation.append([steps, score, error])
+        validation.append([steps, score, error, lateral])
         if cfg.rollback and not last and 0.0 < best and score < COLLAPSE_FRACTION * best:
             rollbacks.append(steps)  # carried out when the next rollout starts
 
@@ -677,7 +712,8 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
         save_policy(model, undertrained, {**meta, "steps": steps})
     if not validation or validation[-1][0] < steps:
         run_validation(steps, last=True)
-    health = {**curve_health(rows), **validation_health(validation, cfg.keep_best),
+    health = {**curve_health(rows),
+              **validation_health(validation, cfg.keep_best, cfg.compensate != "throttle"),
               "rollbacks": rollbacks}
     if cfg.keep_best:
         # the best-validated policy is the result; the last one is kept beside it

@@ -84,10 +84,10 @@ class ObserverConfig:
     while the command sits at its bound (to 0.4 s), then following at 0.7 1/s. A
     time-varying Kalman filter that waits until the vehicle is out of its hole (0.3-1.2
     m/s), then starts unsure (standard deviation 0.5-4 m/s^2), predicts through a 0.25-0.4 s
-    drivetrain lag and has no anti-windup reached 0.4031-0.4090 on the tuning data (a tie with the PID at best), and
-    on the six evaluation scenarios beat the PID on terrain-1 (1A 0.3447 against 0.3466) but
-    lost on terrain-2 and terrain-3 (3A 0.4527-0.4586 against 0.4231; this filter 0.4248):
-    the launch it learns from is a different one on each soil.
+    drivetrain lag and has no anti-windup reached 0.4031-0.4090 on the tuning data (a tie
+    with the PID at best), and on the six evaluation scenarios beat the PID on terrain-1 (1A
+    0.3447 against 0.3466) but lost on terrain-2 and terrain-3 (3A 0.4527-0.4586 against
+    0.4231; this filter 0.4248): the launch it learns from is a different one on each soil.
     """
 
     speed_noise: float = 0.02

@@ -247,8 +247,25 @@ def training_efficiency(train_dir: Path, mpc_error: float) -> list[dict]:
         out.append({"agent": agent, "seed": seed, "steps_to_90": s90,
                     "final_reward_20pct": final, "steps_to_mpc": steps_below(curve, mpc_error),
                     "resumed_from": stored.get("resumed_from", 0), **curve_health(curve),
-                    "last_validation_over_best": last_validation_ratio(stored)})
+                    "last_validation_over_best": last_validation_ratio(stored),
+                    "lateral_worse_speeds": stored.get("lateral_worse_speeds"),
+                    "lateral_speeds": stored.get("lateral_speeds")})
     return out
+
+
+def lateral_counts(eff: list[dict], agent: str = "ac2mpc-both") -> str:
+    """How many of ``agent``'s delivered policies are laterally worse than the base
+    controller alone at some validation speed (the training summary's
+    ``lateral_worse_speeds``), with the seeds."""
+    runs = [e for e in eff if e["agent"] == agent]
+    known = [e for e in runs if e.get("lateral_speeds")]
+    if not known:
+        return "not recorded (runs from before the lateral validation errors)"
+    worse = [e for e in known if e["lateral_worse_speeds"]]
+    seeds = ", ".join(f"{e['seed']} ({e['lateral_worse_speeds']} of {e['lateral_speeds']})"
+                      for e in worse)
+    return (f"{len(worse)} of {len(known)}" + (f" (seeds {seeds})" if worse else "")
+            + ("" if len(known) == len(runs) else f"; {len(runs) - len(known)} not recorded"))
 
 
 def health_counts(eff: list[dict], agent: str) -> str:
@@ -442,6 +459,11 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
         f"AC²MPC: {health_counts(eff, 'ac2mpc')}. AC: {health_counts(eff, 'ac')}. "
         f"AC²MPC/OF: {health_counts(eff, 'ac2mpc-of')}. "
         f"AC²MPC (both): {health_counts(eff, 'ac2mpc-both')}.",
+        "",
+        "AC²MPC (both) policies whose lateral RMS on a validation episode is above the "
+        "untrained compensator's (the MPC alone) at some of the validation speeds: "
+        f"{lateral_counts(eff)}. The validation score can be the best while one speed "
+        "leaves the path.",
         "",
         "Resumed training runs (an interrupted run resumes from its last checkpoint; its "
         "random streams restart, so it is not bit-identical to an uninterrupted one): "
