@@ -465,11 +465,13 @@ def test_the_lateral_health_compares_the_delivered_policy_with_the_base_alone():
     curve = {"best_reward": 5.0, "final_reward": 5.0, "final_over_best": 1.0,
              "collapsed": False, "degraded": False, "window_episodes": 5}
     assert "LATERALLY WORSE at 1 of 2 speeds" in health_text({**curve, **h})
-    assert "better at every speed" in health_text({**curve, **h_last})
+    assert "no worse at any speed" in health_text({**curve, **h_last})
     # the throttle modes, and runs from before the lateral errors, say nothing of it
     assert "lateral_speeds" not in validation_health(rows, keep_best=True)
     old = validation_health([r[:3] for r in rows], keep_best=True, lateral=True)
     assert old["lateral_speeds"] is None and "lateral" not in health_text({**curve, **old})
+    # with too few episodes to judge the curve, the lateral comparison is still given
+    assert "LATERALLY WORSE" in health_text({**curve, "best_reward": None, **h})
 
 
 def test_training_leaves_nothing_in_the_temp_folder(tmp_path, monkeypatch):

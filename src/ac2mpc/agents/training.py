@@ -461,22 +461,23 @@ def health_text(health: dict[str, Any]) -> str:
     """One phrase for a closing line: 'healthy', 'DEGRADED ...' or 'COLLAPSED ...' (with,
     for a flagged run that validated, its last policy's validation score over the best)."""
     if health["best_reward"] is None:
-        return "too few episodes to judge"
-    word = ("COLLAPSED" if health["collapsed"] else "DEGRADED" if health["degraded"]
-            else "healthy")
-    text = (f"{word}: final {health['window_episodes']}-episode mean reward "
-            f"{health['final_reward']:.1f}, best {health['best_reward']:.1f} "
-            f"({100 * (health['final_over_best'] or 0):.0f}%)")
-    ratio = last_validation_ratio(health)
-    if word != "healthy" and ratio is not None:
-        # the training episodes differ (speeds, curved paths); the validation's do not
-        text += f"; the last policy validates at {100 * ratio:.0f}% of the best"
+        text = "too few episodes to judge"
+    else:
+        word = ("COLLAPSED" if health["collapsed"] else "DEGRADED" if health["degraded"]
+                else "healthy")
+        text = (f"{word}: final {health['window_episodes']}-episode mean reward "
+                f"{health['final_reward']:.1f}, best {health['best_reward']:.1f} "
+                f"({100 * (health['final_over_best'] or 0):.0f}%)")
+        ratio = last_validation_ratio(health)
+        if word != "healthy" and ratio is not None:
+            # the training episodes differ (speeds, curved paths); the validation's do not
+            text += f"; the last policy validates at {100 * ratio:.0f}% of the best"
     if health.get("lateral_speeds"):
         worse = health["lateral_worse_speeds"]
         text += (f"; lateral RMS on the validation {health['validation_lateral_final']:.3f} m "
                  f"against {health['validation_lateral_untrained']:.3f} m uncompensated, "
                  + (f"LATERALLY WORSE at {worse} of {health['lateral_speeds']} speeds" if worse
-                    else "better at every speed"))
+                    else "no worse at any speed"))
     return text
 
 
