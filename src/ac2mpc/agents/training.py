@@ -94,7 +94,6 @@ DEGRADED_FRACTION = 0.9
 """... and below this fraction, degraded."""
 
 
-
 class LinearSchedule:
     """Learning rate ``initial * progress_remaining`` (picklable, so checkpoints keep it)."""
 
@@ -459,7 +458,9 @@ def curve_health(rows: list[list[float]], window: int = HEALTH_WINDOW) -> dict[s
 
 def health_text(health: dict[str, Any]) -> str:
     """One phrase for a closing line: 'healthy', 'DEGRADED ...' or 'COLLAPSED ...' (with,
-    for a flagged run that validated, its last policy's validation score over the best)."""
+    for a flagged run that validated, its last policy's validation score over the best),
+    and for a lateral run its delivered policy's validation lateral RMS against the
+    uncompensated one's (:func:`validation_health`)."""
     if health["best_reward"] is None:
         text = "too few episodes to judge"
     else:
