@@ -14,7 +14,9 @@ not an evaluation scenario, terrain-1 at 3.0 m/s for 30 s: the validation path o
 training (``ac2mpc.scenarios.validation_path``) and the three S-curves of
 ``ac2mpc.scenarios.PROBE_CURVES`` (curvature like the evaluation path's). Prints, per run
 and path: lateral RMS after 10 s, the steering-rate RMS and the speed RMS error, and the
-MPC's on the same runs. Resumable (trainings are).
+MPC's on the same runs; and, from the run's training summary, at how many of the
+validation's speeds (1.5-4.0 m/s on the validation path) the delivered policy leaves more
+lateral error than the MPC alone. Resumable (trainings are).
 """
 
 from __future__ import annotations
@@ -107,25 +109,39 @@ def main() -> None:
     print(f"{run}, networks {nets}{sets}, {args.steps} steps; terrain-1, "
           "3.0 m/s, 30 s; cells: lateral RMS after 10 s [m] / steering-rate RMS [rad/s] / "
           "dV_rms [m/s]\n")
-    print("| W24 | W25 | seed | " + " | ".join(p.name for p in paths) + " |")
-    print("|---|---|---|" + "---|" * len(paths))
+    print("| W24 | W25 | seed | " + " | ".join(p.name for p in paths)
+          + " | validation speeds worse than the MPC |")
+    print("|---|---|---|" + "---|" * (len(paths) + 1))
     mpc = [judge(lambda p, s, dt: MPCController(p, s, control_period=dt), p) for p in paths]
-    print("| MPC | | | " + " | ".join(cell(r) for r in mpc) + " |", flush=True)
-    learned = {}
+    print("| MPC | | | " + " | ".join(cell(r) for r in mpc) + " | |", flush=True)
+    learned, safe = {}, {}
     for w24, w25 in grid:
         for seed in seeds:
             policy = folder(w24, w25, seed) / "policy_final.zip"
             rs = [judge(lambda p, s, dt, f=policy: AC2MPCController(f, p, s, control_period=dt),
                         path) for path in paths]
-            print(f"| {w24:g} | {w25:g} | {seed} | " + " | ".join(cell(r) for r in rs) + " |",
-                  flush=True)
+            worse = _worse_speeds(folder(w24, w25, seed))
+            print(f"| {w24:g} | {w25:g} | {seed} | " + " | ".join(cell(r) for r in rs)
+                  + f" | {worse} |", flush=True)
             learned[w24, w25] = learned.get((w24, w25), 0) + all(
                 r["lateral_rms_after_m"] <= 0.5 * m["lateral_rms_after_m"]
                 for r, m in zip(rs, mpc, strict=True))
+            safe[w24, w25] = safe.get((w24, w25), 0) + worse.startswith("0 of")
     print()
     for (w24, w25), k in learned.items():
         print(f"W24 {w24:g}, W25 {w25:g}: {k} of {len(seeds)} runs at most half the MPC's "
-              "lateral RMS on every path")
+              f"lateral RMS on every path; {safe[w24, w25]} of {len(seeds)} no worse than the "
+              "MPC at any validation speed")
+
+
+def _worse_speeds(run: Path) -> str:
+    """'k of n': at how many of the validation's speeds the delivered policy's lateral RMS
+    is above the untrained compensator's (the MPC's; the run's ``training_summary.json``),
+    '—' for a run from before that was recorded."""
+    summary = json.loads((run / "training_summary.json").read_text())
+    if not summary.get("lateral_speeds"):
+        return "—"
+    return f"{summary['lateral_worse_speeds']} of {summary['lateral_speeds']}"
 
 
 if __name__ == "__main__":
