@@ -121,12 +121,13 @@ def main() -> None:
             rs = [judge(lambda p, s, dt, f=policy: AC2MPCController(f, p, s, control_period=dt),
                         path) for path in paths]
             worse = _worse_speeds(folder(w24, w25, seed))
+            shown = "—" if worse is None else f"{worse[0]} of {worse[1]}"
             print(f"| {w24:g} | {w25:g} | {seed} | " + " | ".join(cell(r) for r in rs)
-                  + f" | {worse} |", flush=True)
+                  + f" | {shown} |", flush=True)
             learned[w24, w25] = learned.get((w24, w25), 0) + all(
                 r["lateral_rms_after_m"] <= 0.5 * m["lateral_rms_after_m"]
                 for r, m in zip(rs, mpc, strict=True))
-            safe[w24, w25] = safe.get((w24, w25), 0) + worse.startswith("0 of")
+            safe[w24, w25] = safe.get((w24, w25), 0) + (worse is not None and worse[0] == 0)
     print()
     for (w24, w25), k in learned.items():
         print(f"W24 {w24:g}, W25 {w25:g}: {k} of {len(seeds)} runs at most half the MPC's "
@@ -134,14 +135,14 @@ def main() -> None:
               "MPC at any validation speed")
 
 
-def _worse_speeds(run: Path) -> str:
-    """'k of n': at how many of the validation's speeds the delivered policy's lateral RMS
-    is above the untrained compensator's (the MPC's; the run's ``training_summary.json``),
-    '—' for a run from before that was recorded."""
+def _worse_speeds(run: Path) -> tuple[int, int] | None:
+    """(k, n): at k of the validation's n speeds the delivered policy's lateral RMS is above
+    the untrained compensator's (the MPC's; the run's ``training_summary.json``); None for a
+    run from before that was recorded."""
     summary = json.loads((run / "training_summary.json").read_text())
     if not summary.get("lateral_speeds"):
-        return "—"
-    return f"{summary['lateral_worse_speeds']} of {summary['lateral_speeds']}"
+        return None
+    return summary["lateral_worse_speeds"], summary["lateral_speeds"]
 
 
 if __name__ == "__main__":

@@ -415,8 +415,9 @@ def validation_health(validation: list[list], keep_best: bool,
     k = int(np.argmax(scores)) if keep_best else len(validation) - 1
     out.update(validation_best=max(scores), validation_last=scores[-1],
                validation_final=scores[k], final_policy_steps=int(validation[k][0]))
-    base = next((v[3] for v in validation if v[0] == 0 and len(v) > 3), None)
-    if lateral and len(validation[k]) > 3 and base is not None:
+    base = (next((v[3] for v in validation if v[0] == 0 and len(v) > 3), None)
+            if lateral else None)
+    if base is not None and len(validation[k]) > 3:
         final = validation[k][3]
         out.update(validation_lateral_final=float(np.mean(final)),
                    validation_lateral_untrained=float(np.mean(base)),
