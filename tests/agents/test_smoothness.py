@@ -132,6 +132,7 @@ def test_the_optimiser_step_adds_the_smoothness_gradient_after_the_clip():
     gradient + smoothness gradient); with weight 0 nothing is attached."""
     import torch
     from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import Logger
 
     from ac2mpc.agents.networks import BoundedMeanPolicy
     from ac2mpc.agents.smoothness import attach_temporal_smoothness
@@ -139,6 +140,8 @@ def test_the_optimiser_step_adds_the_smoothness_gradient_after_the_clip():
 
     model = PPO(BoundedMeanPolicy, SpeedTrackingEnv("ac2mpc"), n_steps=50, batch_size=50,
                 seed=3, device="cpu", policy_kwargs={"net_arch": [8, 8]})
+    # no logger files (SB3's default makes an SB3-<date> folder in the temp folder)
+    model.set_logger(Logger(folder=None, output_formats=[]))
     plain_evaluate = model.policy.evaluate_actions
     attach_temporal_smoothness(model, 0.0, 50, 0)
     assert model.policy.evaluate_actions == plain_evaluate  # weight 0: untouched
