@@ -310,9 +310,11 @@ def build_parser() -> argparse.ArgumentParser:
                          "0.005)")
     tr.add_argument("--clip-range", type=_finite("--clip-range", 0.0, 1.0, low_open=True),
                     help="PPO clip range [default 0.2]")
-    tr.add_argument("--batch-size", type=_count("--batch-size"), help="minibatch [default 50]")
+    tr.add_argument("--batch-size", type=_count("--batch-size"),
+                    help="minibatch [default 50; 100 with --compensate steering|both]")
     tr.add_argument("--rollout-steps", type=_count("--rollout-steps"),
-                    help="steps per rollout, all environments together [default 300]")
+                    help="steps per rollout, all environments together [default 300; 600 "
+                    "with --compensate steering|both]")
     tr.add_argument("--epochs", type=_count("--epochs"), help="epochs per update [default 10]")
     tr.add_argument("--log-std-init", type=_finite("--log-std-init", -5.0, 2.0),
                     help="initial log std of the policy's exploration noise [default -0.5]")

@@ -137,6 +137,30 @@ def test_lateral_observation_table_holds_the_path_errors_and_the_mpc_steering():
                                     "lateral_tracking", "steering_smoothness"}
 
 
+@pytest.mark.parametrize("v_ref", [1.5, 3.0, 4.0])
+def test_the_lateral_term_pays_as_much_for_being_fast_as_for_being_slow(v_ref):
+    """lateral_tracking = W24 max(0, 1 - |v - v_ref| / v_ref) / (1 + |e_lat| / L_lat): on the
+    path at the reference it pays W24; 0.3 m/s too fast and too slow pay alike (a progress
+    scaling min(v / v_ref, 1) paid the fast vehicle in full and taught the compensator to
+    overspeed); at rest, reversing and at twice the reference it pays nothing."""
+    from ac2mpc.envs.rewards import RewardWeights, reward_terms
+
+    w = RewardWeights()
+
+    def lateral_term(speed, e_lat=0.0):
+        return reward_terms("ac2mpc", w, speed - v_ref, 0.0, speed, 0.0, e_lat,
+                            v_ref=v_ref)["lateral_tracking"]
+
+    assert lateral_term(v_ref) == pytest.approx(w.w24)
+    assert lateral_term(v_ref + 0.3) == pytest.approx(lateral_term(v_ref - 0.3))
+    assert lateral_term(v_ref + 0.3) == pytest.approx(w.w24 * (1 - 0.3 / v_ref))
+    for speed in (0.0, -0.2, 2 * v_ref, 3 * v_ref):
+        assert lateral_term(speed) == 0.0
+    # one L_lat off the path halves it, at any speed
+    assert lateral_term(v_ref - 0.3, w.lateral_scale) == pytest.approx(
+        0.5 * lateral_term(v_ref - 0.3))
+
+
 def test_leaving_the_path_ends_the_episode_with_the_penalty_of_the_steps_left():
     """A steering correction held at its limit turns the vehicle off the path: the episode
     ends at the first step beyond the departure limit, and its last reward carries minus the

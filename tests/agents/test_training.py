@@ -241,6 +241,27 @@ def test_collapse_and_degradation_are_flagged():
     assert not curve_health(curve([1.0, 2.0]))["collapsed"]
 
 
+def test_long_runs_judge_collapse_on_five_percent_of_their_episodes():
+    """A 300-episode run (a lateral one's 60,000 steps) is judged on a 15-episode mean: a
+    plateau at 300 whose last 5 episodes happen to be low draws (a hard curved path each,
+    200) is not a collapse, as it would be on 5 (200 / 300 < 80%); a fall to 150 that lasts
+    its last 15 episodes is. 100 episodes (20,000 steps) keep 5."""
+    from ac2mpc.agents.training import health_window
+
+    assert [health_window(n) for n in (2, 96, 100, 296, 400)] == [5, 5, 5, 15, 20]
+
+    def curve(rewards):
+        return [[k + 1, 202 * (k + 1), r, 0.5, 3.0] for k, r in enumerate(rewards)]
+
+    plateau = [300.0] * 295 + [200.0] * 5
+    judged = curve_health(curve(plateau))
+    assert judged["window_episodes"] == 15 and not judged["collapsed"]
+    assert judged["final_over_best"] == pytest.approx((10 * 300 + 5 * 200) / 15 / 300)
+    assert curve_health(curve(plateau), window=5)["collapsed"]
+    fall = curve_health(curve([300.0] * 285 + [150.0] * 15))
+    assert fall["collapsed"] and fall["final_over_best"] == pytest.approx(0.5)
+
+
 def test_collapse_is_flagged_in_the_training_summary(tmp_path, monkeypatch):
     """A run whose rewards fall late in training says so in training_summary.json, in the
     policy's metadata and in the phrase the CLI closes with."""
@@ -366,11 +387,15 @@ def test_lateral_modes_get_their_network_and_the_paper_modes_keep_theirs(tmp_pat
     for agent, compensate in (("ac", "throttle"), ("ac2mpc", "throttle")):
         cfg = TrainConfig(agent, 300, compensate=compensate)
         assert cfg.net_arch == PAPER_NET == (8, 32, 16, 8) and cfg.activation == "relu"
+        assert (cfg.rollout_steps, cfg.batch_size) == (300, 50)  # the paper's
     for compensate in ("steering", "both"):
         cfg = TrainConfig("ac2mpc", 300, compensate=compensate)
         assert cfg.net_arch == LATERAL_NET and cfg.activation == "leaky_relu"
+        assert (cfg.rollout_steps, cfg.batch_size) == (600, 100)  # LATERAL_ROLLOUT
         # validated over a whole training episode, the throttle modes over their 10 s
         assert cfg.validation_seconds == cfg.episode_seconds == 20.0
+    given = TrainConfig("ac2mpc", 300, compensate="both", rollout_steps=300, batch_size=50)
+    assert (given.rollout_steps, given.batch_size) == (300, 50)
     assert TrainConfig("ac2mpc", 300).validation_seconds == 10.0
     assert TrainConfig("ac2mpc", 300, net_arch=[16, 16], activation="relu").net_arch == (16, 16)
     with pytest.raises(ParameterError, match="activation = 'tanh'; choose one of relu"):

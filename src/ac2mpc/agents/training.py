@@ -76,6 +76,17 @@ correct by a constant; with 64 x 64 ReLUs 2 of 4 ``both`` runs (seeds 0-3, 60,00
 lost all 64 of the second layer. A leaky ReLU (slope 0.01 below 0) cannot switch off for
 good. Measured with throw-away patches (the README's lateral section);
 ``python benchmarks/lateral_weights.py --net-arch ... --activation ...`` repeats such runs."""
+LATERAL_ROLLOUT = (600, 100)
+"""Steps per rollout and per minibatch of the lateral modes (not in the paper): twice the
+throttle compensator's 300 and 50, so each update sees more of the curved paths' draws (the
+same number of gradient steps per rollout, half as many rollouts). Measured in three
+reproductions (seeds 0-9, 100-109, 200-209; ``ac2mpc reproduce [--first-seed N]``, the
+other rows kept), with the speed-symmetric lateral term (:mod:`ac2mpc.envs.rewards`):
+0 / 0 / 0 runs flagged collapsed, on a 5-episode window and on 15 (:func:`health_window`).
+With 300 and 50: seeds 0-9 with the symmetric term 1 flagged on 5 episodes, 0 on 15; with
+the progress-scaled term 0 / 1 / 2 on 5 and 0 / 1 / 1 on 15. With the progress-scaled term
+600 and 100 gave 0 / 0 / 0 too, but speed tracking 1.09-1.10x the throttle compensator's in
+3B. A run takes 45 s instead of 57 (fewer, larger updates)."""
 ACTIVATIONS = {"relu": "ReLU", "leaky_relu": "LeakyReLU"}
 """Hidden-layer activations by name (the torch.nn class)."""
 LATERAL_STEPS_FACTOR = 3
@@ -87,7 +98,19 @@ flagged collapsed against 3, but speed tracking 1.11x AC2MPC (throttle)'s in 3B 
 significantly (Fisher's exact test p = 0.36 and 0.61), so 3 is kept."""
 CURVE_COLUMNS = ["episode", "steps", "episode_reward", "episode_v_rms_mps", "reference_speed_mps"]
 HEALTH_WINDOW = 5
-"""Episodes in the moving average of the training reward that collapse is judged on."""
+"""Episodes in the moving average of the training reward for the steps to 90% of the final
+reward, and at least as many for the collapse flags (:func:`health_window`)."""
+HEALTH_FRACTION = 0.05
+"""The collapse flags' moving average spans this fraction of a run's episodes (at least
+:data:`HEALTH_WINDOW`): 5 for the 100 episodes of 20,000 steps, 15 for the 300 of a lateral
+run's 60,000. So the flags judge every run on the same share of its training, and the lateral
+runs' noisier curves (each episode draws its own curved path and speed) are not read as
+collapse. Measured with each curve's second half shuffled (no trend left; 200 shuffles per
+run; a throw-away script over the reproductions' ``training_curve.csv``): on the ``both``
+runs of 11 reproductions (10 each, seeds 0-9, 100-109 or 200-209, four training variants)
+a 5-episode window flagged 8-18% of the shuffles per set of 10, a 15-episode one 0-3%; on
+the throttle compensator's 20,000-step runs 5 episodes flag none (seeds 0-9, 100-109,
+200-209), on AC's 9-15% (seeds 0-9, 100-109: AC's collapse flags are partly noise)."""
 COLLAPSE_FRACTION = 0.8
 """A run whose final moving-average reward is below this fraction of its best collapsed."""
 DEGRADED_FRACTION = 0.9
@@ -150,9 +173,12 @@ class TrainConfig:
     learning_rate: float | None = None
     """The learning rate at step 0; None: the recipe's."""
     clip_range: float = 0.2
-    batch_size: int = 50
-    rollout_steps: int = 300
-    """Steps per rollout, over all environments together."""
+    batch_size: int | None = None
+    """Steps per minibatch; None: 50 (the paper's), 100 for the lateral modes
+    (:data:`LATERAL_ROLLOUT`)."""
+    rollout_steps: int | None = None
+    """Steps per rollout, over all environments together; None: 300 (the paper's), 600 for
+    the lateral modes (:data:`LATERAL_ROLLOUT`)."""
     n_epochs: int = 10
     gamma: float = 0.99
     ent_coef: float = 0.0
@@ -219,6 +245,11 @@ class TrainConfig:
                                  f"{', '.join(RECIPES)}")
         recipe = RECIPES[self.recipe]
         lateral = self.compensate != "throttle"
+        rollout, batch = LATERAL_ROLLOUT if lateral else (300, 50)
+        if self.rollout_steps is None:
+            object.__setattr__(self, "rollout_steps", rollout)
+        if self.batch_size is None:
+            object.__setattr__(self, "batch_size", batch)
         if self.net_arch is None:
             object.__setattr__(self, "net_arch", LATERAL_NET if lateral else PAPER_NET)
         object.__setattr__(self, "net_arch", tuple(self.net_arch))
@@ -438,12 +469,21 @@ class TrainResult:
     validation: list[list[float]]
 
 
-def curve_health(rows: list[list[float]], window: int = HEALTH_WINDOW) -> dict[str, Any]:
+def health_window(episodes: int) -> int:
+    """Episodes in the moving average the collapse flags of a run of ``episodes`` episodes
+    are judged on (:data:`HEALTH_FRACTION` of them, at least :data:`HEALTH_WINDOW`)."""
+    return max(HEALTH_WINDOW, round(HEALTH_FRACTION * episodes))
+
+
+def curve_health(rows: list[list[float]], window: int | None = None) -> dict[str, Any]:
     """Best and final ``window``-episode moving-average reward of a training curve, their
     ratio, and the flags: ``collapsed`` if the final is below :data:`COLLAPSE_FRACTION` of
     the best, ``degraded`` if below :data:`DEGRADED_FRACTION`. The rewards are positive
     for any run that tracks at all (the tracking term is positive every step), so a ratio
-    is meaningful; a curve shorter than ``window`` episodes is neither."""
+    is meaningful; a curve shorter than ``window`` episodes is neither. ``window`` None:
+    :func:`health_window` of the curve's episodes."""
+    if window is None:
+        window = health_window(len(rows))
     if len(rows) < window:
         return {"best_reward": None, "final_reward": None, "final_over_best": None,
                 "collapsed": False, "degraded": False, "window_episodes": window}
@@ -794,5 +834,6 @@ def _moving_average(r: np.ndarray, window: int) -> np.ndarray:
     return np.convolve(r, np.ones(window) / window, mode="valid")
 
 
-__all__ = ["TrainConfig", "TrainResult", "curve_health", "health_text", "last_validation_ratio",
-           "mpc_reference_error", "steps_below", "steps_to_fraction", "train"]
+__all__ = ["TrainConfig", "TrainResult", "curve_health", "health_text", "health_window",
+           "last_validation_ratio", "mpc_reference_error", "steps_below", "steps_to_fraction",
+           "train"]

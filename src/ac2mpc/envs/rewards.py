@@ -6,13 +6,20 @@
 sigma is the standard deviation of the agent's last 10 actions. With lateral compensation
 (``compensate`` steering or both) r2 gains two named terms:
 
-    + W24 min(v / v_ref, 1) / (1 + |e_lat| / L_lat)  -  W25 sigma(s_rl)
+    + W24 max(0, 1 - |v - v_ref| / v_ref) / (1 + |e_lat| / L_lat)  -  W25 sigma(s_rl)
 
-``lateral_tracking`` (e_lat: lateral error to the path [m], L_lat = 0.1 m; scaled by the
-progress v / v_ref, so that standing still on the path earns nothing: without the scaling
-4 of 10 seeds learned to brake and stand on the path, where the lateral term paid its
-maximum) and ``steering_smoothness`` (s_rl: the agent's steering corrections, in [-1, 1] of
-the rate limit). ``v_rev`` = 0.01 m/s: a
+``lateral_tracking`` (e_lat: lateral error to the path [m], L_lat = 0.1 m) is scaled by how
+close the speed is to its reference, so that standing still on the path earns nothing:
+without a scaling 4 of 10 seeds learned to brake and stand on the path, where the lateral
+term paid its maximum. The scaling is symmetric, 1 at the reference and 0 at rest and at
+twice it. Scaled by the progress ``min(v / v_ref, 1)`` instead, which pays nothing for
+being slow but costs nothing for being fast, the compensators learned to drive fast: after
+the launch (t >= 3 s) 1A's speed error was +0.058 m/s in the median over seeds 0-9 (9 of
+10 above 0; the throttle compensator's +0.00 to +0.02) and AC2MPC (both)'s dV_rms 1.10x
+AC2MPC (throttle)'s in 3B; symmetric, -0.032 m/s and 1.02x (``ac2mpc reproduce`` of seeds
+0-9 with each, 1.01-1.04x in the six scenarios against 1.01-1.10x).
+``steering_smoothness`` (s_rl: the agent's steering corrections, in [-1, 1] of the rate
+limit) penalises their spread over the last 10 steps. ``v_rev`` = 0.01 m/s: a
 vehicle settling into soil at rest shows speeds of -1e-6 m/s, which is not reversing. The
 reward is the sum of the terms; the terms go into ``info["rewards"]``.
 """
@@ -88,6 +95,13 @@ class RewardWeights:
         return asdict(self)
 
 
+def speed_factor(speed: float, v_ref: float) -> float:
+    """The lateral tracking term's scaling: ``max(0, 1 - |v - v_ref| / v_ref)``, 1 at the
+    reference speed, 0 at rest, when reversing and from twice the reference on (divided by
+    at least 0.1 m/s, for references near 0)."""
+    return max(0.0, 1.0 - abs(speed - v_ref) / max(v_ref, 0.1))
+
+
 def reward_terms(agent: str, w: RewardWeights, v_err: float, sigma: float, speed: float,
                  action: float, lateral: float | None = None,
                  steer_sigma: float = 0.0, v_ref: float = 0.0) -> dict[str, float]:
@@ -98,7 +112,7 @@ def reward_terms(agent: str, w: RewardWeights, v_err: float, sigma: float, speed
             "tracking": w.w21 / (1.0 + abs(v_err)),
             "smoothness": -w.w22 * sigma / w.n_sigma,
             "low_speed_compensation": -w.w23 * float(action > 0.0 and speed < w.v_threshold),
-            "lateral_tracking": w.w24 * min(max(speed, 0.0) / max(v_ref, 0.1), 1.0)
+            "lateral_tracking": w.w24 * speed_factor(speed, v_ref)
             / (1.0 + abs(lateral) / w.lateral_scale),
             "steering_smoothness": -w.w25 * steer_sigma / w.n_sigma,
         }

@@ -23,6 +23,7 @@ from ac2mpc.agents.training import (
     COLLAPSE_FRACTION,
     DEGRADED_FRACTION,
     FINAL_POLICY,
+    HEALTH_FRACTION,
     HEALTH_WINDOW,
     LATERAL_STEPS_FACTOR,
     SUMMARY_FILE,
@@ -444,8 +445,10 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
         "the run's own final reward (mean of the last 20% of episodes). Steps to MPC: until "
         f"the {HEALTH_WINDOW}-episode mean training speed error first falls below the MPC's "
         f"own on the training references, {mpc_error:.3f} m/s (the same yardstick for both "
-        f"agents; — never). Best and final: {HEALTH_WINDOW}-episode mean reward, best over "
-        f"the run and at its end; collapsed: final < {COLLAPSE_FRACTION:.0%} of best, "
+        "agents; — never). Best and final: the moving-average reward over "
+        f"{HEALTH_FRACTION:.0%} of the run's episodes (at least {HEALTH_WINDOW}; 5 for 20,000 "
+        "steps, 15 for the lateral runs' 60,000), best over the run and at its end; "
+        f"collapsed: final < {COLLAPSE_FRACTION:.0%} of best, "
         f"degraded: < {DEGRADED_FRACTION:.0%}. Last validation: the last policy's score on "
         "the fixed validation episodes over the best validated one's (the training episodes "
         "differ from one another, most of all on the lateral mode's curved paths; the "
