@@ -91,11 +91,13 @@ ACTIVATIONS = {"relu": "ReLU", "leaky_relu": "LeakyReLU"}
 """Hidden-layer activations by name (the torch.nn class)."""
 LATERAL_STEPS_FACTOR = 3
 """The reproduction trains the lateral modes this many times the throttle's steps. 4 was
-measured too (three reproductions, seeds 0-9, 100-109, 200-209, W24 = 1): 25 of the 30
+measured too (three reproductions, seeds 0-9, 100-109, 200-209, W24 = 1, with the
+progress-scaled lateral term and 300-step rollouts of before): 25 of the 30
 ``both`` runs at most half the MPC's lateral RMS in 6 of 6 scenarios against 21 with 3, 1
 flagged collapsed against 3, but speed tracking 1.11x AC2MPC (throttle)'s in 3B of one set
 (1.10 at most with 3) and a third more training; at 30 runs each neither count differs
-significantly (Fisher's exact test p = 0.36 and 0.61), so 3 is kept."""
+significantly (Fisher's exact test p = 0.36 and 0.61), so 3 is kept. With 600-step
+rollouts, 4 gave 8 of 10 in 6 of 6 and one run flagged (seeds 0-9, one reproduction)."""
 CURVE_COLUMNS = ["episode", "steps", "episode_reward", "episode_v_rms_mps", "reference_speed_mps"]
 HEALTH_WINDOW = 5
 """Episodes in the moving average of the training reward for the steps to 90% of the final
