@@ -188,3 +188,34 @@ def test_figures_draw_each_controller_against_its_own_reference(tmp_path):
     assert np.allclose(series["ac2mpc"]["reference"].mean(axis=0), 2.0 + 0.4 * t, atol=1e-6)
     assert np.allclose(series["ac2mpc"]["speed"], series["ac2mpc"]["reference"] - 0.1,
                        atol=1e-6)
+
+
+WORKER_SIGTERM = """
+import os, signal, sys, time
+from ac2mpc.cli import _terminate
+from ac2mpc.evaluation.executors import ProcessExecutor
+
+signal.signal(signal.SIGTERM, _terminate)  # as the CLI does, before its pool forks
+ex = ProcessExecutor(1)
+assert list(ex.run([(os.getpid, ())]))  # the worker has started and is idle
+worker = next(iter(ex._pool._processes.values()))
+os.kill(worker.pid, signal.SIGTERM)  # as the pool terminating a broken pool's workers does
+worker.join(10)
+print(worker.exitcode)
+"""
+
+
+def test_an_idle_worker_stops_quietly_on_sigterm():
+    """A pool worker forked from the CLI inherits its SIGTERM handler, which raises
+    KeyboardInterrupt; the pool sends SIGTERM to the workers it terminates (one worker that
+    left on an interrupt makes the pool broken), and an idle worker then printed a traceback
+    (seen once in `test_an_interrupted_reproduction_stops_within_2_s_and_resumes`). It
+    leaves quietly, with the interrupt's exit code."""
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-c", WORKER_SIGTERM], capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr[-500:]
+    assert proc.stdout.strip() == "130"
+    assert "Traceback" not in proc.stderr, proc.stderr[-500:]

@@ -34,6 +34,10 @@ def _worker_sigint(signum, frame) -> None:
 
 def _worker_init() -> None:
     signal.signal(signal.SIGINT, _worker_sigint)
+    # SIGTERM alike: a worker forked from the CLI inherits its handler (raise
+    # KeyboardInterrupt), and the pool SIGTERMs its workers when one that left on an
+    # interrupt made it broken; an idle worker then printed a traceback
+    signal.signal(signal.SIGTERM, _worker_sigint)
 
 
 def _call(fn: Callable, args: tuple) -> Any:
