@@ -89,8 +89,9 @@ evaluation path, curvature 0.025, 0.021 and 0.024 1/m (the evaluation path's: 0.
 
 VALIDATION_CURVE = (2.5, 50.0)
 """(A [m], lambda [m]) of the S-curve lateral training validates on (:func:`validation_path`):
-a training-family member (curvature 0.039 1/m, the family's middle; outside the draw's
-exclusion around the evaluation path). Chosen over the gentle draw used before (A 2.06 m,
+a training-family member (curvature 0.039 1/m, the middle of the family's range, tighter
+than 92% of :func:`training_path`'s draws; outside the draw's exclusion around the
+evaluation path). Chosen over the gentle draw used before (A 2.06 m,
 lambda 110.7 m, 0.0066 1/m), on which a policy that tracks the path but not the speed on
 tighter curves validated as well as one that tracks both (the README's lateral section)."""
 
