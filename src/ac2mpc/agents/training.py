@@ -82,11 +82,13 @@ throttle compensator's 300 and 50, so each update sees more of the curved paths'
 same number of gradient steps per rollout, half as many rollouts). Measured in three
 reproductions (seeds 0-9, 100-109, 200-209; ``ac2mpc reproduce [--first-seed N]``, the
 other rows kept), with the speed-symmetric lateral term (:mod:`ac2mpc.envs.rewards`):
-0 / 0 / 0 runs flagged collapsed, on a 5-episode window and on 15 (:func:`health_window`).
-With 300 and 50: seeds 0-9 with the symmetric term 1 flagged on 5 episodes, 0 on 15; with
-the progress-scaled term 0 / 1 / 2 on 5 and 0 / 1 / 1 on 15. With the progress-scaled term
-600 and 100 gave 0 / 0 / 0 too, but speed tracking 1.09-1.10x the throttle compensator's in
-3B. A run takes 45 s instead of 57 (fewer, larger updates)."""
+0 / 0 / 0 runs flagged collapsed on the 15-episode window of :func:`health_window` (1 / 0 /
+0 on 5 episodes: seed 6, whose last policy validated best of all its validations). With 300
+and 50: seeds 0-9 with the symmetric term 0 flagged on 15 episodes, 1 on 5; with the
+progress-scaled term 0 / 1 / 1 on 15 and 0 / 1 / 2 on 5. With the progress-scaled term 600
+and 100 gave 0 / 0 / 0 on both, but speed tracking 1.09-1.10x the throttle compensator's in
+3B. 20,400 steps take 16.4 s on one core against 18.4 s for 20,100 with 300 and 50 (fewer,
+larger updates; ``python benchmarks/agent_speed.py --compensate both``)."""
 ACTIVATIONS = {"relu": "ReLU", "leaky_relu": "LeakyReLU"}
 """Hidden-layer activations by name (the torch.nn class)."""
 LATERAL_STEPS_FACTOR = 3
