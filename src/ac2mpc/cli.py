@@ -15,6 +15,8 @@ from ac2mpc.agents.recipes import RECIPES
 from ac2mpc.agents.training import (
     CURVE_FILE,
     FINAL_POLICY,
+    LATERAL_ROLLOUT,
+    PAPER_ROLLOUT,
     SUMMARY_FILE,
     UNDERTRAINED_POLICY,
     TrainConfig,
@@ -311,10 +313,12 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--clip-range", type=_finite("--clip-range", 0.0, 1.0, low_open=True),
                     help="PPO clip range [default 0.2]")
     tr.add_argument("--batch-size", type=_count("--batch-size"),
-                    help="minibatch [default 50; 100 with --compensate steering|both]")
+                    help=f"minibatch [default {PAPER_ROLLOUT[1]}; {LATERAL_ROLLOUT[1]} with "
+                    "--compensate steering|both]")
     tr.add_argument("--rollout-steps", type=_count("--rollout-steps"),
-                    help="steps per rollout, all environments together [default 300; 600 "
-                    "with --compensate steering|both]")
+                    help="steps per rollout, all environments together [default "
+                    f"{PAPER_ROLLOUT[0]}; {LATERAL_ROLLOUT[0]} with --compensate "
+                    "steering|both]")
     tr.add_argument("--epochs", type=_count("--epochs"), help="epochs per update [default 10]")
     tr.add_argument("--log-std-init", type=_finite("--log-std-init", -5.0, 2.0),
                     help="initial log std of the policy's exploration noise [default -0.5]")

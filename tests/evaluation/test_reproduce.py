@@ -191,7 +191,7 @@ def test_figures_draw_each_controller_against_its_own_reference(tmp_path):
 
 
 WORKER_SIGTERM = """
-import os, signal, sys, time
+import os, signal
 from ac2mpc.cli import _terminate
 from ac2mpc.evaluation.executors import ProcessExecutor
 

@@ -76,6 +76,9 @@ correct by a constant; with 64 x 64 ReLUs 2 of 4 ``both`` runs (seeds 0-3, 60,00
 lost all 64 of the second layer. A leaky ReLU (slope 0.01 below 0) cannot switch off for
 good. Measured with throw-away patches (the README's lateral section);
 ``python benchmarks/lateral_weights.py --net-arch ... --activation ...`` repeats such runs."""
+PAPER_ROLLOUT = (300, 50)
+"""Steps per rollout (over all environments together) and per minibatch: the paper's, for
+the throttle compensator and AC."""
 LATERAL_ROLLOUT = (600, 100)
 """Steps per rollout and per minibatch of the lateral modes (not in the paper): twice the
 throttle compensator's 300 and 50, so each update sees more of the curved paths' draws (the
@@ -178,11 +181,11 @@ class TrainConfig:
     """The learning rate at step 0; None: the recipe's."""
     clip_range: float = 0.2
     batch_size: int | None = None
-    """Steps per minibatch; None: 50 (the paper's), 100 for the lateral modes
-    (:data:`LATERAL_ROLLOUT`)."""
+    """Steps per minibatch; None: :data:`PAPER_ROLLOUT`'s 50, :data:`LATERAL_ROLLOUT`'s 100
+    for the lateral modes."""
     rollout_steps: int | None = None
-    """Steps per rollout, over all environments together; None: 300 (the paper's), 600 for
-    the lateral modes (:data:`LATERAL_ROLLOUT`)."""
+    """Steps per rollout, over all environments together; None: :data:`PAPER_ROLLOUT`'s 300,
+    :data:`LATERAL_ROLLOUT`'s 600 for the lateral modes."""
     n_epochs: int = 10
     gamma: float = 0.99
     ent_coef: float = 0.0
@@ -249,7 +252,7 @@ class TrainConfig:
                                  f"{', '.join(RECIPES)}")
         recipe = RECIPES[self.recipe]
         lateral = self.compensate != "throttle"
-        rollout, batch = LATERAL_ROLLOUT if lateral else (300, 50)
+        rollout, batch = LATERAL_ROLLOUT if lateral else PAPER_ROLLOUT
         if self.rollout_steps is None:
             object.__setattr__(self, "rollout_steps", rollout)
         if self.batch_size is None:
