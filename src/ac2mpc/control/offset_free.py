@@ -88,6 +88,18 @@ class ObserverConfig:
     with the PID at best), and on the six evaluation scenarios beat the PID on terrain-1 (1A
     0.3447 against 0.3466) but lost on terrain-2 and terrain-3 (3A 0.4527-0.4586 against
     0.4231; this filter 0.4248): the launch it learns from is a different one on each soil.
+
+    Two more, on the six evaluation scenarios directly (throw-away patches): a filter whose
+    disturbance walk grows with the normalised innovation squared beyond a threshold of 4-16
+    (up to 100-1000x; fast after a surprise, slow in the soil's ripple) beat the PID in 1B
+    only (0.2799-0.2805 against 0.2814 m/s) and came within 0.1% in 1A (0.3471 against
+    0.3466), but lost on terrain-2 and terrain-3 by more than this filter does (3A
+    0.4357-0.4375, jerk 1.50-1.69 against 1.19 m/s^3); and input-delay compensation (the MPC
+    starting from the speed predicted 1-3 control steps ahead with the commands in flight,
+    the filter predicting with the command sent that many steps before) was worse in 6 of 6
+    (1A 0.3688 / 0.4105 / 0.4628). In 3A both the filter and the PID overshoot to 3.5 m/s at
+    2.0 s: the powertrain keeps accelerating at 1.2 m/s^2 after the command is cut to 0.05,
+    a lag no first-order or delay model of the kinematic MPC captures.
     """
 
     speed_noise: float = 0.02
