@@ -195,6 +195,22 @@ def test_steering_correction_respects_the_rate_limit(base_rate, action, expected
     assert u_rl == 0.0 and pedal == pytest.approx(0.2)  # steering only: the MPC's throttle
 
 
+@pytest.mark.parametrize("lateral, share", [(0.0, 1.0), (-0.9, 1.0), (1.25, 0.75), (-1.5, 0.5),
+                                             (2.0, 0.0), (-7.0, 0.0)])
+def test_the_steering_correction_fades_out_between_one_and_two_metres_off_the_path(lateral,
+                                                                                   share):
+    """Far off the path the base controller steers alone (STEER_FADE = 1-2 m): the applied
+    and recorded correction is the policy's times the share, on either side of the path."""
+    from ac2mpc.envs.compensation import CompensationStep
+
+    step = CompensationStep("ac2mpc", "both")
+    step.observations.push_path_errors(lateral, 0.0)
+    _, s_rl, _, rate = step.compose_both([0.0, 0.8], 0.0, 0.01)
+    assert s_rl == pytest.approx(0.8 * share, abs=1e-12)
+    assert rate == pytest.approx(0.01 + 0.8 * share * 0.05, abs=1e-12)
+    assert step.last_steer_correction == s_rl  # what the observation will hold next
+
+
 def test_lateral_modes_are_for_the_compensator_only():
     from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
     from ac2mpc.errors import ParameterError

@@ -25,7 +25,12 @@ from ac2mpc.control.bases import DEFAULT_BASE, check_base, make_base
 from ac2mpc.control.mpc import MPCConfig
 from ac2mpc.control.pid import ProportionalSteering
 from ac2mpc.control.reference import PathTracker, ReferencePath, SpeedProfile
-from ac2mpc.envs.observations import ObservationBuilder, check_agent, check_compensate
+from ac2mpc.envs.observations import (
+    STEER_FADE,
+    ObservationBuilder,
+    check_agent,
+    check_compensate,
+)
 from ac2mpc.signals import Command
 from ac2mpc.vehicle.params import STEERING
 from ac2mpc.vehicle.plant import CONTROL_PERIOD
@@ -34,6 +39,13 @@ from ac2mpc.vehicle.plant import CONTROL_PERIOD
 def saturate(u: float) -> float:
     """The actuator range of a normalised command: [-1, 1]."""
     return min(1.0, max(-1.0, u))
+
+
+def steer_authority(lateral_error: float) -> float:
+    """The share of the steering correction applied at a lateral error to the path [m]: 1
+    within ``STEER_FADE[0]``, 0 beyond ``STEER_FADE[1]``, linear between."""
+    start, end = STEER_FADE
+    return min(1.0, max(0.0, (end - abs(lateral_error)) / (end - start)))
 
 
 class CompensationStep:
@@ -84,11 +96,13 @@ class CompensationStep:
                      base_steer_rate: float) -> tuple[float, float, float, float]:
         """Compensating the steering (``steering`` or ``both``): (throttle correction, steering
         correction in [-1, 1] of the rate limit, pedal, steering rate). The action is
-        [steering] or [throttle, steering], each saturated to [-1, 1]; the steering rate is
-        the base's plus the correction times the limit, saturated to the limit."""
+        [steering] or [throttle, steering], each saturated to [-1, 1]; the steering
+        correction is scaled by :func:`steer_authority` of the latest lateral error; the
+        steering rate is the base's plus the correction times the limit, saturated to the
+        limit."""
         a = np.asarray(action, dtype=float).reshape(-1)
         u_rl = saturate(float(a[0])) if self.compensate == "both" else 0.0
-        s_rl = saturate(float(a[-1]))
+        s_rl = saturate(float(a[-1])) * steer_authority(self.observations.lateral[0])
         self.last_correction = u_rl
         self.last_steer_correction = s_rl
         pedal = saturate(base_throttle + u_rl)
@@ -174,4 +188,4 @@ class CompensatedController:
         return Command(pedal, base.steer_rate)
 
 
-__all__ = ["CompensatedController", "CompensationStep", "saturate"]
+__all__ = ["CompensatedController", "CompensationStep", "saturate", "steer_authority"]

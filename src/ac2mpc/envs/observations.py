@@ -68,6 +68,10 @@ ERROR_SCALE = 2.0  # [m/s]
 LATERAL_SCALE = 0.1  # [m]
 HEADING_SCALE = 0.05  # [rad]
 STEER_RATE_SCALE = 0.05  # [rad/s], the steering-rate limit
+STEER_FADE = (1.0, 2.0)
+"""[m] Lateral errors to the path between which the steering correction's authority falls
+linearly from full to none (:func:`ac2mpc.envs.compensation.steer_authority`): far off the
+path, where the policy's view saturates and training hardly went, the base steers alone."""
 CLIP = 5.0
 OBS_SIZE = {"ac": 2 + HISTORY, "ac2mpc": 2 + 3 * HISTORY}
 """Observation sizes of the paper's agents (``compensate = throttle``)."""
@@ -204,5 +208,6 @@ class ObservationBuilder:
         if self.compensate != "throttle":  # throttle: as before lateral modes existed
             meta.update({"compensate": self.compensate, "lateral_scale": LATERAL_SCALE,
                          "heading_scale": HEADING_SCALE,
-                         "steer_rate_scale": STEER_RATE_SCALE})
+                         "steer_rate_scale": STEER_RATE_SCALE,
+                         "steer_fade_m": list(STEER_FADE)})
         return meta
