@@ -100,6 +100,14 @@ class ObserverConfig:
     (1A 0.3688 / 0.4105 / 0.4628). In 3A both the filter and the PID overshoot to 3.5 m/s at
     2.0 s: the powertrain keeps accelerating at 1.2 m/s^2 after the command is cut to 0.05,
     a lag no first-order or delay model of the kinematic MPC captures.
+
+    What no estimator can reach: given each evaluation scenario's own steady estimate (the
+    mean of its last 10 s, -0.76 to -1.14 m/s^2) from the first step, the offset-free MPC
+    beats the PID in 3 of 6 scenarios only (1A 0.3452, 2A 0.3678, 3A 0.4223 against 0.3466,
+    0.3679, 0.4231; 1B 0.2830, 2B 0.2992, 3B 0.3395 against 0.2814, 0.2947, 0.3378, where the
+    speed, and with it the resistance, varies; a throw-away script over
+    ``evaluation.simulation.run_tracking``). Below the PID in 6 of 6 needs a different MPC
+    (its model's powertrain, its stages), not a different estimate.
     """
 
     speed_noise: float = 0.02
