@@ -14,8 +14,10 @@ Observation space
 Action space
     ``Box(-1, 1, (1,))``: throttle (AC) or throttle correction (AC2MPC), saturated;
     ``steering``: the steering-rate correction in units of the 0.05 rad/s limit; ``both``:
-    ``Box(-1, 1, (2,))``, [throttle correction, steering correction]. Compensating the
-    steering, ``path="curved"`` draws a training path per episode.
+    ``Box(-1, 1, (2,))``, [throttle correction, steering correction]; the steering
+    correction's authority fades from full at 1 m of lateral error to none at 2 m
+    (:data:`~ac2mpc.envs.observations.STEER_FADE`). Compensating the steering,
+    ``path="curved"`` draws a training path per episode.
 
 Reward
     r1 (AC) or r2 (AC2MPC) of :mod:`ac2mpc.envs.rewards`, per control step;
@@ -34,7 +36,8 @@ Reference
 
 Version history
     v0: first version. (The ``base`` argument, default the MPC, changes nothing for v0's
-    users.)
+    users; nor does the steering correction's fade, which acts only with ``compensate``
+    ``steering`` or ``both``, not in the registered ids' throttle mode.)
 """
 
 from __future__ import annotations
