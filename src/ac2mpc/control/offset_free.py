@@ -108,6 +108,18 @@ class ObserverConfig:
     speed, and with it the resistance, varies; a throw-away script over
     ``evaluation.simulation.run_tracking``). Below the PID in 6 of 6 needs a different MPC
     (its model's powertrain, its stages), not a different estimate.
+
+    A different MPC's stages, tuned by the same procedure (throw-away scripts over
+    ``benchmarks/tune_baselines.score``): 20 stages of 0.25 s over the same 5 s, the
+    acceleration weight 1-16 and the walk 0.001-0.005 (10 stages: every setting 0.414 m/s or
+    more). The grid's winner, 20 stages, weight 6, walk 0.001, scores 0.3999 m/s at jerk
+    3.16 m/s^3 (cap 3.22; PID 0.4035) and on the six scenarios is below the PID in 4 of 6
+    (1A 0.3475 and 2A 0.3683 against 0.3466 and 0.3679; mean 0.3406 against 0.3419), with
+    offsets 0.002-0.003 m/s, S-curve lateral RMS 0.016-0.021 m and jerk 1.00-1.11x the
+    MPC's; but its solve takes 0.088-0.096 ms (median; 2.2-2.7x this one's, leaving 4-12% of
+    the 0.10 ms budget on the machine that measured it), and it still misses 6 of 6. Not
+    adopted: ``MPCConfig(stages=20, r=(6.0, 100.0))`` with ``ObserverConfig(disturbance_walk=
+    0.001)`` is that controller, for a user whose budget allows it.
     """
 
     speed_noise: float = 0.02
