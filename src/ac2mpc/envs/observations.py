@@ -71,7 +71,8 @@ STEER_RATE_SCALE = 0.05  # [rad/s], the steering-rate limit
 STEER_FADE = (1.0, 2.0)
 """[m] Lateral errors to the path between which the steering correction's authority falls
 linearly from full to none (:func:`ac2mpc.envs.compensation.steer_authority`): far off the
-path, where the policy's view saturates and training hardly went, the base steers alone."""
+path, beyond where the policy's view of the lateral error saturates (0.5 m), the base steers
+alone."""
 CLIP = 5.0
 OBS_SIZE = {"ac": 2 + HISTORY, "ac2mpc": 2 + 3 * HISTORY}
 """Observation sizes of the paper's agents (``compensate = throttle``)."""
