@@ -74,7 +74,7 @@ switches off every ReLU of the 8-wide last layer: 7 of the 10 ``both`` policies 
 reproduction (seeds 0-9, the paper's network) have none active on the S-curve in 1A and
 correct by a constant; with 64 x 64 ReLUs 2 of 4 ``both`` runs (seeds 0-3, 60,000 steps)
 lost all 64 of the second layer. A leaky ReLU (slope 0.01 below 0) cannot switch off for
-good. Measured with throw-away patches (the README's lateral section);
+good. Measured with throw-away patches (docs/lateral.md);
 ``python benchmarks/lateral_weights.py --net-arch ... --activation ...`` repeats such runs."""
 PAPER_ROLLOUT = (300, 50)
 """Steps per rollout (over all environments together) and per minibatch: the paper's, for

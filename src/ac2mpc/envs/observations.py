@@ -41,8 +41,8 @@ index 2 on (own steering corrections at 32..41, MPC steering rates 42..51, later
 The path errors are scaled so that what the MPC leaves on a curve (0.1-0.2 m, a few
 hundredths of a radian) reads about 1, as the other inputs do; they saturate beyond 0.5 m
 and 0.25 rad. At 1 m and 0.2 rad 1 of 6 ``steering`` compensators learned to correct
-(seeds 0-5, 20,000 steps), at these 3 of 8 (a throw-away patch; the figures are in the
-lateral section of the README).
+(seeds 0-5, 20,000 steps), at these 3 of 8 (a throw-away patch; the figures are in
+docs/lateral.md).
 
 Every value is clipped to [-5, 5]. Histories start filled with zeros. The scales are fixed
 constants (no running statistics), so a saved policy needs nothing else to be used again;

@@ -93,7 +93,7 @@ a training-family member (curvature 0.039 1/m, the middle of the family's range,
 than 92% of :func:`training_path`'s draws; outside the draw's exclusion around the
 evaluation path). Chosen over the gentle draw used before (A 2.06 m,
 lambda 110.7 m, 0.0066 1/m), on which a policy that tracks the path but not the speed on
-tighter curves validated as well as one that tracks both (the README's lateral section)."""
+tighter curves validated as well as one that tracks both (docs/lateral.md)."""
 
 
 def validation_path() -> ReferencePath:
