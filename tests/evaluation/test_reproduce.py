@@ -190,6 +190,27 @@ def test_figures_draw_each_controller_against_its_own_reference(tmp_path):
                        atol=1e-6)
 
 
+def test_the_path_figure_draws_each_rows_first_seed_of_any_seed_set(tmp_path):
+    """``reproduce --first-seed 400`` has no seed 0 of a learned row: the figure draws its
+    lowest seed (400, not 1000, which sorts first as text), the deterministic rows' seed 0."""
+    from ac2mpc.evaluation.report import path_series
+
+    (tmp_path / "5A").mkdir()
+    x = np.linspace(0.0, 10.0, 11)
+    for name, offset in (("mpc_seed0", 0.1), ("ac2mpc-both_seed1000", 0.3),
+                         ("ac2mpc-both_seed400", 0.2), ("ac2mpc-both_seed401", 0.4)):
+        with (tmp_path / "5A" / f"{name}.csv").open("w") as fh:
+            fh.write("t_s,x_m,y_m,lateral_error_m\n")
+            for k, xi in enumerate(x):
+                fh.write(f"{0.1 * k:.6f},{xi:.6f},{offset:.6f},{offset:.6f}\n")
+    series = path_series(tmp_path, "5A", ["mpc", "ac2mpc", "ac2mpc-both"])
+    assert set(series) == {"mpc", "ac2mpc-both"}  # no run of ac2mpc: nothing drawn for it
+    assert series["mpc"]["seed"] == 0 and series["ac2mpc-both"]["seed"] == 400
+    assert np.allclose(series["ac2mpc-both"]["lateral"], 0.2)
+    # a straight drive along x: the distance travelled is the x covered
+    assert np.allclose(series["ac2mpc-both"]["distance"], x, atol=1e-6)
+
+
 WORKER_SIGTERM = """
 import os, signal
 from ac2mpc.cli import _terminate

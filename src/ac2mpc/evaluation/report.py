@@ -346,21 +346,40 @@ def lateral_section(rows: list[dict], scenarios: list[str], harder: list[str]) -
     return out
 
 
+def _run_seed(path: Path) -> int:
+    """The seed of a run file ``{controller}_seed{N}.csv``."""
+    return int(path.stem.rsplit("_seed", 1)[1])
+
+
+def path_series(run_dir: Path, scenario: str,
+                controllers: list[str]) -> dict[str, dict[str, np.ndarray | int]]:
+    """What :func:`plot_paths` draws for one scenario: per controller with a run, its first
+    seed's (the lowest, whatever the seed set: ``reproduce --first-seed``) seed, driven x-y
+    path, distance travelled and lateral error."""
+    series: dict[str, dict[str, np.ndarray | int]] = {}
+    for c in controllers:
+        files = [f for f in (run_dir / scenario).glob(f"{c}_seed*.csv")
+                 if f.stem.rsplit("_seed", 1)[0] == c]
+        if not files:
+            continue
+        first = min(files, key=_run_seed)
+        tr = read_trace_csv(first)
+        series[c] = {"seed": _run_seed(first), "x": tr["x_m"], "y": tr["y_m"],
+                     "distance": _distance_travelled(tr), "lateral": tr["lateral_error_m"]}
+    return series
+
+
 def plot_paths(run_dir: Path, scenarios: list[str], controllers: list[str], out: Path,
                name: str, title: str) -> Path:
-    """The paths driven (x-y) and the lateral error against the distance travelled, seed 0
-    of each controller, per scenario."""
+    """The paths driven (x-y) and the lateral error against the distance travelled, the
+    first seed of each controller (:func:`path_series`), per scenario."""
     fig, axes = plt.subplots(2, len(scenarios), figsize=(7 * len(scenarios), 7),
                              squeeze=False)
     for j, sc in enumerate(scenarios):
-        for c in controllers:
-            f = run_dir / sc / f"{c}_seed0.csv"
-            if not f.exists():
-                continue
-            tr = read_trace_csv(f)
-            d = _distance_travelled(tr)
-            axes[0, j].plot(tr["x_m"], tr["y_m"], color=COLOURS[c], lw=1, label=LABEL[c])
-            axes[1, j].plot(d, tr["lateral_error_m"], color=COLOURS[c], lw=1)
+        for c, d in path_series(run_dir, sc, controllers).items():
+            axes[0, j].plot(d["x"], d["y"], color=COLOURS[c], lw=1,
+                            label=f"{LABEL[c]} (seed {d['seed']})")
+            axes[1, j].plot(d["distance"], d["lateral"], color=COLOURS[c], lw=1)
         axes[0, j].set_title(f"scenario {sc}")
         axes[0, j].set_xlabel("x [m]")
         axes[0, j].set_ylabel("y [m]")

@@ -327,7 +327,7 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
     plot_paths(out / "runs", ["1A", *LATERAL_SCENARIOS], ["mpc", "offset-free-mpc", "ac2mpc",
                                                           "ac2mpc-both"], figures,
                "fig9_lateral", "Paths driven (top, x-y) and lateral error against distance "
-               "(bottom): seed 0 of each learned row")
+               "(bottom): the first seed of each row")
     plot_training(out / "train", figures)
     plot_undertrained(rows, figures)
     plot_motivating(out / "runs" / "motivating", figures)
