@@ -150,6 +150,23 @@ def test_late_collapse_of_a_training_run_is_reported(tmp_path):
         "degraded 1 of 2 (seed 0; last policy's validation 95% of the best)")
 
 
+def test_the_summary_names_the_collapse_windows_the_runs_were_judged_on(tmp_path):
+    """5% of a run's episodes, at least 5: 100-episode runs on 5, a 300-episode lateral run
+    on 15, and a quick reproduction's short runs on 5 too (not the default runs' 15)."""
+    from ac2mpc.agents.training import write_curve
+    from ac2mpc.evaluation.reproduce import health_windows, training_efficiency
+
+    for name, episodes in (("ac_seed0", 100), ("ac2mpc_seed0", 100),
+                           ("ac2mpc-both_seed0", 300)):
+        (tmp_path / name).mkdir()
+        write_curve([[k + 1, 202 * (k + 1), 100.0, 0.5, 3.0] for k in range(episodes)],
+                    tmp_path / name / "training_curve.csv")
+    eff = training_efficiency(tmp_path, mpc_error=0.5)
+    assert health_windows(eff) == "5 episodes for AC, AC²MPC; 15 for AC²MPC (both)"
+    short = [e for e in eff if e["agent"] != "ac2mpc-both"]
+    assert health_windows(short) == "5 episodes for AC, AC²MPC"
+
+
 def test_lateral_policies_worse_than_the_base_at_a_validation_speed_are_counted(tmp_path):
     from ac2mpc.agents.training import write_curve
     from ac2mpc.evaluation.reproduce import lateral_counts, training_efficiency

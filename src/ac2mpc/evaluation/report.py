@@ -351,6 +351,12 @@ def _run_seed(path: Path) -> int:
     return int(path.stem.rsplit("_seed", 1)[1])
 
 
+def _seed_files(run_dir: Path, scenario: str, controller: str) -> list[Path]:
+    """One controller's run files in one scenario, in seed order (as numbers: 400 before
+    1000)."""
+    return sorted((run_dir / scenario).glob(f"{controller}_seed*.csv"), key=_run_seed)
+
+
 def path_series(run_dir: Path, scenario: str,
                 controllers: list[str]) -> dict[str, dict[str, np.ndarray | int]]:
     """What :func:`plot_paths` draws for one scenario: per controller with a run, its first
@@ -358,11 +364,10 @@ def path_series(run_dir: Path, scenario: str,
     path, distance travelled and lateral error."""
     series: dict[str, dict[str, np.ndarray | int]] = {}
     for c in controllers:
-        files = [f for f in (run_dir / scenario).glob(f"{c}_seed*.csv")
-                 if f.stem.rsplit("_seed", 1)[0] == c]
+        files = _seed_files(run_dir, scenario, c)
         if not files:
             continue
-        first = min(files, key=_run_seed)
+        first = files[0]
         tr = read_trace_csv(first)
         series[c] = {"seed": _run_seed(first), "x": tr["x_m"], "y": tr["y_m"],
                      "distance": _distance_travelled(tr), "lateral": tr["lateral_error_m"]}
@@ -395,8 +400,7 @@ def plot_paths(run_dir: Path, scenarios: list[str], controllers: list[str], out:
 
 def _seed_traces(run_dir: Path, scenario: str, controller: str) -> list[dict[str, np.ndarray]]:
     """Every seed's trace of one controller in one scenario, in seed order."""
-    return [read_trace_csv(p)
-            for p in sorted((run_dir / scenario).glob(f"{controller}_seed*.csv"))]
+    return [read_trace_csv(p) for p in _seed_files(run_dir, scenario, controller)]
 
 
 def _distance_travelled(trace: dict[str, np.ndarray]) -> np.ndarray:

@@ -289,6 +289,19 @@ def health_counts(eff: list[dict], agent: str) -> str:
     return f"{count('collapsed')}, {count('degraded')}"
 
 
+def health_windows(eff: list[dict]) -> str:
+    """The moving-average windows the runs' collapse flags were judged on, per agent:
+    '5 episodes for AC, AC²MPC; 15 for AC²MPC (both)'."""
+    agents: dict[int, list[str]] = {}
+    for e in eff:
+        names = agents.setdefault(e["window_episodes"], [])
+        if LABEL[e["agent"]] not in names:
+            names.append(LABEL[e["agent"]])
+    return "; ".join(f"{w} episodes for {', '.join(names)}" if k == 0
+                     else f"{w} for {', '.join(names)}"
+                     for k, (w, names) in enumerate(sorted(agents.items())))
+
+
 def _num(x: float | None, digits: int = 0) -> str:
     return "—" if x is None or math.isnan(x) else f"{x:.{digits}f}"
 
@@ -446,8 +459,8 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
         f"the {HEALTH_WINDOW}-episode mean training speed error first falls below the MPC's "
         f"own on the training references, {mpc_error:.3f} m/s (the same yardstick for both "
         "agents; — never). Best and final: the moving-average reward over "
-        f"{HEALTH_FRACTION:.0%} of the run's episodes (at least {HEALTH_WINDOW}; 5 for 20,000 "
-        "steps, 15 for the lateral runs' 60,000), best over the run and at its end; "
+        f"{HEALTH_FRACTION:.0%} of the run's episodes (at least {HEALTH_WINDOW}; here "
+        f"{health_windows(eff)}), best over the run and at its end; "
         f"collapsed: final < {COLLAPSE_FRACTION:.0%} of best, "
         f"degraded: < {DEGRADED_FRACTION:.0%}. Last validation: the last policy's score on "
         "the fixed validation episodes over the best validated one's (the training episodes "
