@@ -120,6 +120,18 @@ class ObserverConfig:
     the 0.10 ms budget on the machine that measured it), and it still misses 6 of 6. Not
     adopted: ``MPCConfig(stages=20, r=(6.0, 100.0))`` with ``ObserverConfig(disturbance_walk=
     0.001)`` is that controller, for a user whose budget allows it.
+
+    The same direction with the QP's size kept (throw-away patches of the MPC, scored by the
+    same procedure and then on the six scenarios): 10 stages of growing length over 5 s (0.1,
+    0.15, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.9, 1.15 s, or 0.2, 0.2, 0.3, 0.3, 0.4, 0.5, 0.6,
+    0.7, 0.9, 0.9 s), the costs weighted by stage length or not, the acceleration weight
+    1-32, the walk 0.001-0.002: below the PID in 6 of 6 wherever the training data's jerk
+    was 3.39-5.29 m/s^3 (over the cap; the closest, the second grid at weight 8: 0.4013 m/s,
+    1A 0.3460 against 0.3466), within the cap only at weight 32 (2.995 m/s^3, 0.4041 m/s, 4
+    of 6). A cost on the first move's change from the last command (move suppression, weight
+    10-80; the standard MPC handle on jerk) made both worse here (0.419-0.827 m/s, jerk
+    2.75-5.51): the slower command and the observer ring. On this plant the PID and the
+    offset-free MPC sit on one error-jerk trade-off, a few tenths of a percent apart.
     """
 
     speed_noise: float = 0.02
