@@ -31,7 +31,7 @@ from ac2mpc.envs.observations import AGENTS, COMPENSATE
 from ac2mpc.errors import DivergenceError, ParameterError, check_range
 from ac2mpc.evaluation.executors import EXECUTORS
 from ac2mpc.evaluation.reproduce import ReproduceConfig, evaluate, reproduce
-from ac2mpc.evaluation.runs import EVALUATED
+from ac2mpc.evaluation.runs import BASELINES, EVALUATED
 from ac2mpc.evaluation.simulation import (
     CONTROLLERS,
     PLANTS,
@@ -354,7 +354,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="reference speed: constant:V | varying | FILE.csv (s_m,v_mps)")
     ev.add_argument("--path", default="s-curve", help="straight | s-curve | FILE.csv (x_m,y_m)")
     ev.add_argument("--controllers", help="comma-separated, of " + ",".join(EVALUATED)
-                    + " [default: mpc, pid and every policy found under --policies]")
+                    + f" [default: {', '.join(BASELINES)} and every policy found under "
+                      "--policies]")
     ev.add_argument("--duration", type=_finite("--duration", 0.0, 3600.0, low_open=True,
                                                 unit="s"), default=30.0)
     ev.add_argument("--workers", type=_count("--workers"), default=2, help="parallel runs")
