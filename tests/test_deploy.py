@@ -115,6 +115,8 @@ def test_corrupt_or_mismatched_controller_json_is_a_clear_error(exported, tmp_pa
     good = (model / "controller.json").read_text()
     with pytest.raises(ParameterError, match="holds no controller.json"):
         read_controller(tmp_path)
+    with pytest.raises(ParameterError, match="is not a folder"):
+        read_controller(tmp_path / "missing")
     cases = [
         (good[:40], "is corrupt"),
         (good.replace('"format": 1', '"format": 7'), "format 7; this version"),

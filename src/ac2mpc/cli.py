@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import signal
 import sys
 import threading
 from collections.abc import Sequence
 from pathlib import Path
 
+from ac2mpc.agents.policy import read_metadata
 from ac2mpc.agents.recipes import RECIPES
 from ac2mpc.agents.training import (
     CURVE_FILE,
@@ -29,7 +31,7 @@ from ac2mpc.control.mpc import MODES as MPC_MODES
 from ac2mpc.control.mpc import QP_SOLVERS
 from ac2mpc.envs.observations import AGENTS, COMPENSATE
 from ac2mpc.errors import DivergenceError, ParameterError, check_range
-from ac2mpc.evaluation.executors import EXECUTORS
+from ac2mpc.evaluation.executors import EXECUTORS, MAX_WORKERS
 from ac2mpc.evaluation.reproduce import ReproduceConfig, evaluate, reproduce
 from ac2mpc.evaluation.runs import BASELINES, EVALUATED
 from ac2mpc.evaluation.simulation import (
@@ -89,6 +91,21 @@ class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
             action.help = action_help
 
 
+_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$",
+                              re.IGNORECASE)
+
+
+def _folder(name: str):
+    """An argparse type: a folder name that is not empty."""
+
+    def parse(text: str) -> str:
+        if not text.strip():
+            raise argparse.ArgumentTypeError(f"{name} = {text!r} is empty; name a folder")
+        return text
+
+    return parse
+
+
 class _Parser(argparse.ArgumentParser):
     """Bad usage: one line on stderr and exit status 2, no usage dump; --help shows each
     option's default."""
@@ -96,6 +113,9 @@ class _Parser(argparse.ArgumentParser):
     def __init__(self, *args, **kwargs) -> None:
         kwargs.setdefault("formatter_class", _HelpFormatter)
         super().__init__(*args, **kwargs)
+        # argparse takes only -1 and -1.5 for numbers, so "--slip -1e-3" or "--slip -inf"
+        # would read as a missing value; no option here starts with a digit, ".", "i" or "n"
+        self._negative_number_matcher = _NEGATIVE_NUMBER
 
     def add_argument(self, *args, **kwargs):
         action = super().add_argument(*args, **kwargs)
@@ -105,8 +125,10 @@ class _Parser(argparse.ArgumentParser):
         return action
 
     def error(self, message: str):  # type: ignore[override]
-        if message.startswith("argument ") and ": " in message:
-            message = message.split(": ", 1)[1]
+        named = re.match(r"argument (\S+?)(?:/\S+)?: (.*)", message, re.DOTALL)
+        if named:  # "argument --slip: --slip = 2 ..." -> the type's own message names it
+            name, rest = named.groups()
+            message = rest if rest.startswith(name) else f"{name}: {rest}"
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
@@ -127,8 +149,16 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         model=args.model)
     if args.controller != "open-loop" and (args.throttle or args.brake or args.steer):
         raise ParameterError("--throttle/--brake/--steer apply to --controller open-loop only")
+    if args.policy is not None and args.controller not in ("ac", "ac2mpc"):
+        raise ParameterError(f"--policy applies to --controller ac|ac2mpc only, not "
+                             f"{args.controller}")
+    if args.model is not None and args.controller != "deployed":
+        raise ParameterError(f"--model applies to --controller deployed only, not "
+                             f"{args.controller}")
     if args.controller != "open-loop":
         check_path_start(setup.path)
+    if args.policy is not None:
+        read_metadata(args.policy)  # a missing or foreign policy file: before --out is made
     claim_output(args.out)  # before the run, not after it
     summary = simulate(setup, args.out)
     out = Path(args.out)
@@ -181,15 +211,22 @@ def cmd_train(args: argparse.Namespace) -> int:
                       **overrides)
     r = train(cfg, args.out)
     s90, _ = steps_to_fraction(r.curve)
-    what = f"resumed from step {r.resumed_from}" if r.resumed_from else "trained"
     out = Path(args.out)
     on = f" on {cfg.base}" if cfg.agent == "ac2mpc" else ""
     if cfg.compensate != "throttle":
         on += f", compensating {cfg.compensate}"
-    print(f"{args.controller}{on} (recipe {cfg.recipe}): {what} to {r.steps} steps, {r.episodes} "
-          f"episodes in {r.wall_seconds:.1f} s; 90% of the final reward at step {s90:.0f}")
-    print(f"wrote {out / UNDERTRAINED_POLICY}, {out / FINAL_POLICY}, {out / CURVE_FILE}, "
-          f"{out / SUMMARY_FILE}, {out / 'training_curve.png'}")
+    done = r.resumed_from >= r.steps
+    if done:
+        what = "already trained"
+    else:
+        what = f"resumed from step {r.resumed_from}" if r.resumed_from else "trained"
+    whole = (f" (whole rollouts of {cfg.rollout_steps})" if r.steps != cfg.steps and not done
+             else "")
+    print(f"{args.controller}{on} (recipe {cfg.recipe}): {what} to {r.steps} steps{whole}, "
+          f"{r.episodes} episodes in {r.wall_seconds:.1f} s; 90% of the final reward at step "
+          f"{s90:.0f}")
+    print(f"{'holds' if done else 'wrote'} {out / UNDERTRAINED_POLICY}, {out / FINAL_POLICY}, "
+          f"{out / CURVE_FILE}, {out / SUMMARY_FILE}, {out / 'training_curve.png'}")
     print(f"training {health_text(r.health)}")
     return 0
 
@@ -262,7 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--profile", default="constant:3.0",
                      help="reference speed: constant:V | varying | FILE.csv (s_m,v_mps)")
     sim.add_argument("--path", default="straight",
-                     help="straight | s-curve | FILE.csv (x_m,y_m)")
+                     help="straight | s-curve | tight-s-curve | FILE.csv (x_m,y_m)")
     sim.add_argument("--mpc-mode", choices=MPC_MODES, default="rti",
                      help="one SQP iteration per step (rti) or converged SQP")
     sim.add_argument("--qp-solver", choices=QP_SOLVERS,
@@ -283,7 +320,7 @@ def build_parser() -> argparse.ArgumentParser:
                                                 unit="s"), required=True)
     sim.add_argument("--seed", type=_count("--seed", 0), default=0,
                      help="seed of the plant's sensor noise")
-    sim.add_argument("--out", required=True, help="output folder")
+    sim.add_argument("--out", type=_folder("--out"), required=True, help="output folder")
     sim.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     sim.set_defaults(func=cmd_simulate)
 
@@ -301,7 +338,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="ac2mpc: what the agent corrects: the throttle (the paper), the "
                          "steering rate, or both (trains on curved paths, with 64x64 leaky "
                          "ReLU networks; give it about 60000 steps)")
-    tr.add_argument("--out", required=True, help="output folder (re-use it to resume)")
+    tr.add_argument("--out", type=_folder("--out"), required=True,
+                    help="output folder (re-use it to resume)")
     tr.add_argument("--terrain", default="terrain-1", help="training terrain")
     tr.add_argument("--envs", type=_count("--envs"),
                     help="environments stepped together (the 300 rollout steps are shared "
@@ -328,7 +366,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     ex = sub.add_parser("export", help="export a trained policy to ONNX for deployment")
     ex.add_argument("--policy", required=True, help="trained policy (.zip)")
-    ex.add_argument("--out", required=True, help="output folder: policy.onnx, controller.json")
+    ex.add_argument("--out", type=_folder("--out"), required=True,
+                    help="output folder: policy.onnx, controller.json")
     ex.set_defaults(func=cmd_export)
 
     rp = sub.add_parser("reproduce", help="the paper's study over seeds: train, evaluate, "
@@ -339,9 +378,11 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--recipe", choices=list(RECIPES), help="training recipe [default robust]")
     rp.add_argument("--quick", action="store_true",
                     help="2 seeds, 5,000 training steps, 20 s runs: every output in minutes")
-    rp.add_argument("--workers", type=_count("--workers"), help="parallel jobs [default 2]")
+    rp.add_argument("--workers", type=_count("--workers", 1, MAX_WORKERS),
+                    help="parallel jobs [default 2]")
     rp.add_argument("--executor", choices=EXECUTORS, help="where jobs run [default process]")
-    rp.add_argument("--out", required=True, help="output folder (re-use it to resume)")
+    rp.add_argument("--out", type=_folder("--out"), required=True,
+                    help="output folder (re-use it to resume)")
     rp.set_defaults(func=cmd_reproduce)
 
     ev = sub.add_parser("evaluate", help="evaluate controllers on your terrain and profile")
@@ -352,14 +393,16 @@ def build_parser() -> argparse.ArgumentParser:
                          "or a course)")
     ev.add_argument("--profile", default="constant:3.0",
                     help="reference speed: constant:V | varying | FILE.csv (s_m,v_mps)")
-    ev.add_argument("--path", default="s-curve", help="straight | s-curve | FILE.csv (x_m,y_m)")
+    ev.add_argument("--path", default="s-curve",
+                    help="straight | s-curve | tight-s-curve | FILE.csv (x_m,y_m)")
     ev.add_argument("--controllers", help="comma-separated, of " + ",".join(EVALUATED)
                     + f" [default: {', '.join(BASELINES)} and every policy found under "
                       "--policies]")
     ev.add_argument("--duration", type=_finite("--duration", 0.0, 3600.0, low_open=True,
                                                 unit="s"), default=30.0)
-    ev.add_argument("--workers", type=_count("--workers"), default=2, help="parallel runs")
-    ev.add_argument("--out", required=True, help="output folder")
+    ev.add_argument("--workers", type=_count("--workers", 1, MAX_WORKERS), default=2,
+                    help="parallel runs")
+    ev.add_argument("--out", type=_folder("--out"), required=True, help="output folder")
     ev.set_defaults(func=cmd_evaluate)
 
     wt = sub.add_parser("wheel-test", help="single rigid wheel at fixed slip on a soil")
@@ -377,6 +420,9 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+RESUMABLE = ("train", "reproduce")
+"""The commands that pick an interrupted run up where it stopped."""
+
 EXTRA_OF = {"torch": "train", "stable_baselines3": "train", "onnxruntime": "deploy"}
 """The optional packages (pyproject.toml's extras) a command may need."""
 
@@ -393,7 +439,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
         return int(args.func(args))
     except KeyboardInterrupt:
-        print("ac2mpc: interrupted; re-run the same command to resume", file=sys.stderr)
+        command = next((a for a in (argv if argv is not None else sys.argv[1:])
+                        if not a.startswith("-")), "")
+        again = ("re-run the same command to resume" if command in RESUMABLE
+                 else "nothing was written")
+        print(f"ac2mpc: interrupted; {again}", file=sys.stderr)
         return 130
     except ModuleNotFoundError as exc:
         extra = EXTRA_OF.get((exc.name or "").split(".")[0])

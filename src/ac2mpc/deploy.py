@@ -35,6 +35,9 @@ def read_controller(folder: str | Path) -> dict[str, Any]:
     """``controller.json`` of an export, checked against this version of ac2mpc."""
     d = Path(folder)
     f = d / CONTROLLER_FILE
+    if not d.is_dir():
+        raise ParameterError(f"--model = {str(d)!r} is not a folder (an export's folder, "
+                             "written by ac2mpc export)")
     if not f.is_file():
         raise ParameterError(f"--model = {str(d)!r} holds no {CONTROLLER_FILE} (write one with "
                              "ac2mpc export)")

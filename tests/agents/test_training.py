@@ -1,5 +1,6 @@
 import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -38,6 +39,10 @@ def test_training_writes_policies_and_curve(trained, agent):
     assert header == "episode,steps,episode_reward,episode_v_rms_mps,reference_speed_mps"
     assert read_metadata(d / "policy_undertrained.zip")["steps"] == 300
     assert read_metadata(d / "policy_final.zip")["steps"] == 600
+    umask = os.umask(0)
+    os.umask(umask)
+    for f in ("policy_final.zip", "checkpoint.zip", "training_curve.csv"):
+        assert (d / f).stat().st_mode & 0o777 == 0o666 & ~umask  # as open() would make it
     rows = [list(map(float, line.split(","))) for line in
             (d / "training_curve.csv").read_text().splitlines()[1:]]
     assert all(math.isfinite(x) for row in rows for x in row)
@@ -162,6 +167,41 @@ def test_interrupted_training_resumes_from_its_last_checkpoint(tmp_path, monkeyp
         train(TrainConfig("ac", 900, seed=1, learning_rate=0.001, **SMALL), tmp_path)
 
 
+def test_a_resumed_run_never_keeps_a_best_policy_from_training_it_replays(tmp_path,
+                                                                         monkeypatch):
+    """Validations at 400 and 800, checkpoints every 300: a new best at 400, then Ctrl-C at
+    600. The best policy must be one whose validation the resumed run lists (the run
+    resumes from 400, not from the checkpoint at 300 and a best from the replayed 400)."""
+    from ac2mpc.agents import training
+
+    cfg = TrainConfig("ac2mpc", 1200, seed=1, validate_every=400, validation_seconds=3.0,
+                      **SMALL)
+    scores = iter([10.0, 100.0])  # step 0, then the best at 400; afterwards 5 each time
+
+    def scripted(model, env):
+        return next(scores, 5.0), 0.5, [0.0] * env.num_envs
+
+    real_save = training.save_policy
+
+    def interrupted(model, path, metadata):
+        if path.name == training.CHECKPOINT and metadata["steps"] == 600:
+            raise KeyboardInterrupt
+        return real_save(model, path, metadata)
+
+    monkeypatch.setattr(training, "validate", scripted)
+    monkeypatch.setattr(training, "save_policy", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, tmp_path)
+    monkeypatch.setattr(training, "save_policy", real_save)
+    r = train(cfg, tmp_path)
+    assert r.resumed_from == 400
+    listed = {(int(v[0]), v[1]) for v in r.validation}
+    best = read_metadata(tmp_path / training.BEST_POLICY)
+    assert (best["steps"], best["validation_score"]) == (400, 100.0)
+    assert (400, 100.0) in listed and max(s for _, s in listed) == 100.0
+    assert read_metadata(tmp_path / "policy_final.zip")["steps"] == 400
+
+
 @pytest.mark.parametrize("recipe", list(RECIPES))
 def test_recipe_round_trips_into_policy_metadata(tmp_path, recipe, capsys):
     from ac2mpc.cli import main
@@ -170,6 +210,11 @@ def test_recipe_round_trips_into_policy_metadata(tmp_path, recipe, capsys):
                  "--recipe", recipe, "--out", str(tmp_path), "--no-progress"]) == 0
     closing = capsys.readouterr().out.splitlines()
     assert f"recipe {recipe}" in closing[0] and closing[-1].startswith("training ")
+    # run again: nothing to train, and it says so instead of "resumed" and "wrote"
+    assert main(["train", "--controller", "ac2mpc", "--steps", "300", "--seed", "2",
+                 "--recipe", recipe, "--out", str(tmp_path), "--no-progress"]) == 0
+    again = capsys.readouterr().out.splitlines()
+    assert "already trained to 300 steps" in again[0] and again[1].startswith("holds ")
     want = RECIPES[recipe]
     for name in ("policy_final.zip", "policy_undertrained.zip"):
         meta = read_metadata(tmp_path / name)

@@ -68,7 +68,9 @@ def test_profiles_and_paths_from_files(tmp_path):
     ("text", "match"),
     [("s_m,v\n0,1\n", "columns s_m,v_mps"), ("s_m,v_mps\n0,1\n0,2\n", "increase"),
      ("s_m,v_mps\n0,-1\n", r"v_mps = -1 is outside the allowed range \[0, 40\]"),
-     ("s_m,v_mps\n0,fast\n", "not a number")],
+     ("s_m,v_mps\n0,1\n5,fast\n", "line 3: column v_mps = 'fast' is not a number"),
+     ("s_m,v_mps\n0,1\n5\n", "line 3: column v_mps = missing is not a number"),
+     ("s_m,v_mps\n0,1\n5,2,7\n", "line 3: 3 values for the header's 2 columns")],
 )
 def test_bad_profile_files(tmp_path, text, match):
     f = tmp_path / "bad.csv"

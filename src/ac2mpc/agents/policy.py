@@ -14,6 +14,7 @@ from typing import Any
 from ac2mpc.control.bases import DEFAULT_BASE, check_base
 from ac2mpc.envs.observations import ObservationBuilder, check_agent, obs_size
 from ac2mpc.errors import ParameterError
+from ac2mpc.files import file_mode
 
 META_NAME = "ac2mpc.json"
 FORMAT = 2
@@ -42,6 +43,9 @@ def save_policy(model, path: str | Path, metadata: dict[str, Any]) -> Path:
         model.save(tmp)
         with zipfile.ZipFile(tmp, "a") as zf:
             zf.writestr(META_NAME, json.dumps({"format": FORMAT, **metadata}, indent=2))
+        with open(tmp, "rb") as fh:  # on disk before the rename, as files.write_atomic
+            os.fsync(fh.fileno())
+        os.chmod(tmp, file_mode())  # mkstemp makes 0600; a written file follows the umask
         os.replace(tmp, p)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -51,6 +55,9 @@ def save_policy(model, path: str | Path, metadata: dict[str, Any]) -> Path:
 
 def read_metadata(path: str | Path) -> dict[str, Any]:
     p = Path(path)
+    if p.is_dir():
+        raise ParameterError(f"policy {str(p)!r} is a folder; name the policy file (.zip) "
+                             "inside it")
     if not p.is_file():
         raise ParameterError(f"policy {str(p)!r} does not exist")
     if not zipfile.is_zipfile(p):

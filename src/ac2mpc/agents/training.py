@@ -694,11 +694,18 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
     def run_validation(steps: int, last: bool = False) -> None:
         score, error, lateral = validate(model, val_env)
         best = max((v[1] for v in validation), default=-math.inf)
-        if cfg.keep_best and score > best:
+        new_best = cfg.keep_best and score > best
+        if new_best:
             save_policy(model, best_file, {**meta, "steps": steps, "validation_score": score})
         validation.append([steps, score, error, lateral])
         if cfg.rollback and not last and 0.0 < best and score < COLLAPSE_FRACTION * best:
             rollbacks.append(steps)  # carried out when the next rollout starts
+        if new_best and steps > resumed_from and not last:
+            # a new best policy is written with a checkpoint and the state that lists its
+            # validation, so an interrupted run resumes from here and never keeps a best
+            # policy from training it then replays (nor rolls back to one)
+            save_policy(model, checkpoint, {**meta, "steps": steps})
+            save_state(steps, False)
 
     def save_state(steps: int, finished: bool) -> None:
         write_curve(rows, curve_file)

@@ -238,7 +238,7 @@ def _read_csv(file: str | Path, columns: tuple[str, ...]) -> dict[str, np.ndarra
             if reader.fieldnames:
                 reader.fieldnames = [f.strip().lower() for f in reader.fieldnames]
             header = list(reader.fieldnames or [])
-            rows = list(reader)
+            rows = [(reader.line_num, r) for r in reader]
     except FileNotFoundError:
         raise ParameterError(f"file {str(p)!r} does not exist") from None
     except IsADirectoryError:
@@ -254,14 +254,19 @@ def _read_csv(file: str | Path, columns: tuple[str, ...]) -> dict[str, np.ndarra
                              f"header has {found}")
     if not rows:
         raise ParameterError(f"{str(p)!r} has a header but no data rows")
-    out = {}
-    for c in columns:
-        try:
-            out[c] = np.array([float(r[c]) for r in rows])
-        except (TypeError, ValueError):
-            raise ParameterError(f"{str(p)!r}: column {c} holds a value that is not a number") \
-                from None
-    return out
+    values: dict[str, list[float]] = {c: [] for c in columns}
+    for line, r in rows:
+        if None in r:  # csv.DictReader's key for the values beyond the header's
+            raise ParameterError(f"{str(p)!r} line {line}: {len(header) + len(r[None])} "
+                                 f"values for the header's {len(header)} columns")
+        for c in columns:
+            try:
+                values[c].append(float(r[c]))
+            except (TypeError, ValueError):
+                shown = "missing" if r[c] is None else f"{r[c]!r}"
+                raise ParameterError(f"{str(p)!r} line {line}: column {c} = {shown} is not a "
+                                     "number") from None
+    return {c: np.array(v) for c, v in values.items()}
 
 
 class PathTracker:

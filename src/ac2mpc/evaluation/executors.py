@@ -13,6 +13,9 @@ from typing import Any
 from ac2mpc.errors import ParameterError
 
 EXECUTORS = ("process", "ray")
+MAX_WORKERS = 256
+"""The most workers a pool may have (one per job is the most that can help, and a pool
+starts its processes before the first job runs)."""
 
 
 INTERRUPT_GRACE_S = 1.0
@@ -117,6 +120,8 @@ class RayExecutor:
 
 
 def make_executor(kind: str, workers: int):
+    if not isinstance(workers, int) or not 1 <= workers <= MAX_WORKERS:
+        raise ParameterError(f"workers = {workers!r} must be an integer in [1, {MAX_WORKERS}]")
     if kind == "process":
         return ProcessExecutor(workers)
     if kind == "ray":

@@ -29,6 +29,9 @@ G = 9.81
 # Rig outputs recorded each step: sinkage, drawbar pull, driving torque, soil work, x.
 R_SINK, R_PULL, R_TORQUE, R_WORK, R_X, R_FZ = range(6)
 RIG_FIELDS = 6
+MAX_RIG_SECONDS = 1000.0
+"""[s] The longest run (distance / speed): the longest distance at the default 1 m/s, about
+100 s of wall time."""
 
 
 @dataclass(frozen=True)
@@ -128,6 +131,10 @@ def wheel_test(
         v_wheel, v_carriage = speed * (1.0 + slip), speed
     omega = v_wheel / radius
     seconds = distance / speed
+    if seconds > MAX_RIG_SECONDS:
+        raise ParameterError(f"distance / speed = {distance:g} m / {speed:g} m/s = "
+                             f"{seconds:.4g} s of rig time; at most {MAX_RIG_SECONDS:g} s "
+                             "(a shorter distance or a higher speed)")
     n_steps = int(math.ceil(seconds / dt))
     if grid is None:
         grid = SoilGrid(spacing)
@@ -150,6 +157,10 @@ def wheel_test(
     travelled = tail[-1, R_X] - tail[0, R_X]
     compaction = float(tail[:, R_WORK].sum() / travelled) if travelled > 1e-6 else None
     sinkage = float(tail[:, R_SINK].mean())
+    if sinkage >= radius:
+        raise ParameterError(f"load = {load:g} N buries the wheel in {soil.name} (sinkage "
+                             f"{sinkage:.3g} m, radius {radius:g} m): the contact model holds "
+                             "only above the axle; a lower load")
     return WheelTestResult(
         terrain=soil.name, load_n=load, slip=slip, carriage_speed_mps=v_carriage,
         wheel_speed_radps=omega, sinkage_m=sinkage,
