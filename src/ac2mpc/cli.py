@@ -402,7 +402,9 @@ def build_parser() -> argparse.ArgumentParser:
                                                 unit="s"), default=30.0)
     ev.add_argument("--workers", type=_count("--workers", 1, MAX_WORKERS), default=2,
                     help="parallel runs")
-    ev.add_argument("--out", type=_folder("--out"), required=True, help="output folder")
+    ev.add_argument("--out", type=_folder("--out"), required=True,
+                    help="output folder (re-use it to resume, or to add controllers; other "
+                         "settings are refused)")
     ev.set_defaults(func=cmd_evaluate)
 
     wt = sub.add_parser("wheel-test", help="single rigid wheel at fixed slip on a soil")
@@ -420,7 +422,7 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-RESUMABLE = ("train", "reproduce")
+RESUMABLE = ("train", "reproduce", "evaluate")
 """The commands that pick an interrupted run up where it stopped."""
 
 EXTRA_OF = {"torch": "train", "stable_baselines3": "train", "onnxruntime": "deploy"}

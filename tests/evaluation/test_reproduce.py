@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from ac2mpc.agents.training import LATERAL_STEPS_FACTOR
+from ac2mpc.errors import ParameterError
 from ac2mpc.evaluation.executors import make_executor
 from ac2mpc.evaluation.report import RESULT_COLUMNS
 from ac2mpc.evaluation.reproduce import ReproduceConfig, evaluate, reproduce
@@ -100,6 +101,19 @@ def test_evaluate_on_a_users_soil_and_profile(tiny_run, tmp_path):
     table = read_rows(res / "results.csv")
     assert list(table[0]) == RESULT_COLUMNS and {r["scenario"] for r in table} == {"custom"}
     assert (res / "summary.md").exists() and (res / "figures" / "custom.png").exists()
+    # its runs are reused on a re-run, so the folder takes further controllers and refuses
+    # other settings (an edited profile file is one)
+    more = evaluate(out / "train" / "ac2mpc_seed0", str(soil), str(prof), "straight",
+                    ["mpc", "pid"], 3.0, res)
+    assert [r for r in more if r["controller"] == "mpc"] == [r for r in rows
+                                                             if r["controller"] == "mpc"]
+    with pytest.raises(ParameterError, match="other settings \\(terrain\\)"):
+        evaluate(out / "train" / "ac2mpc_seed0", "terrain-1", str(prof), "straight",
+                 ["mpc"], 3.0, res)
+    prof.write_text("s_m,v_mps\n0,2\n20,3.5\n")
+    with pytest.raises(ParameterError, match="other settings \\(profile\\)"):
+        evaluate(out / "train" / "ac2mpc_seed0", str(soil), str(prof), "straight",
+                 ["mpc"], 3.0, res)
 
 
 def test_ray_executor_runs_jobs_on_a_local_instance(tmp_path):

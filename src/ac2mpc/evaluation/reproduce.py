@@ -11,6 +11,7 @@ they run once per scenario and their row is repeated for every seed.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import time
@@ -522,6 +523,35 @@ def find_policies(folder: Path) -> dict[str, dict[int, Path]]:
     return found
 
 
+EVALUATION_FILE = "evaluation.json"
+"""The settings an evaluation's run files were made with (its runs are reused on a re-run,
+so a folder takes further controllers, never other settings)."""
+
+
+def _spec_key(spec: str) -> str:
+    """A terrain, profile or path as given, and for a file its content's hash (an edited
+    file is another setting)."""
+    p = Path(spec)
+    if p.is_file():
+        return f"{p.resolve()} sha256:{hashlib.sha256(p.read_bytes()).hexdigest()[:16]}"
+    return spec
+
+
+def _check_evaluation_settings(out: Path, settings: dict) -> None:
+    stored = out / EVALUATION_FILE
+    if stored.exists():
+        try:
+            prev = json.loads(stored.read_text())
+        except json.JSONDecodeError as exc:
+            raise ParameterError(f"{stored} is corrupt ({exc}); remove {out} to start "
+                                 "again") from None
+        diff = sorted(k for k in settings if prev.get(k) != settings[k])
+        if diff:
+            raise ParameterError(f"{out} holds an evaluation with other settings "
+                                 f"({', '.join(diff)}); use a new --out or remove it")
+    write_json(stored, settings)
+
+
 def evaluate(policies: str | Path, terrain: str, profile: str, path: str,
              controllers: list[str] | None, seconds: float, out: str | Path,
              workers: int = 2) -> list[dict]:
@@ -540,6 +570,9 @@ def evaluate(policies: str | Path, terrain: str, profile: str, path: str,
         raise ParameterError(f"controllers: none given; choose from {', '.join(EVALUATED)}")
     found = find_policies(Path(policies)) if any(c in LEARNED for c in controllers) else {}
     out = claim_output(out)
+    _check_evaluation_settings(out, {"policies": str(Path(policies).resolve()),
+                                     "terrain": _spec_key(terrain), "profile": _spec_key(profile),
+                                     "path": _spec_key(path), "seconds": seconds})
     jobs = []
     for c in controllers:
         if c in LEARNED:
