@@ -29,6 +29,7 @@ from ac2mpc.agents.training import (
 from ac2mpc.control.bases import BASES, DEFAULT_BASE
 from ac2mpc.control.mpc import MODES as MPC_MODES
 from ac2mpc.control.mpc import QP_SOLVERS
+from ac2mpc.deploy import read_controller
 from ac2mpc.envs.observations import AGENTS, COMPENSATE
 from ac2mpc.errors import DivergenceError, ParameterError, check_range
 from ac2mpc.evaluation.executors import EXECUTORS, MAX_WORKERS
@@ -157,8 +158,17 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                              f"{args.controller}")
     if args.controller != "open-loop":
         check_path_start(setup.path)
-    if args.policy is not None:
-        read_metadata(args.policy)  # a missing or foreign policy file: before --out is made
+    if args.controller in ("ac", "ac2mpc"):  # a missing or foreign policy: before --out
+        if args.policy is None:
+            raise ParameterError(f"--controller {args.controller} needs --policy PATH")
+        trained_for = read_metadata(args.policy).get("agent")
+        if trained_for != args.controller:
+            raise ParameterError(f"policy {args.policy!r} was trained for agent "
+                                 f"{trained_for!r}, not {args.controller!r}")
+    if args.controller == "deployed":
+        if args.model is None:
+            raise ParameterError("--controller deployed needs --model DIR")
+        read_controller(args.model)
     claim_output(args.out)  # before the run, not after it
     summary = simulate(setup, args.out)
     out = Path(args.out)
@@ -215,7 +225,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     on = f" on {cfg.base}" if cfg.agent == "ac2mpc" else ""
     if cfg.compensate != "throttle":
         on += f", compensating {cfg.compensate}"
-    done = r.resumed_from >= r.steps
+    done = r.already
     if done:
         what = "already trained"
     else:
@@ -444,7 +454,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         command = next((a for a in (argv if argv is not None else sys.argv[1:])
                         if not a.startswith("-")), "")
         again = ("re-run the same command to resume" if command in RESUMABLE
-                 else "nothing was written")
+                 else "re-run the same command to start it again")
         print(f"ac2mpc: interrupted; {again}", file=sys.stderr)
         return 130
     except ModuleNotFoundError as exc:

@@ -17,6 +17,12 @@ LOCK_NAME = ".ac2mpc.lock"
 
 
 def _umask() -> int:
+    try:  # Linux says it without changing it (setting it to read it races with threads)
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
     mask = os.umask(0)
     os.umask(mask)
     return mask

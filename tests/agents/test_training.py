@@ -167,11 +167,14 @@ def test_interrupted_training_resumes_from_its_last_checkpoint(tmp_path, monkeyp
         train(TrainConfig("ac", 900, seed=1, learning_rate=0.001, **SMALL), tmp_path)
 
 
-def test_a_resumed_run_never_keeps_a_best_policy_from_training_it_replays(tmp_path,
-                                                                         monkeypatch):
+@pytest.mark.parametrize(("where", "resumed", "best"),
+                         [("checkpoint", 300, (0, 10.0)), ("state", 600, (400, 100.0))])
+def test_a_resumed_run_never_keeps_a_best_policy_from_training_it_replays(
+        tmp_path, monkeypatch, where, resumed, best):
     """Validations at 400 and 800, checkpoints every 300: a new best at 400, then Ctrl-C at
-    600. The best policy must be one whose validation the resumed run lists (the run
-    resumes from 400, not from the checkpoint at 300 and a best from the replayed 400)."""
+    step 600 while writing the checkpoint (the run resumes from 300 and replays 400) or just
+    after it, while writing the state (it resumes from 600). Either way the best policy is
+    one whose validation the resumed run lists, and the run ends at its 1,200 steps."""
     from ac2mpc.agents import training
 
     cfg = TrainConfig("ac2mpc", 1200, seed=1, validate_every=400, validation_seconds=3.0,
@@ -181,25 +184,76 @@ def test_a_resumed_run_never_keeps_a_best_policy_from_training_it_replays(tmp_pa
     def scripted(model, env):
         return next(scores, 5.0), 0.5, [0.0] * env.num_envs
 
-    real_save = training.save_policy
+    real_save, real_json = training.save_policy, training.write_json
 
-    def interrupted(model, path, metadata):
-        if path.name == training.CHECKPOINT and metadata["steps"] == 600:
+    def save(model, path, metadata):
+        if where == "checkpoint" and path.name == training.CHECKPOINT \
+                and metadata["steps"] == 600:
             raise KeyboardInterrupt
         return real_save(model, path, metadata)
 
+    def write_json(path, obj):
+        if where == "state" and path.name == training.STATE_FILE and obj["steps"] == 600:
+            raise KeyboardInterrupt
+        return real_json(path, obj)
+
     monkeypatch.setattr(training, "validate", scripted)
-    monkeypatch.setattr(training, "save_policy", interrupted)
+    monkeypatch.setattr(training, "save_policy", save)
+    monkeypatch.setattr(training, "write_json", write_json)
     with pytest.raises(KeyboardInterrupt):
         train(cfg, tmp_path)
     monkeypatch.setattr(training, "save_policy", real_save)
+    monkeypatch.setattr(training, "write_json", real_json)
     r = train(cfg, tmp_path)
-    assert r.resumed_from == 400
-    listed = {(int(v[0]), v[1]) for v in r.validation}
-    best = read_metadata(tmp_path / training.BEST_POLICY)
-    assert (best["steps"], best["validation_score"]) == (400, 100.0)
-    assert (400, 100.0) in listed and max(s for _, s in listed) == 100.0
-    assert read_metadata(tmp_path / "policy_final.zip")["steps"] == 400
+    assert (r.resumed_from, r.steps) == (resumed, 1200)
+    listed = [(int(v[0]), v[1]) for v in r.validation]
+    kept = read_metadata(tmp_path / training.BEST_POLICY)
+    assert (kept["steps"], kept["validation_score"]) == best
+    assert best in listed and max(s for _, s in listed) == best[1]
+    assert read_metadata(tmp_path / "policy_final.zip")["steps"] == best[0]
+    assert not (tmp_path / training.PENDING_BEST_POLICY).exists()
+
+
+def test_a_rollback_decided_just_before_an_interrupt_is_carried_out_on_resume(tmp_path,
+                                                                             monkeypatch):
+    """The validation at 600 (a rollout's end) falls below 80% of the best and decides a
+    rollback, which the checkpoint at 600 lists; Ctrl-C comes in the update before the next
+    rollout, where the rollback would have been carried out. The resumed run carries it out
+    (it loads the best policy once), as the uninterrupted run does."""
+    from stable_baselines3 import PPO
+
+    from ac2mpc.agents import training
+
+    cfg = TrainConfig("ac2mpc", 900, seed=1, validate_every=600, validation_seconds=3.0,
+                      episode_seconds=3.0, checkpoint_every=600, undertrained_steps=300)
+    monkeypatch.setattr(training, "validate",
+                        lambda model, env: (10.0 if model.num_timesteps == 0 else 5.0, 0.5,
+                                            [0.0] * env.num_envs))
+    loads = []
+    real_set, real_train = PPO.set_parameters, PPO.train
+
+    def set_parameters(self, source, *args, **kwargs):
+        if isinstance(source, str):  # a rollback (PPO.load passes a dict)
+            loads.append(source)
+        return real_set(self, source, *args, **kwargs)
+
+    updates = {"n": 0}
+
+    def interrupted_train(self):
+        updates["n"] += 1
+        if updates["n"] == 2:  # the update after steps 300-600
+            raise KeyboardInterrupt
+        return real_train(self)
+
+    monkeypatch.setattr(PPO, "set_parameters", set_parameters)
+    monkeypatch.setattr(PPO, "train", interrupted_train)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, tmp_path)
+    assert loads == []
+    monkeypatch.setattr(PPO, "train", real_train)
+    r = train(cfg, tmp_path)
+    assert r.resumed_from == 600 and r.health["rollbacks"] == [600]
+    assert [p.rsplit("/", 1)[-1] for p in loads] == ["policy_best.zip"]
 
 
 @pytest.mark.parametrize("recipe", list(RECIPES))

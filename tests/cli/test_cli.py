@@ -176,6 +176,10 @@ def _files(tmp_path):
          "--out = '' is empty"),
         (["simulate", "--terrain", "rigid", "--duration", "1", "--controller", "ac",
           "--policy", "{d}", "--out", "{d}/o"], "is a folder; name the policy file"),
+        (["simulate", "--terrain", "rigid", "--duration", "1", "--controller", "ac2mpc",
+          "--out", "{d}/o"], "--controller ac2mpc needs --policy PATH"),
+        (["simulate", "--terrain", "rigid", "--duration", "1", "--controller", "deployed",
+          "--model", "{d}/nowhere", "--out", "{d}/o"], "is not a folder"),
     ],
 )
 def test_bad_files_and_folders_exit_2_with_one_line_before_any_work(tmp_path, args, expected):

@@ -79,6 +79,13 @@ def test_bad_profile_files(tmp_path, text, match):
         SpeedProfile.from_csv(f)
 
 
+def test_a_spreadsheets_trailing_commas_are_no_values(tmp_path):
+    f = tmp_path / "v.csv"
+    f.write_text("s_m,v_mps,\n0,1,\n5,2,,\n")
+    prof = SpeedProfile.from_csv(f)
+    assert prof(0.0) == 1.0 and prof(5.0) == 2.0
+
+
 def test_bad_specs():
     with pytest.raises(ParameterError, match="constant:V"):
         resolve_profile("constant:fast")

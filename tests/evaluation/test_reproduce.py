@@ -2,6 +2,7 @@
 
 import csv
 import json
+import shutil
 import time
 
 import numpy as np
@@ -101,19 +102,27 @@ def test_evaluate_on_a_users_soil_and_profile(tiny_run, tmp_path):
     table = read_rows(res / "results.csv")
     assert list(table[0]) == RESULT_COLUMNS and {r["scenario"] for r in table} == {"custom"}
     assert (res / "summary.md").exists() and (res / "figures" / "custom.png").exists()
-    # its runs are reused on a re-run, so the folder takes further controllers and refuses
-    # other settings (an edited profile file is one)
-    more = evaluate(out / "train" / "ac2mpc_seed0", str(soil), str(prof), "straight",
-                    ["mpc", "pid"], 3.0, res)
+    # its runs are reused on a re-run, so the folder takes further controllers (a classical
+    # one needs no policies) and refuses other settings: another soil, an edited profile
+    # file, a retrained policy; the same settings spelled otherwise are the same
+    policy_dir = out / "train" / "ac2mpc_seed0"
+    more = evaluate(tmp_path, str(soil), str(prof), "straight", ["mpc", "pid"], 3, res)
     assert [r for r in more if r["controller"] == "mpc"] == [r for r in rows
                                                              if r["controller"] == "mpc"]
     with pytest.raises(ParameterError, match="other settings \\(terrain\\)"):
-        evaluate(out / "train" / "ac2mpc_seed0", "terrain-1", str(prof), "straight",
-                 ["mpc"], 3.0, res)
+        evaluate(policy_dir, "terrain-1", str(prof), "straight", ["mpc"], 3.0, res)
+    copy = tmp_path / "copy.csv"
+    copy.write_text("s_m,v_mps\n0,2.0\n20,3.0\n")  # the same points in another file
+    assert evaluate(policy_dir, str(soil), str(copy), "straight", ["mpc"], 3.0, res)
     prof.write_text("s_m,v_mps\n0,2\n20,3.5\n")
     with pytest.raises(ParameterError, match="other settings \\(profile\\)"):
-        evaluate(out / "train" / "ac2mpc_seed0", str(soil), str(prof), "straight",
-                 ["mpc"], 3.0, res)
+        evaluate(policy_dir, str(soil), str(prof), "straight", ["mpc"], 3.0, res)
+    retrained = tmp_path / "retrained"
+    shutil.copytree(policy_dir, retrained)
+    final = retrained / "policy_final.zip"
+    final.write_bytes(final.read_bytes() + b"\0")  # another file under the same name
+    with pytest.raises(ParameterError, match="other policy files \\(ac2mpc_seed0\\)"):
+        evaluate(retrained, str(soil), str(copy), "straight", ["ac2mpc"], 3.0, res)
 
 
 def test_ray_executor_runs_jobs_on_a_local_instance(tmp_path):

@@ -15,11 +15,13 @@ trained u-AC / u-AC2MPC), ``policy_final.zip`` (with ``policy_last.zip`` beside 
 recipe keeps the best-validated policy), ``training_curve.csv`` (one row per finished
 episode), ``training_summary.json`` (recipe, best and final moving-average reward, the
 collapse and degradation flags of :func:`curve_health`, the validations) and
-``training_curve.png``; ``checkpoint.zip`` and ``train_state.json`` while training. Every
-file is written atomically. Re-running with the same ``out`` resumes from the last
-checkpoint (model, optimiser, step count and so the learning-rate schedule, which is a
-function of the step count; the random streams restart, so a resumed run is not bit-
-identical to an uninterrupted one) and does nothing if training had finished.
+``training_curve.png``; ``checkpoint.zip`` and ``train_state.json`` while training, and
+``policy_best.zip`` (with ``policy_best.pending.zip`` for a new best until the next
+checkpoint lists its validation) where the recipe keeps the best. Every file is written
+atomically. Re-running with the same ``out`` resumes from the last checkpoint (model,
+optimiser, step count and so the learning-rate schedule, which is a function of the step
+count; the validations and rollbacks it lists; the random streams restart, so a resumed run
+is not bit-identical to an uninterrupted one) and does nothing if training had finished.
 """
 
 from __future__ import annotations
@@ -29,13 +31,14 @@ import csv
 import importlib.util
 import json
 import math
+import os
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ac2mpc.agents.policy import save_policy
+from ac2mpc.agents.policy import read_metadata, save_policy
 from ac2mpc.agents.recipes import LR_SCHEDULES, RECIPES, Recipe
 from ac2mpc.agents.smoothness import attach_temporal_smoothness
 from ac2mpc.control.bases import DEFAULT_BASE, check_base
@@ -59,6 +62,8 @@ UNDERTRAINED_POLICY = "policy_undertrained.zip"
 """The policy in use at ``TrainConfig.undertrained_steps`` (u-AC, u-AC2MPC)."""
 LAST_POLICY = "policy_last.zip"
 BEST_POLICY = "policy_best.zip"
+PENDING_BEST_POLICY = "policy_best.pending.zip"
+"""A new best policy until a checkpoint lists its validation (then it is ``policy_best.zip``)."""
 CHECKPOINT = "checkpoint.zip"
 CURVE_FILE = "training_curve.csv"
 SUMMARY_FILE = "training_summary.json"
@@ -429,6 +434,20 @@ def validate(model, env) -> tuple[float, float, list[float]]:
             [float(x) for x in np.sqrt(squares / np.maximum(counts, 1))])
 
 
+def _resume_best(validation: list[list], pending: Path, best: Path) -> None:
+    """After an interrupt: the pending best policy becomes the best if the checkpoint lists
+    its validation as the best (the interrupt came between the checkpoint and the
+    promotion), else it is from steps the resumption replays and is removed."""
+    if not pending.exists():
+        return
+    top = max(validation, key=lambda v: v[1], default=None)
+    meta = read_metadata(pending)
+    if top is not None and (meta.get("steps"), meta.get("validation_score")) == (top[0], top[1]):
+        os.replace(pending, best)
+    else:
+        pending.unlink()
+
+
 def validation_health(validation: list[list], keep_best: bool,
                       lateral: bool = False) -> dict[str, Any]:
     """From the validations ([steps, score, speed error, lateral errors] rows, the last the
@@ -474,6 +493,8 @@ class TrainResult:
     curve: list[list[float]]
     health: dict[str, Any]
     validation: list[list[float]]
+    already: bool = False
+    """True when the folder held this run finished: nothing was trained or written."""
 
 
 def health_window(episodes: int) -> int:
@@ -644,7 +665,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
         if state.get("finished") and final.exists() and state["steps"] >= cfg.steps:
             rows = _read_curve(curve_file)
             return TrainResult(out, state["steps"], len(rows), state["steps"], 0.0, rows,
-                               curve_health(rows), state.get("validation", []))
+                               curve_health(rows), state.get("validation", []), already=True)
     t_start = time.perf_counter()
     # In-process environments: one policy call per step for all of them (subprocesses cost
     # more in pickling than they gain on two cores).
@@ -661,6 +682,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
     resumed_from = 0
     schedule = cfg.learning_rate_schedule()
     best_file, last_file = out / BEST_POLICY, out / LAST_POLICY
+    pending_file = out / PENDING_BEST_POLICY
     if checkpoint.exists() and state_file.exists():
         try:
             model = PPO.load(str(checkpoint), env=vec, device="cpu",
@@ -670,9 +692,15 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
                                  "to start again") from None
         resumed_from = int(model.num_timesteps)
         rows = [r for r in rows if r[1] <= resumed_from]  # episodes after it are replayed
-        validation = [v for v in state.get("validation", []) if v[0] <= resumed_from]
-        rollbacks = [k for k in state.get("rollbacks", []) if k <= resumed_from]
+        listed = read_metadata(checkpoint)  # written with the checkpoint, so they agree
+        validation = [v for v in listed.get("validation", state.get("validation", []))
+                      if v[0] <= resumed_from]
+        rollbacks = [k for k in listed.get("rollbacks", state.get("rollbacks", []))
+                     if k <= resumed_from]
+        _resume_best(validation, pending_file, best_file)
     else:
+        # a pending best of a run interrupted before its first checkpoint is replayed too
+        pending_file.unlink(missing_ok=True)
         from ac2mpc.agents.networks import BoundedMeanPolicy
 
         model = PPO(
@@ -694,36 +722,46 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
     def run_validation(steps: int, last: bool = False) -> None:
         score, error, lateral = validate(model, val_env)
         best = max((v[1] for v in validation), default=-math.inf)
-        new_best = cfg.keep_best and score > best
-        if new_best:
-            save_policy(model, best_file, {**meta, "steps": steps, "validation_score": score})
+        if cfg.keep_best and score > best:
+            # pending until a checkpoint lists its validation (save_checkpoint)
+            save_policy(model, pending_file, {**meta, "steps": steps,
+                                              "validation_score": score})
         validation.append([steps, score, error, lateral])
         if cfg.rollback and not last and 0.0 < best and score < COLLAPSE_FRACTION * best:
             rollbacks.append(steps)  # carried out when the next rollout starts
-        if new_best and steps > resumed_from and not last:
-            # a new best policy is written with a checkpoint and the state that lists its
-            # validation, so an interrupted run resumes from here and never keeps a best
-            # policy from training it then replays (nor rolls back to one)
-            save_policy(model, checkpoint, {**meta, "steps": steps})
-            save_state(steps, False)
 
     def save_state(steps: int, finished: bool) -> None:
-        write_curve(rows, curve_file)
         write_json(state_file, {"config": config_dict, "steps": steps, "finished": finished,
                                 "validation": validation, "rollbacks": rollbacks})
+
+    def save_checkpoint(steps: int) -> None:
+        """The curve, then the checkpoint with the validations and rollbacks so far in its
+        metadata (what a resumption reads), then the pending best policy becomes the best
+        (the checkpoint lists its validation), then the state: an interrupt between any two
+        leaves files that a resumption reconciles (_resume_best)."""
+        write_curve(rows, curve_file)
+        save_policy(model, checkpoint, {**meta, "steps": steps, "validation": validation,
+                                        "rollbacks": rollbacks})
+        if pending_file.exists():
+            os.replace(pending_file, best_file)
+        save_state(steps, False)
 
     class Recorder(BaseCallback):
         def __init__(self) -> None:
             super().__init__()
             self.ep_reward = np.zeros(cfg.envs)
             self.undertrained_saved = undertrained.exists()
-            self.rolled_back_at = max(rollbacks, default=-1)
+            # a rollback is carried out at the next rollout's start, so one listed within the
+            # last rollout before the checkpoint resumed from was not carried out yet
+            self.rolled_back_at = max((k for k in rollbacks
+                                       if k <= resumed_from - cfg.rollout_steps), default=-1)
 
         def _on_rollout_start(self) -> None:
             # a rollback goes on from the best-validated policy (weights and Adam's moments),
             # at a rollout's start so that every rollout is collected by one policy
             if rollbacks and rollbacks[-1] > self.rolled_back_at:
-                self.model.set_parameters(str(best_file), exact_match=True, device="cpu")
+                source = pending_file if pending_file.exists() else best_file
+                self.model.set_parameters(str(source), exact_match=True, device="cpu")
                 self.rolled_back_at = rollbacks[-1]
 
         def _on_step(self) -> bool:
@@ -748,8 +786,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
                     and steps < cfg.steps):
                 run_validation(int(steps))
             if steps % cfg.checkpoint_every < cfg.envs and steps > resumed_from:
-                save_policy(self.model, checkpoint, {**meta, "steps": int(steps)})
-                save_state(int(steps), False)
+                save_checkpoint(int(steps))
             return True
 
     model.set_logger(_logger(cfg))
@@ -769,6 +806,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
         save_policy(model, undertrained, {**meta, "steps": steps})
     if not validation or validation[-1][0] < steps:
         run_validation(steps, last=True)
+    save_checkpoint(steps)
     health = {**curve_health(rows),
               **validation_health(validation, cfg.keep_best, cfg.compensate != "throttle"),
               "rollbacks": rollbacks}
@@ -780,7 +818,6 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
                                   "trained_steps": steps, "health": health})
     else:
         save_policy(model, final, {**meta, "steps": steps, "health": health})
-    save_policy(model, checkpoint, {**meta, "steps": steps})
     wall = time.perf_counter() - t_start
     write_json(summary_file, {"agent": cfg.agent, "seed": cfg.seed,
                               "recipe": cfg.recipe, "steps": steps, "episodes": len(rows),

@@ -256,7 +256,8 @@ def _read_csv(file: str | Path, columns: tuple[str, ...]) -> dict[str, np.ndarra
         raise ParameterError(f"{str(p)!r} has a header but no data rows")
     values: dict[str, list[float]] = {c: [] for c in columns}
     for line, r in rows:
-        if None in r:  # csv.DictReader's key for the values beyond the header's
+        if any(str(x).strip() for x in r.get(None, ())):  # DictReader's key for the values
+            # beyond the header's; blank ones (a spreadsheet's trailing commas) are no values
             raise ParameterError(f"{str(p)!r} line {line}: {len(header) + len(r[None])} "
                                  f"values for the header's {len(header)} columns")
         for c in columns:

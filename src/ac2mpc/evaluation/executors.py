@@ -14,8 +14,8 @@ from ac2mpc.errors import ParameterError
 
 EXECUTORS = ("process", "ray")
 MAX_WORKERS = 256
-"""The most workers a pool may have (one per job is the most that can help, and a pool
-starts its processes before the first job runs)."""
+"""The most workers a pool (or a Ray instance) may be asked for: far more than the jobs of a
+reproduction on any machine, and a bound on the processes a typo can start."""
 
 
 INTERRUPT_GRACE_S = 1.0
@@ -119,9 +119,15 @@ class RayExecutor:
             self.ray.shutdown()
 
 
-def make_executor(kind: str, workers: int):
-    if not isinstance(workers, int) or not 1 <= workers <= MAX_WORKERS:
+def check_workers(workers: int) -> int:
+    if isinstance(workers, bool) or not isinstance(workers, int) \
+            or not 1 <= workers <= MAX_WORKERS:
         raise ParameterError(f"workers = {workers!r} must be an integer in [1, {MAX_WORKERS}]")
+    return workers
+
+
+def make_executor(kind: str, workers: int):
+    check_workers(workers)
     if kind == "process":
         return ProcessExecutor(workers)
     if kind == "ray":

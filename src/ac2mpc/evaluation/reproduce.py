@@ -36,7 +36,7 @@ from ac2mpc.agents.training import (
     steps_to_fraction,
 )
 from ac2mpc.errors import ParameterError
-from ac2mpc.evaluation.executors import make_executor
+from ac2mpc.evaluation.executors import check_workers, make_executor
 from ac2mpc.evaluation.report import (
     LABEL,
     base_claims_text,
@@ -106,6 +106,7 @@ class ReproduceConfig:
         if self.seeds < 1 or self.train_steps < 2000 or self.workers < 1:
             raise ParameterError(f"seeds = {self.seeds} >= 1, train_steps = "
                                  f"{self.train_steps} >= 2000, workers = {self.workers} >= 1")
+        check_workers(self.workers)
         if not 0 <= self.first_seed < 2**31 - self.seeds:
             raise ParameterError(f"first_seed = {self.first_seed} is outside the allowed "
                                  f"range [0, {2**31 - self.seeds})")
@@ -528,28 +529,46 @@ EVALUATION_FILE = "evaluation.json"
 so a folder takes further controllers, never other settings)."""
 
 
-def _spec_key(spec: str) -> str:
-    """A terrain, profile or path as given, and for a file its content's hash (an edited
-    file is another setting)."""
-    p = Path(spec)
-    if p.is_file():
-        return f"{p.resolve()} sha256:{hashlib.sha256(p.read_bytes()).hexdigest()[:16]}"
-    return spec
+def _digest(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()[:16]
 
 
-def _check_evaluation_settings(out: Path, settings: dict) -> None:
+def _evaluation_settings(terrain: str, profile: str, path: str, seconds: float) -> dict:
+    """What the runs depend on, by content: a terrain file's bytes (a preset's name), the
+    profile's and the path's points (so ``constant:3`` is ``constant:3.0`` and a copied file
+    is the same file), and the duration."""
+    t = Path(terrain)
+    prof, route = resolve_profile(profile), resolve_path(path)
+    return {"terrain": f"sha256:{_digest(t.read_bytes())}" if t.is_file() else terrain,
+            "profile": _digest(prof.s.tobytes() + prof.v.tobytes()),
+            "path": _digest(route.points.tobytes()), "seconds": float(seconds)}
+
+
+def _check_evaluation_settings(out: Path, settings: dict, policies: dict[str, str]) -> None:
+    """Refuse a folder whose runs were made with other settings or other policy files (by
+    their hashes, per run); record the settings and every run's policy."""
     stored = out / EVALUATION_FILE
+    prev: dict = {}
     if stored.exists():
         try:
             prev = json.loads(stored.read_text())
-        except json.JSONDecodeError as exc:
-            raise ParameterError(f"{stored} is corrupt ({exc}); remove {out} to start "
-                                 "again") from None
+        except json.JSONDecodeError:
+            prev = None  # type: ignore[assignment]
+        if not isinstance(prev, dict) or not isinstance(prev.get("policies", {}), dict):
+            raise ParameterError(f"{stored} is corrupt; remove {out} to start again")
         diff = sorted(k for k in settings if prev.get(k) != settings[k])
         if diff:
             raise ParameterError(f"{out} holds an evaluation with other settings "
                                  f"({', '.join(diff)}); use a new --out or remove it")
-    write_json(stored, settings)
+    elif (out / "runs").exists():
+        raise ParameterError(f"{out} holds runs without {EVALUATION_FILE} (an older version's): "
+                             "use a new --out or remove it")
+    known = prev.get("policies", {})
+    changed = sorted(k for k in policies if k in known and known[k] != policies[k])
+    if changed:
+        raise ParameterError(f"{out} holds runs of other policy files ({', '.join(changed)}); "
+                             "use a new --out or remove it")
+    write_json(stored, {**settings, "policies": {**known, **policies}})
 
 
 def evaluate(policies: str | Path, terrain: str, profile: str, path: str,
@@ -569,22 +588,25 @@ def evaluate(policies: str | Path, terrain: str, profile: str, path: str,
     if not controllers:
         raise ParameterError(f"controllers: none given; choose from {', '.join(EVALUATED)}")
     found = find_policies(Path(policies)) if any(c in LEARNED for c in controllers) else {}
-    out = claim_output(out)
-    _check_evaluation_settings(out, {"policies": str(Path(policies).resolve()),
-                                     "terrain": _spec_key(terrain), "profile": _spec_key(profile),
-                                     "path": _spec_key(path), "seconds": seconds})
+    missing = [c for c in controllers if c in LEARNED and c not in found]
+    if missing:
+        raise ParameterError(f"no {missing[0]} policies under {str(policies)!r}")
+    check_workers(workers)
+    settings = _evaluation_settings(terrain, profile, path, seconds)
+    out = claim_output(out)  # after every check of the input
     jobs = []
+    used: dict[str, str] = {}
     for c in controllers:
         if c in LEARNED:
-            if c not in found:
-                raise ParameterError(f"no {c} policies under {str(policies)!r}")
             for seed, p in sorted(found[c].items()):
+                used[f"{c}_seed{seed}"] = f"sha256:{_digest(Path(p).read_bytes())}"
                 jobs.append((eval_job, ("custom", c, seed, terrain, profile, path, seconds,
                                         str(p), str(out / "runs" / "custom" /
                                                     f"{c}_seed{seed}.json"))))
         else:
             jobs.append((eval_job, ("custom", c, 0, terrain, profile, path, seconds, None,
                                     str(out / "runs" / "custom" / f"{c}_seed0.json"))))
+    _check_evaluation_settings(out, settings, used)
     executor = make_executor("process", workers)
     try:
         rows = _run_all(executor, jobs, "evaluate")

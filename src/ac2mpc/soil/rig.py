@@ -157,9 +157,10 @@ def wheel_test(
     travelled = tail[-1, R_X] - tail[0, R_X]
     compaction = float(tail[:, R_WORK].sum() / travelled) if travelled > 1e-6 else None
     sinkage = float(tail[:, R_SINK].mean())
-    if sinkage >= radius:
+    deepest = float(np.max(rec[:, R_SINK]))
+    if not deepest < radius:  # NaN too
         raise ParameterError(f"load = {load:g} N buries the wheel in {soil.name} (sinkage "
-                             f"{sinkage:.3g} m, radius {radius:g} m): the contact model holds "
+                             f"{deepest:.3g} m, radius {radius:g} m): the contact model holds "
                              "only above the axle; a lower load")
     return WheelTestResult(
         terrain=soil.name, load_n=load, slip=slip, carriage_speed_mps=v_carriage,
