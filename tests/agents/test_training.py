@@ -256,6 +256,39 @@ def test_a_rollback_decided_just_before_an_interrupt_is_carried_out_on_resume(tm
     assert [p.rsplit("/", 1)[-1] for p in loads] == ["policy_best.zip"]
 
 
+def test_the_undertrained_policy_comes_from_the_steps_a_resumed_run_keeps(tmp_path,
+                                                                          monkeypatch):
+    """Checkpoints every 200 steps, the under-trained policy at 300, Ctrl-C at 400 while
+    writing the checkpoint: the run resumes from 200, so its policy at 300 is made again by
+    the resumed run, not kept from the steps it replays."""
+    from ac2mpc.agents import training
+
+    cfg = TrainConfig("ac", 600, seed=1, episode_seconds=3.0, checkpoint_every=200,
+                      undertrained_steps=300)
+    real_save = training.save_policy
+    saved = []
+
+    def save(model, path, metadata):
+        if path.name == training.CHECKPOINT and metadata["steps"] == 400 and not saved:
+            raise KeyboardInterrupt
+        return real_save(model, path, metadata)
+
+    monkeypatch.setattr(training, "save_policy", save)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, tmp_path)
+    assert read_metadata(tmp_path / "policy_undertrained.zip")["steps"] == 300
+    saved.append("resumed")
+
+    def record(model, path, metadata):
+        saved.append((path.name, metadata["steps"]))
+        return real_save(model, path, metadata)
+
+    monkeypatch.setattr(training, "save_policy", record)
+    r = train(cfg, tmp_path)
+    assert r.resumed_from == 200
+    assert ("policy_undertrained.zip", 300) in saved
+
+
 @pytest.mark.parametrize("recipe", list(RECIPES))
 def test_recipe_round_trips_into_policy_metadata(tmp_path, recipe, capsys):
     from ac2mpc.cli import main

@@ -698,9 +698,13 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
         rollbacks = [k for k in listed.get("rollbacks", state.get("rollbacks", []))
                      if k <= resumed_from]
         _resume_best(validation, pending_file, best_file)
+        if undertrained.exists() and read_metadata(undertrained).get("steps", 0) > resumed_from:
+            undertrained.unlink()  # from steps the resumption replays: made again by them
     else:
-        # a pending best of a run interrupted before its first checkpoint is replayed too
+        # a run interrupted before its first checkpoint is replayed whole: its pending best
+        # and its under-trained policy are made again
         pending_file.unlink(missing_ok=True)
+        undertrained.unlink(missing_ok=True)
         from ac2mpc.agents.networks import BoundedMeanPolicy
 
         model = PPO(
