@@ -217,8 +217,8 @@ def test_a_resumed_run_never_keeps_a_best_policy_from_training_it_replays(
 def test_a_rollback_decided_just_before_an_interrupt_is_carried_out_on_resume(tmp_path,
                                                                              monkeypatch):
     """The validation at 600 (a rollout's end) falls below 80% of the best and decides a
-    rollback, which the checkpoint at 600 lists; Ctrl-C comes in the update before the next
-    rollout, where the rollback would have been carried out. The resumed run carries it out
+    rollback, which the checkpoint written at the next rollout's start lists; Ctrl-C comes
+    right after it, before the rollback is carried out there. The resumed run carries it out
     (it loads the best policy once), as the uninterrupted run does."""
     from stable_baselines3 import PPO
 
@@ -230,27 +230,26 @@ def test_a_rollback_decided_just_before_an_interrupt_is_carried_out_on_resume(tm
                         lambda model, env: (10.0 if model.num_timesteps == 0 else 5.0, 0.5,
                                             [0.0] * env.num_envs))
     loads = []
-    real_set, real_train = PPO.set_parameters, PPO.train
+    real_set = PPO.set_parameters
 
     def set_parameters(self, source, *args, **kwargs):
         if isinstance(source, str):  # a rollback (PPO.load passes a dict)
             loads.append(source)
         return real_set(self, source, *args, **kwargs)
 
-    updates = {"n": 0}
+    real_json = training.write_json
 
-    def interrupted_train(self):
-        updates["n"] += 1
-        if updates["n"] == 2:  # the update after steps 300-600
-            raise KeyboardInterrupt
-        return real_train(self)
+    def write_json(path, obj):
+        real_json(path, obj)
+        if path.name == training.STATE_FILE and obj["steps"] == 600:
+            raise KeyboardInterrupt  # the checkpoint is written, the rollback not yet done
 
     monkeypatch.setattr(PPO, "set_parameters", set_parameters)
-    monkeypatch.setattr(PPO, "train", interrupted_train)
+    monkeypatch.setattr(training, "write_json", write_json)
     with pytest.raises(KeyboardInterrupt):
         train(cfg, tmp_path)
     assert loads == []
-    monkeypatch.setattr(PPO, "train", real_train)
+    monkeypatch.setattr(training, "write_json", real_json)
     r = train(cfg, tmp_path)
     assert r.resumed_from == 600 and r.health["rollbacks"] == [600]
     assert [p.rsplit("/", 1)[-1] for p in loads] == ["policy_best.zip"]
@@ -258,25 +257,27 @@ def test_a_rollback_decided_just_before_an_interrupt_is_carried_out_on_resume(tm
 
 def test_the_undertrained_policy_comes_from_the_steps_a_resumed_run_keeps(tmp_path,
                                                                           monkeypatch):
-    """Checkpoints every 200 steps, the under-trained policy at 300, Ctrl-C at 400 while
-    writing the checkpoint: the run resumes from 200, so its policy at 300 is made again by
-    the resumed run, not kept from the steps it replays."""
+    """Checkpoints due every 200 steps (written at the next rollout's start: 300, 600), the
+    under-trained policy at 400, Ctrl-C at 600 while writing the checkpoint: the run resumes
+    from 300 on the rollout grid, makes its policy at 400 again rather than keep the one
+    from the steps it replays, and ends at its 900 steps."""
     from ac2mpc.agents import training
 
-    cfg = TrainConfig("ac", 600, seed=1, episode_seconds=3.0, checkpoint_every=200,
-                      undertrained_steps=300)
+    cfg = TrainConfig("ac", 900, seed=1, episode_seconds=3.0, checkpoint_every=200,
+                      undertrained_steps=400)
     real_save = training.save_policy
     saved = []
 
     def save(model, path, metadata):
-        if path.name == training.CHECKPOINT and metadata["steps"] == 400 and not saved:
+        if path.name == training.CHECKPOINT and metadata["steps"] == 600 and not saved:
             raise KeyboardInterrupt
         return real_save(model, path, metadata)
 
     monkeypatch.setattr(training, "save_policy", save)
     with pytest.raises(KeyboardInterrupt):
         train(cfg, tmp_path)
-    assert read_metadata(tmp_path / "policy_undertrained.zip")["steps"] == 300
+    assert read_metadata(tmp_path / "policy_undertrained.zip")["steps"] == 400
+    assert read_metadata(tmp_path / "checkpoint.zip")["steps"] == 300
     saved.append("resumed")
 
     def record(model, path, metadata):
@@ -285,8 +286,62 @@ def test_the_undertrained_policy_comes_from_the_steps_a_resumed_run_keeps(tmp_pa
 
     monkeypatch.setattr(training, "save_policy", record)
     r = train(cfg, tmp_path)
-    assert r.resumed_from == 200
-    assert ("policy_undertrained.zip", 300) in saved
+    assert (r.resumed_from, r.steps) == (300, 900)
+    assert ("policy_undertrained.zip", 400) in saved
+
+
+def test_a_checkpoint_holds_the_update_of_the_rollout_it_ends(tmp_path, monkeypatch):
+    """A checkpoint at a rollout's end is written after that rollout's PPO update (else a
+    resumption would collect the next rollout with the weights from before it)."""
+    from ac2mpc.agents import training
+
+    cfg = TrainConfig("ac", 600, seed=1, **SMALL)
+    real_json = training.write_json
+
+    def write_json(path, obj):
+        real_json(path, obj)
+        if path.name == training.STATE_FILE and obj["steps"] == 300:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(training, "write_json", write_json)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, tmp_path)
+    import zipfile
+
+    with zipfile.ZipFile(tmp_path / "checkpoint.zip") as zf:
+        data = json.loads(zf.read("data"))
+    assert data["_n_updates"] == cfg.n_epochs  # one rollout's update: 10 epochs
+
+
+def test_an_extended_short_run_makes_its_undertrained_policy_at_its_step(tmp_path):
+    small = dict(episode_seconds=3.0, checkpoint_every=300, undertrained_steps=600)
+    train(TrainConfig("ac", 300, seed=1, **small), tmp_path)
+    assert read_metadata(tmp_path / "policy_undertrained.zip")["steps"] == 300  # its last
+    train(TrainConfig("ac", 900, seed=1, **small), tmp_path)
+    assert read_metadata(tmp_path / "policy_undertrained.zip")["steps"] == 600
+
+
+def test_a_best_policy_that_is_not_the_listed_best_is_refused_on_resume(tmp_path,
+                                                                       monkeypatch):
+    from ac2mpc.agents import training
+
+    cfg = TrainConfig("ac2mpc", 900, seed=1, validation_seconds=3.0, **SMALL)
+    real_save = training.save_policy
+
+    def save(model, path, metadata):
+        if path.name == training.CHECKPOINT and metadata["steps"] == 600:
+            raise KeyboardInterrupt
+        return real_save(model, path, metadata)
+
+    monkeypatch.setattr(training, "save_policy", save)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, tmp_path)
+    monkeypatch.setattr(training, "save_policy", real_save)
+    # what a run of an older version could leave: a best from steps the resumption replays
+    (tmp_path / training.BEST_POLICY).write_bytes(
+        (tmp_path / "policy_undertrained.zip").read_bytes())
+    with pytest.raises(ParameterError, match="not the best validation its checkpoint lists"):
+        train(cfg, tmp_path)
 
 
 @pytest.mark.parametrize("recipe", list(RECIPES))

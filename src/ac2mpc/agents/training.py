@@ -437,15 +437,26 @@ def validate(model, env) -> tuple[float, float, list[float]]:
 def _resume_best(validation: list[list], pending: Path, best: Path) -> None:
     """After an interrupt: the pending best policy becomes the best if the checkpoint lists
     its validation as the best (the interrupt came between the checkpoint and the
-    promotion), else it is from steps the resumption replays and is removed."""
-    if not pending.exists():
-        return
+    promotion), else it is from steps the resumption replays and is removed. Then the best
+    policy must be the listed best (a run of an older version could have written it from
+    steps it replays); if not, the run cannot be resumed faithfully and is refused."""
     top = max(validation, key=lambda v: v[1], default=None)
-    meta = read_metadata(pending)
-    if top is not None and (meta.get("steps"), meta.get("validation_score")) == (top[0], top[1]):
-        os.replace(pending, best)
-    else:
-        pending.unlink()
+    listed = None if top is None else (top[0], top[1])
+
+    def made(p: Path):
+        m = read_metadata(p)
+        return m.get("steps"), m.get("validation_score")
+
+    if pending.exists():
+        if listed is not None and made(pending) == listed:
+            os.replace(pending, best)
+        else:
+            pending.unlink()
+    if best.exists() and listed is not None and made(best) != listed:
+        steps, score = made(best)
+        raise ParameterError(f"{best} holds the policy of step {steps} (score {score}), not the "
+                             f"best validation its checkpoint lists (step {listed[0]}, score "
+                             f"{listed[1]}); remove {best.parent} to start again")
 
 
 def validation_health(validation: list[list], keep_best: bool,
@@ -698,8 +709,12 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
         rollbacks = [k for k in listed.get("rollbacks", state.get("rollbacks", []))
                      if k <= resumed_from]
         _resume_best(validation, pending_file, best_file)
-        if undertrained.exists() and read_metadata(undertrained).get("steps", 0) > resumed_from:
-            undertrained.unlink()  # from steps the resumption replays: made again by them
+        if undertrained.exists():
+            made = read_metadata(undertrained).get("steps", 0)
+            # from steps the resumption replays, or the last policy of a run shorter than
+            # undertrained_steps that is now extended: made again at its step
+            if made > resumed_from or made < cfg.undertrained_steps > resumed_from:
+                undertrained.unlink()
     else:
         # a run interrupted before its first checkpoint is replayed whole: its pending best
         # and its under-trained policy are made again
@@ -759,8 +774,15 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
             # last rollout before the checkpoint resumed from was not carried out yet
             self.rolled_back_at = max((k for k in rollbacks
                                        if k <= resumed_from - cfg.rollout_steps), default=-1)
+            self.checkpoint_due = False
 
         def _on_rollout_start(self) -> None:
+            # a checkpoint that came due in the last rollout is written here, after that
+            # rollout's update and on the rollout grid, so a resumption neither loses an
+            # update nor starts its rollouts off the grid (and ends at its --steps)
+            if self.checkpoint_due:
+                save_checkpoint(int(self.model.num_timesteps))
+                self.checkpoint_due = False
             # a rollback goes on from the best-validated policy (weights and Adam's moments),
             # at a rollout's start so that every rollout is collected by one policy
             if rollbacks and rollbacks[-1] > self.rolled_back_at:
@@ -790,7 +812,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
                     and steps < cfg.steps):
                 run_validation(int(steps))
             if steps % cfg.checkpoint_every < cfg.envs and steps > resumed_from:
-                save_checkpoint(int(steps))
+                self.checkpoint_due = True  # written at the next rollout's start
             return True
 
     model.set_logger(_logger(cfg))
