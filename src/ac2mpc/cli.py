@@ -12,7 +12,6 @@ import threading
 from collections.abc import Sequence
 from pathlib import Path
 
-from ac2mpc.agents.policy import read_metadata
 from ac2mpc.agents.recipes import RECIPES
 from ac2mpc.agents.training import (
     CURVE_FILE,
@@ -29,7 +28,6 @@ from ac2mpc.agents.training import (
 from ac2mpc.control.bases import BASES, DEFAULT_BASE
 from ac2mpc.control.mpc import MODES as MPC_MODES
 from ac2mpc.control.mpc import QP_SOLVERS
-from ac2mpc.deploy import read_controller
 from ac2mpc.envs.observations import AGENTS, COMPENSATE
 from ac2mpc.errors import DivergenceError, ParameterError, check_range
 from ac2mpc.evaluation.executors import EXECUTORS, MAX_WORKERS
@@ -39,6 +37,7 @@ from ac2mpc.evaluation.simulation import (
     CONTROLLERS,
     PLANTS,
     SimulationSetup,
+    check_controller_inputs,
     check_path_start,
     fallback_warning,
     simulate,
@@ -158,17 +157,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                              f"{args.controller}")
     if args.controller != "open-loop":
         check_path_start(setup.path)
-    if args.controller in ("ac", "ac2mpc"):  # a missing or foreign policy: before --out
-        if args.policy is None:
-            raise ParameterError(f"--controller {args.controller} needs --policy PATH")
-        trained_for = read_metadata(args.policy).get("agent")
-        if trained_for != args.controller:
-            raise ParameterError(f"policy {args.policy!r} was trained for agent "
-                                 f"{trained_for!r}, not {args.controller!r}")
-    if args.controller == "deployed":
-        if args.model is None:
-            raise ParameterError("--controller deployed needs --model DIR")
-        read_controller(args.model)
+    check_controller_inputs(setup)  # a missing or foreign policy or model: before --out
     claim_output(args.out)  # before the run, not after it
     summary = simulate(setup, args.out)
     out = Path(args.out)

@@ -28,7 +28,7 @@ def _umask() -> int:
     return mask
 
 
-def file_mode() -> int:
+def _file_mode() -> int:
     """The mode a newly written file gets: 0666 less the umask (what ``open`` would give)."""
     return 0o666 & ~_umask()
 
@@ -39,7 +39,7 @@ def write_atomic(path: str | Path, write: Callable[[IO[Any]], None], binary: boo
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
     try:
-        os.fchmod(fd, file_mode())  # mkstemp makes 0600; a written file follows the umask
+        os.fchmod(fd, _file_mode())  # mkstemp makes 0600; a written file follows the umask
         with os.fdopen(fd, "wb" if binary else "w", newline=None if binary else "") as fh:
             write(fh)
             fh.flush()
@@ -78,7 +78,7 @@ def claim_output(folder: str | Path, what: str = "--out") -> Path:
         return p
     lock = p / LOCK_NAME
     try:
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT, file_mode())
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, _file_mode())
     except OSError as exc:
         raise ParameterError(f"{what} = {str(p)!r}: cannot create {LOCK_NAME}: "
                              f"{exc.strerror}") from None

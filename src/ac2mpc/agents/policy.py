@@ -4,9 +4,8 @@ checked on loading."""
 
 from __future__ import annotations
 
+import io
 import json
-import os
-import tempfile
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -14,7 +13,7 @@ from typing import Any
 from ac2mpc.control.bases import DEFAULT_BASE, check_base
 from ac2mpc.envs.observations import ObservationBuilder, check_agent, obs_size
 from ac2mpc.errors import ParameterError
-from ac2mpc.files import file_mode
+from ac2mpc.files import write_atomic
 
 META_NAME = "ac2mpc.json"
 FORMAT = 2
@@ -34,23 +33,13 @@ def actor_mean(policy, obs):
 
 
 def save_policy(model, path: str | Path, metadata: dict[str, Any]) -> Path:
-    """Save ``model`` (SB3) to ``path`` atomically, with our metadata inside the zip."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.stem}.", suffix=".zip", dir=p.parent)
-    os.close(fd)
-    try:
-        model.save(tmp)
-        with zipfile.ZipFile(tmp, "a") as zf:
-            zf.writestr(META_NAME, json.dumps({"format": FORMAT, **metadata}, indent=2))
-        with open(tmp, "rb") as fh:  # on disk before the rename, as files.write_atomic
-            os.fsync(fh.fileno())
-        os.chmod(tmp, file_mode())  # mkstemp makes 0600; a written file follows the umask
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return p
+    """Save ``model`` (SB3) to ``path`` atomically (:func:`ac2mpc.files.write_atomic`), with
+    our metadata inside the zip."""
+    buf = io.BytesIO()
+    model.save(buf)
+    with zipfile.ZipFile(buf, "a") as zf:
+        zf.writestr(META_NAME, json.dumps({"format": FORMAT, **metadata}, indent=2))
+    return write_atomic(path, lambda fh: fh.write(buf.getvalue()), binary=True)
 
 
 def read_metadata(path: str | Path) -> dict[str, Any]:
@@ -97,16 +86,23 @@ def policy_compensate(meta: dict[str, Any]) -> str:
     return meta.get("compensate", "throttle")
 
 
-def load_policy(path: str | Path, agent: str, base: str | None = None,
-                compensate: str | None = None):
-    """Load a PPO policy for ``agent`` ('ac' or 'ac2mpc'), refusing a mismatched one; for
-    AC2MPC with ``base`` (``compensate``) given, refusing one trained on another base
-    controller (for another compensation mode)."""
+def policy_metadata(path: str | Path, agent: str) -> dict[str, Any]:
+    """The metadata of a policy for ``agent`` ('ac' or 'ac2mpc'), refusing one trained for
+    the other agent (reads only the zip's metadata: no torch)."""
     check_agent(agent)
     meta = read_metadata(path)
     if meta.get("agent") != agent:
         raise ParameterError(f"policy {str(path)!r} was trained for agent {meta.get('agent')!r}, "
                              f"not {agent!r}")
+    return meta
+
+
+def load_policy(path: str | Path, agent: str, base: str | None = None,
+                compensate: str | None = None):
+    """Load a PPO policy for ``agent`` ('ac' or 'ac2mpc'), refusing a mismatched one; for
+    AC2MPC with ``base`` (``compensate``) given, refusing one trained on another base
+    controller (for another compensation mode)."""
+    meta = policy_metadata(path, agent)
     if agent == "ac2mpc" and base is not None and policy_base(meta) != check_base(base):
         raise ParameterError(f"policy {str(path)!r} was trained on base controller "
                              f"{policy_base(meta)!r}, not {base!r}: a compensator corrects "

@@ -713,7 +713,8 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
             made = read_metadata(undertrained).get("steps", 0)
             # from steps the resumption replays, or the last policy of a run shorter than
             # undertrained_steps that is now extended: made again at its step
-            if made > resumed_from or made < cfg.undertrained_steps > resumed_from:
+            if made > resumed_from or (made < cfg.undertrained_steps
+                                       and resumed_from < cfg.undertrained_steps):
                 undertrained.unlink()
     else:
         # a run interrupted before its first checkpoint is replayed whole: its pending best

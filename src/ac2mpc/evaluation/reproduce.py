@@ -103,9 +103,9 @@ class ReproduceConfig:
         return cls(**base)
 
     def __post_init__(self) -> None:
-        if self.seeds < 1 or self.train_steps < 2000 or self.workers < 1:
+        if self.seeds < 1 or self.train_steps < 2000:
             raise ParameterError(f"seeds = {self.seeds} >= 1, train_steps = "
-                                 f"{self.train_steps} >= 2000, workers = {self.workers} >= 1")
+                                 f"{self.train_steps} >= 2000")
         check_workers(self.workers)
         if not 0 <= self.first_seed < 2**31 - self.seeds:
             raise ParameterError(f"first_seed = {self.first_seed} is outside the allowed "
@@ -536,7 +536,8 @@ def _digest(data: bytes) -> str:
 def _evaluation_settings(terrain: str, profile: str, path: str, seconds: float) -> dict:
     """What the runs depend on, by content: a terrain file's bytes (a preset's name), the
     profile's and the path's points (so ``constant:3`` is ``constant:3.0`` and a copied file
-    is the same file), and the duration."""
+    is the same file), and the duration. Resolving them refuses bad ones."""
+    resolve_terrain(terrain)
     t = Path(terrain)
     prof, route = resolve_profile(profile), resolve_path(path)
     return {"terrain": f"sha256:{_digest(t.read_bytes())}" if t.is_file() else terrain,
@@ -576,9 +577,7 @@ def evaluate(policies: str | Path, terrain: str, profile: str, path: str,
              workers: int = 2) -> list[dict]:
     """Evaluate controllers on a user's terrain and profile (scenario ``custom``).
     ``controllers`` None: MPC, PID and every learned controller found under ``policies``."""
-    resolve_terrain(terrain)
-    resolve_profile(profile)
-    resolve_path(path)
+    settings = _evaluation_settings(terrain, profile, path, seconds)  # checks them, once
     if controllers is None:
         found = find_policies(Path(policies))
         controllers = [*BASELINES, *(c for c in LEARNED if c in found)]
@@ -592,7 +591,6 @@ def evaluate(policies: str | Path, terrain: str, profile: str, path: str,
     if missing:
         raise ParameterError(f"no {missing[0]} policies under {str(policies)!r}")
     check_workers(workers)
-    settings = _evaluation_settings(terrain, profile, path, seconds)
     out = claim_output(out)  # after every check of the input
     jobs = []
     used: dict[str, str] = {}

@@ -10,12 +10,13 @@ from typing import Any
 import numpy as np
 
 from ac2mpc.agents.controllers import AC2MPCController, ACController
+from ac2mpc.agents.policy import policy_metadata
 from ac2mpc.control.mpc import MPCConfig, MPCController
 from ac2mpc.control.offset_free import OffsetFreeMPCController
 from ac2mpc.control.open_loop import OpenLoop
 from ac2mpc.control.pid import PIDController, PIDSpeed
 from ac2mpc.control.reference import PathTracker, ReferencePath, SpeedProfile
-from ac2mpc.deploy import DeployedController
+from ac2mpc.deploy import DeployedController, read_controller
 from ac2mpc.errors import ParameterError
 from ac2mpc.evaluation.figures import plot_simulation
 from ac2mpc.evaluation.metrics import tracking_metrics
@@ -82,7 +83,22 @@ def make_plant(kind: str, terrain: Terrain, seed: int):
     raise ParameterError(f"plant = {kind!r}; choose one of {', '.join(PLANTS)}")
 
 
+def check_controller_inputs(setup: SimulationSetup) -> None:
+    """A trained controller's policy (present, for its agent) or an exported controller's
+    folder (present, readable): checked without building the controller, so that a command
+    can refuse them before it creates any output."""
+    if setup.controller in ("ac", "ac2mpc"):
+        if not setup.policy:
+            raise ParameterError(f"--controller {setup.controller} needs --policy PATH")
+        policy_metadata(setup.policy, setup.controller)
+    if setup.controller == "deployed":
+        if not setup.model:
+            raise ParameterError("--controller deployed needs --model DIR (from ac2mpc export)")
+        read_controller(setup.model)
+
+
 def make_controller(setup: SimulationSetup, control_period: float):
+    check_controller_inputs(setup)
     if setup.controller == "open-loop":
         return OpenLoop(**(setup.open_loop or {}), control_period=control_period)
     if setup.controller == "mpc":
@@ -95,16 +111,12 @@ def make_controller(setup: SimulationSetup, control_period: float):
     if setup.controller == "pid":
         return PIDController(setup.path, setup.profile, PIDSpeed(dt=control_period))
     if setup.controller in ("ac", "ac2mpc"):
-        if not setup.policy:
-            raise ParameterError(f"--controller {setup.controller} needs --policy PATH")
         if setup.controller == "ac":
             return ACController(setup.policy, setup.path, setup.profile)
 
         return AC2MPCController(setup.policy, setup.path, setup.profile,
                                 MPCConfig(**(setup.mpc_options or {})), control_period)
     if setup.controller == "deployed":
-        if not setup.model:
-            raise ParameterError("--controller deployed needs --model DIR (from ac2mpc export)")
         return DeployedController(setup.model, setup.path, setup.profile, control_period)
     raise ParameterError(f"controller = {setup.controller!r}; choose one of "
                          f"{', '.join(CONTROLLERS)}")
