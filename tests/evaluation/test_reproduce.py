@@ -252,7 +252,7 @@ def test_the_path_figure_draws_each_rows_first_seed_of_any_seed_set(tmp_path):
 
 
 WORKER_SIGTERM = """
-import os, signal
+import os, signal, time
 from ac2mpc.cli import _terminate
 from ac2mpc.evaluation.executors import ProcessExecutor
 
@@ -261,7 +261,12 @@ ex = ProcessExecutor(1)
 assert list(ex.run([(os.getpid, ())]))  # the worker has started and is idle
 worker = next(iter(ex._pool._processes.values()))
 os.kill(worker.pid, signal.SIGTERM)  # as the pool terminating a broken pool's workers does
-worker.join(10)
+# The pool's manager thread also reaps the worker (the pool is broken once it has left), and
+# two threads waiting on one pid race: the loser's wait returns None although the worker has
+# left (seen once in CI). Its exit code is there once the winner has stored it.
+deadline = time.monotonic() + 10
+while worker.exitcode is None and time.monotonic() < deadline:
+    time.sleep(0.02)
 print(worker.exitcode)
 """
 
