@@ -308,3 +308,15 @@ def test_help_shows_defaults_ranges_and_choices():
                  "(default: constant:3.0)",
                  "allowed integers >= 0 (default: 0)"):
         assert part in text, part
+
+
+def test_the_command_line_starts_without_the_heavy_libraries():
+    """Every command's module is imported to build the parser, so a library imported with
+    them delays every command, even an argument error (3.8 s for one, 1.2 s without
+    these three): matplotlib, scipy.stats and torch are imported where they are used."""
+    code = ("import sys, ac2mpc.cli; print(' '.join(m for m in ('matplotlib', 'scipy.stats', "
+            "'torch', 'stable_baselines3') if m in sys.modules))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0, res.stderr[-500:]
+    assert res.stdout.strip() == ""

@@ -48,7 +48,7 @@ from ac2mpc.envs.rewards import RewardWeights
 from ac2mpc.envs.speed_tracking import DEFAULT_MAX_LATERAL_ERROR, SpeedTrackingEnv
 from ac2mpc.errors import ParameterError, check_range
 from ac2mpc.files import claim_output, release_output, write_atomic, write_json
-from ac2mpc.plotting import plt, save_figure
+from ac2mpc.plotting import pyplot, save_figure
 from ac2mpc.scenarios import validation_path
 
 RECIPE_FIELDS = tuple(f.name for f in fields(Recipe))
@@ -374,7 +374,7 @@ def write_curve(rows: list[list[float]], path: Path) -> None:
 
 def plot_curve(rows: list[list[float]], path: Path, title: str) -> None:
     a = np.array(rows) if rows else np.zeros((0, 5))
-    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    fig, axes = pyplot().subplots(2, 1, figsize=(8, 6), sharex=True)
     axes[0].plot(a[:, 1], a[:, 2], ".", alpha=0.4, label="episode")
     if len(a) >= 5:
         k = min(10, len(a))

@@ -34,7 +34,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_discrete_are
 
 from ac2mpc.bicycle import ACCEL_GAIN, REAR_AXLE, WHEELBASE
 from ac2mpc.control.mpc import MPCConfig, MPCController
@@ -163,6 +162,8 @@ class DisturbanceObserver:
         c = np.array([[1.0, 0.0]])
         q = np.diag([0.0, cfg.disturbance_walk ** 2])
         r = np.array([[cfg.speed_noise ** 2]])
+        from scipy.linalg import solve_discrete_are  # here: scipy.linalg takes 0.15 s to import
+
         # prediction covariance of the filter (the dual of the control Riccati equation)
         p = solve_discrete_are(a.T, c.T, q, r)
         gain = p @ c.T / (c @ p @ c.T + r)

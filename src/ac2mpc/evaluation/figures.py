@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ac2mpc.evaluation.trace import Trace
-from ac2mpc.plotting import plt, save_figure
+from ac2mpc.plotting import pyplot, save_figure
 from ac2mpc.vehicle.plant import WHEELS
 
 
@@ -14,7 +14,7 @@ def plot_simulation(trace: Trace, path: str | Path, title: str = "") -> Path:
     a = trace.array()
     col = trace.columns.index
     t = a[:, col("t_s")]
-    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    fig, axes = pyplot().subplots(3, 1, figsize=(8, 8), sharex=True)
     axes[0].plot(t, a[:, col("speed_mps")], label="speed")
     if "v_ref_mps" in trace.columns:
         axes[0].plot(t, a[:, col("v_ref_mps")], "--", label="reference")

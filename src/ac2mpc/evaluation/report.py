@@ -19,7 +19,7 @@ from ac2mpc.evaluation.statistics import (
 )
 from ac2mpc.evaluation.trace import read_trace_csv
 from ac2mpc.files import write_atomic
-from ac2mpc.plotting import plt, save_figure
+from ac2mpc.plotting import pyplot, save_figure
 
 RESULT_COLUMNS = ["scenario", "controller", "seed", "v_rms_error_mps", "jerk_rms_mps3",
                   "max_lateral_error_m", "lateral_rms_after_m", "lateral_max_after_m",
@@ -378,7 +378,7 @@ def plot_paths(run_dir: Path, scenarios: list[str], controllers: list[str], out:
                name: str, title: str) -> Path:
     """The paths driven (x-y) and the lateral error against the distance travelled, the
     first seed of each controller (:func:`path_series`), per scenario."""
-    fig, axes = plt.subplots(2, len(scenarios), figsize=(7 * len(scenarios), 7),
+    fig, axes = pyplot().subplots(2, len(scenarios), figsize=(7 * len(scenarios), 7),
                              squeeze=False)
     for j, sc in enumerate(scenarios):
         for c, d in path_series(run_dir, sc, controllers).items():
@@ -468,7 +468,7 @@ def plot_course(run_dir: Path, scenarios: list[str], controllers: list[str], out
                 name: str, title: str) -> Path:
     """Speed (each controller against its own reference, dashed), command and the ground's
     height against the distance travelled, per course scenario (means over seeds)."""
-    fig, axes = plt.subplots(3, len(scenarios), figsize=(6 * len(scenarios), 9), sharex=True,
+    fig, axes = pyplot().subplots(3, len(scenarios), figsize=(6 * len(scenarios), 9), sharex=True,
                              squeeze=False, gridspec_kw={"height_ratios": [3, 2, 1]})
     for j, sc in enumerate(scenarios):
         series = course_series(run_dir, sc, controllers)
@@ -500,7 +500,7 @@ def plot_scenarios(run_dir: Path, scenarios: list[str], controllers: list[str],
     """Speed tracking (top, each controller against its own reference, dashed) and control
     effort (bottom) per scenario; lines are means over seeds, bands min-max."""
     colours = COLOURS
-    fig, axes = plt.subplots(2, len(scenarios), figsize=(6 * len(scenarios), 7), sharex=True,
+    fig, axes = pyplot().subplots(2, len(scenarios), figsize=(6 * len(scenarios), 7), sharex=True,
                              squeeze=False)
     for j, sc in enumerate(scenarios):
         for c, series in scenario_series(run_dir, sc, controllers).items():
@@ -530,7 +530,7 @@ def plot_training(train_dir: Path, out: Path, bin_steps: int = 1000) -> Path:
     """Episode reward against training steps, mean over seeds with a min-max band (7a);
     bins of ``bin_steps`` that no seed finished an episode in are left out (with several
     environments per rollout, episodes end in groups)."""
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig, ax = pyplot().subplots(figsize=(8, 4.5))
     for agent, colour in (("ac", "tab:orange"), ("ac2mpc", "tab:green")):
         curves = [np.array(_read_curve(p / "training_curve.csv"))
                   for p in sorted(train_dir.glob(f"{agent}_seed*"))]
@@ -564,7 +564,7 @@ def plot_undertrained(rows: list[dict], out: Path, scenarios=("1A", "1B")) -> Pa
     """dV_rms of the under-trained (2,000 steps) against the trained agents and MPC (7b)."""
     cells = _by_cell(rows, "v_rms_error_mps")
     controllers = ["mpc", "u-ac", "u-ac2mpc", "ac", "ac2mpc"]
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig, ax = pyplot().subplots(figsize=(8, 4.5))
     width = 0.15
     for k, c in enumerate(controllers):
         stats = [mean_ci(list(cells[(sc, c)].values())) for sc in scenarios]
@@ -582,7 +582,7 @@ def plot_undertrained(rows: list[dict], out: Path, scenarios=("1A", "1B")) -> Pa
 
 
 def plot_motivating(run_dir: Path, out: Path) -> Path:
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4), sharey=True)
+    fig, axes = pyplot().subplots(1, 3, figsize=(15, 4), sharey=True)
     names = {"C1": "C1: MPC on its own model", "C2": "C2: vehicle, rigid ground",
              "C3": "C3: vehicle, terrain-1"}
     for ax, case in zip(axes, ("C1", "C2", "C3"), strict=True):

@@ -25,7 +25,14 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from scipy import stats
+
+
+def _stats():
+    """``scipy.stats``, imported on first use (half a second: the command line imports this
+    module for every command)."""
+    from scipy import stats
+
+    return stats
 
 BOOTSTRAP_RESAMPLES = 5000
 BOOTSTRAP_SEED = 0
@@ -44,7 +51,7 @@ def mean_ci(values: Sequence[float], level: float = 0.95) -> tuple[float, float]
     if n == 1:
         return m, math.nan
     sd = float(x.std(ddof=1))
-    return m, float(stats.t.ppf(0.5 + level / 2.0, n - 1)) * sd / math.sqrt(n)
+    return m, float(_stats().t.ppf(0.5 + level / 2.0, n - 1)) * sd / math.sqrt(n)
 
 
 def paired_t_test(a: Sequence[float], b: Sequence[float]) -> tuple[float, float]:
@@ -55,12 +62,12 @@ def paired_t_test(a: Sequence[float], b: Sequence[float]) -> tuple[float, float]
         return float(d.mean()) if n else math.nan, math.nan
     if float(d.std(ddof=1)) == 0.0:
         return float(d.mean()), (0.0 if d.mean() != 0.0 else 1.0)
-    return float(d.mean()), float(stats.ttest_rel(a, b).pvalue)
+    return float(d.mean()), float(_stats().ttest_rel(a, b).pvalue)
 
 
 def iqm(values, axis: int | None = -1):
     """Interquartile mean: the mean after cutting 25% of the values at each end."""
-    return stats.trim_mean(values, 0.25, axis=axis)
+    return _stats().trim_mean(values, 0.25, axis=axis)
 
 
 def _bootstrap(samples: list[np.ndarray], statistic, level: float) -> tuple[float, float, float]:
@@ -68,7 +75,7 @@ def _bootstrap(samples: list[np.ndarray], statistic, level: float) -> tuple[floa
     point = float(statistic(*samples, axis=-1))
     if all(len(s) < 2 for s in samples):
         return point, math.nan, math.nan
-    res = stats.bootstrap(samples, statistic, n_resamples=BOOTSTRAP_RESAMPLES,
+    res = _stats().bootstrap(samples, statistic, n_resamples=BOOTSTRAP_RESAMPLES,
                           paired=False, vectorized=True, confidence_level=level,
                           method="percentile", rng=np.random.default_rng(BOOTSTRAP_SEED))
     return point, float(res.confidence_interval.low), float(res.confidence_interval.high)
