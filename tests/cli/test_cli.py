@@ -270,6 +270,10 @@ def test_an_interrupted_reproduction_stops_within_2_s_and_resumes(tmp_path, sig)
     # only complete files: no temporary file of an atomic write is left behind
     assert [f for f in out.rglob(".*") if f.name != ".ac2mpc.lock"] == []
     assert not (out / "summary.md").exists()
+    if sig == "SIGINT":
+        # both signals stop through the same KeyboardInterrupt and leave the same kind of
+        # files: the SIGTERM case's resumption tests both (a resumption takes a minute)
+        return
     res = run_cli("reproduce", "--quick", "--out", str(out))
     assert res.returncode == 0, res.stderr[-500:]
     summary = (out / "summary.md").read_text()
