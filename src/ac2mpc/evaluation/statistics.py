@@ -76,8 +76,8 @@ def _bootstrap(samples: list[np.ndarray], statistic, level: float) -> tuple[floa
     if all(len(s) < 2 for s in samples):
         return point, math.nan, math.nan
     res = _stats().bootstrap(samples, statistic, n_resamples=BOOTSTRAP_RESAMPLES,
-                          paired=False, vectorized=True, confidence_level=level,
-                          method="percentile", rng=np.random.default_rng(BOOTSTRAP_SEED))
+                             paired=False, vectorized=True, confidence_level=level,
+                             method="percentile", rng=np.random.default_rng(BOOTSTRAP_SEED))
     return point, float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
