@@ -25,6 +25,11 @@ class DivergenceError(RuntimeError):
         super().__init__(message)
         self.time_s = time_s
 
+    def __reduce__(self):
+        # pickled with both arguments (an exception pickles its ``args`` only), so that one
+        # raised in a pool's worker reaches the parent as itself and not as a TypeError
+        return type(self), (str(self), self.time_s)
+
 
 def check_range(
     name: str,

@@ -87,6 +87,57 @@ def test_policies_are_found_under_their_own_rows(tiny_run):
     assert all(set(seeds) == {0} for seeds in found.values())
 
 
+def test_every_base_and_mode_train_accepts_has_a_row_and_clashes_are_refused(tiny_run,
+                                                                             tmp_path):
+    """``train`` takes any --base with any --compensate; ``evaluate`` once failed with a bare
+    StopIteration on a policy of a combination it had no row for (PID, steering)."""
+    from ac2mpc.agents.training import TrainConfig, train
+    from ac2mpc.control.bases import BASES
+    from ac2mpc.envs.observations import COMPENSATE
+    from ac2mpc.evaluation.reproduce import find_policies
+    from ac2mpc.evaluation.runs import RUNS, run_name
+
+    assert {(b, c) for a, b, c in RUNS.values() if a == "ac2mpc"} == \
+        {(b, c) for b in BASES for c in COMPENSATE}
+    assert len({run_name("ac2mpc", b, c) for b in BASES for c in COMPENSATE}) == 9
+    train(TrainConfig("ac2mpc", 300, base="pid", compensate="steering"), tmp_path / "p")
+    assert set(find_policies(tmp_path / "p")) == {"ac2mpc-pid-steering"}
+    # two policies of one row and seed: which one a row ran would be luck
+    out, _ = tiny_run
+    for k in ("a", "b"):
+        shutil.copytree(out / "train" / "ac2mpc_seed0", tmp_path / "two" / k)
+    with pytest.raises(ParameterError, match="two ac2mpc policies of seed 0"):
+        find_policies(tmp_path / "two")
+
+
+SOFT_SOIL = ("bekker_kphi = 1e4\nbekker_kc = 0\nbekker_n = 1.0\nmohr_cohesion = 0\n"
+             "mohr_friction_deg = 20\njanosi_shear = 0.02\nelastic_stiffness = 2e7\n"
+             "damping = 3e4\n")
+
+
+def test_a_run_that_diverges_in_a_worker_is_named_and_keeps_its_exception(tmp_path):
+    """A soil the wheels sink through: the plant raises DivergenceError in a pool's worker,
+    which once could not be unpickled in the parent (a TypeError and a broken pool, with a
+    traceback from `evaluate`); it arrives as itself, naming the run."""
+    import pickle
+
+    from ac2mpc.errors import DivergenceError
+    from ac2mpc.evaluation.runs import eval_job
+
+    exc = pickle.loads(pickle.dumps(DivergenceError("sank", 1.5)))
+    assert isinstance(exc, DivergenceError) and (str(exc), exc.time_s) == ("sank", 1.5)
+    soil = tmp_path / "soft.toml"
+    soil.write_text(SOFT_SOIL)
+    executor = make_executor("process", 1)
+    try:
+        with pytest.raises(DivergenceError, match=r"^mpc \(seed 0\) on scenario custom: "):
+            list(executor.run([(eval_job, ("custom", "mpc", 0, str(soil), "constant:3",
+                                           "straight", 5.0, None, str(tmp_path / "r.json")))]))
+    finally:
+        executor.close()
+    assert not (tmp_path / "r.json").exists()
+
+
 def test_evaluate_on_a_users_soil_and_profile(tiny_run, tmp_path):
     out, _ = tiny_run
     soil = tmp_path / "peat.toml"

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ac2mpc.agents.training import _read_curve
+from ac2mpc.evaluation.runs import RUNS
 from ac2mpc.evaluation.statistics import (
     iqm_ci,
     iqm_difference_ci,
@@ -25,12 +26,13 @@ RESULT_COLUMNS = ["scenario", "controller", "seed", "v_rms_error_mps", "jerk_rms
                   "max_lateral_error_m", "lateral_rms_after_m", "lateral_max_after_m",
                   "steer_rate_rms_radps", "mpc_fallbacks"]
 NUMERIC = RESULT_COLUMNS[3:-1]
-LABEL = {"mpc": "MPC", "offset-free-mpc": "OF-MPC", "pid": "PID", "ac": "AC", "ac2mpc": "AC²MPC",
-         "ac2mpc-of": "AC²MPC/OF", "ac2mpc-pid": "AC²MPC/PID", "ac2mpc-both": "AC²MPC (both)",
-         "ac2mpc-steering": "AC²MPC (steering)", "u-ac": "u-AC",
-         "u-ac2mpc": "u-AC²MPC", "custom": "custom"}
+LABEL = {"mpc": "MPC", "offset-free-mpc": "OF-MPC", "pid": "PID", "ac": "AC",
+         **{run: "AC²MPC" + {"mpc": "", "offset-free-mpc": "/OF", "pid": "/PID"}[base]
+            + {"throttle": "", "both": " (both)", "steering": " (steering)"}[what]
+            for run, (agent, base, what) in RUNS.items() if agent == "ac2mpc"},
+         "u-ac": "u-AC", "u-ac2mpc": "u-AC²MPC", "custom": "custom"}
 """Row labels: OF-MPC is the offset-free MPC, AC²MPC/OF the compensator trained and run on it,
-AC²MPC/PID on the PID."""
+AC²MPC/PID on the PID; (both) / (steering): compensating the steering too / only."""
 
 #: The paper's single runs (docs/method.md, The paper's published results): (dV_rms, jerk)
 #: per scenario and controller.
@@ -437,7 +439,8 @@ COLOURS = {"mpc": "tab:blue", "offset-free-mpc": "tab:cyan", "pid": "tab:gray",
            "ac": "tab:orange", "ac2mpc": "tab:green", "ac2mpc-of": "tab:purple",
            "ac2mpc-pid": "tab:brown", "ac2mpc-both": "tab:pink",
            "ac2mpc-steering": "tab:pink", "u-ac": "tab:red", "u-ac2mpc": "tab:olive",
-           "custom": "black"}
+           "ac2mpc-of-both": "indigo", "ac2mpc-of-steering": "indigo",
+           "ac2mpc-pid-both": "sienna", "ac2mpc-pid-steering": "sienna", "custom": "black"}
 
 
 def course_series(run_dir: Path, scenario: str, controllers: list[str],

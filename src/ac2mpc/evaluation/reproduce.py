@@ -518,7 +518,13 @@ def find_policies(folder: Path) -> dict[str, dict[int, Path]]:
         for name, file in files:
             p = final.parent / file
             if p.exists():
-                found.setdefault(name, {})[int(meta.get("seed", 0))] = p
+                seed = int(meta.get("seed", 0))
+                other = found.setdefault(name, {}).get(seed)
+                if other is not None:  # one row per run and seed: which one would be luck
+                    raise ParameterError(f"two {name} policies of seed {seed} under "
+                                         f"{str(folder)!r}: {str(other)!r} and {str(p)!r}; "
+                                         "evaluate them from separate folders")
+                found[name][seed] = p
     if not found:
         raise ParameterError(f"no trained policies (policy_final.zip) under {str(folder)!r}")
     return found

@@ -23,29 +23,28 @@ from ac2mpc.agents.training import (
 from ac2mpc.control.mpc import MPCController
 from ac2mpc.control.reference import ReferencePath
 from ac2mpc.envs.rewards import RewardWeights
+from ac2mpc.errors import DivergenceError, ParameterError
 from ac2mpc.evaluation.simulation import SimulationSetup, make_controller, make_plant, run_tracking
 from ac2mpc.files import write_json
 from ac2mpc.scenarios import constant_profile, resolve_path, resolve_profile
 from ac2mpc.soil.params import PRESETS, RigidGround, resolve_terrain
 
-RUNS = {"ac": ("ac", "mpc", "throttle"), "ac2mpc": ("ac2mpc", "mpc", "throttle"),
-        "ac2mpc-of": ("ac2mpc", "offset-free-mpc", "throttle"),
-        "ac2mpc-pid": ("ac2mpc", "pid", "throttle"),
-        "ac2mpc-both": ("ac2mpc", "mpc", "both"),
-        "ac2mpc-steering": ("ac2mpc", "mpc", "steering")}
-"""Training runs by name: (agent, base controller, what it compensates). A reproduction
+BASE_SUFFIX = {"mpc": "", "offset-free-mpc": "-of", "pid": "-pid"}
+COMPENSATE_SUFFIX = {"throttle": "", "both": "-both", "steering": "-steering"}
+RUNS = {"ac": ("ac", "mpc", "throttle"),
+        **{f"ac2mpc{BASE_SUFFIX[base]}{COMPENSATE_SUFFIX[what]}": ("ac2mpc", base, what)
+           for what in COMPENSATE_SUFFIX for base in BASE_SUFFIX}}
+"""Training runs by name: (agent, base controller, what it compensates), one for every
+base and mode ``train`` accepts (``ac2mpc-of``: on the offset-free MPC, ``-pid``: on the
+PID, ``-both`` / ``-steering``: compensating the steering too / only). A reproduction
 trains :data:`REPRODUCED_RUNS`; ``evaluate`` finds any of them."""
 REPRODUCED_RUNS = ("ac2mpc", "ac", "ac2mpc-of", "ac2mpc-both")
 CONTROLLER_POLICY = {"ac": ("ac", FINAL_POLICY), "ac2mpc": ("ac2mpc", FINAL_POLICY),
                      "u-ac": ("ac", UNDERTRAINED_POLICY),
                      "u-ac2mpc": ("ac2mpc", UNDERTRAINED_POLICY),
-                     "ac2mpc-of": ("ac2mpc-of", FINAL_POLICY),
-                     "ac2mpc-pid": ("ac2mpc-pid", FINAL_POLICY),
-                     "ac2mpc-both": ("ac2mpc-both", FINAL_POLICY),
-                     "ac2mpc-steering": ("ac2mpc-steering", FINAL_POLICY)}
+                     **{run: (run, FINAL_POLICY) for run in RUNS if run not in ("ac", "ac2mpc")}}
 """Which training run and which of its files each learned row runs (u-: the policy at 2,000
-steps; -of / -pid: the compensator trained on the offset-free MPC / the PID; -both /
--steering: compensating the steering too / only)."""
+steps)."""
 LEARNED = tuple(CONTROLLER_POLICY)
 BASELINES = ("mpc", "offset-free-mpc", "pid")
 EVALUATED = (*BASELINES, *LEARNED)
@@ -55,8 +54,11 @@ REPRODUCED = (*BASELINES, *(c for c in LEARNED if CONTROLLER_POLICY[c][0] in REP
 
 def run_name(agent: str, base: str | None, compensate: str = "throttle") -> str:
     """The training run's name of a policy trained for ``agent`` on ``base``."""
-    return next(name for name, (a, b, c) in RUNS.items()
-                if a == agent and (agent == "ac" or (b == base and c == compensate)))
+    for name, (a, b, c) in RUNS.items():
+        if a == agent and (agent == "ac" or (b == base and c == compensate)):
+            return name
+    raise ParameterError(f"a policy of agent {agent!r} on base {base!r} compensating "
+                         f"{compensate!r}: no run of this version has these")
 
 
 def base_controller(name: str) -> str:
@@ -122,7 +124,12 @@ def eval_job(scenario: str, controller: str, seed: int, terrain: str, profile: s
                             resolve_profile(profile), resolve_path(path), seconds, seed=seed,
                             policy=policy)
     plant = make_plant("vehicle", setup.terrain, seed)
-    result, metrics = run_tracking(plant, make_controller(setup, plant.control_period), setup)
+    try:
+        result, metrics = run_tracking(plant, make_controller(setup, plant.control_period),
+                                       setup)
+    except DivergenceError as exc:  # which run, for a job among many
+        raise DivergenceError(f"{controller} (seed {seed}) on scenario {scenario}: {exc}",
+                              exc.time_s) from None
     result.trace.write_csv(out.with_suffix(".csv"))
     record = {"scenario": scenario, "controller": controller, "seed": seed,
               "v_rms_error_mps": metrics["v_rms_error_mps"],
