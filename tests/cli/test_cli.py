@@ -324,3 +324,16 @@ def test_the_command_line_starts_without_the_heavy_libraries():
                          timeout=120)
     assert res.returncode == 0, res.stderr[-500:]
     assert res.stdout.strip() == ""
+
+
+def test_json_output_is_one_object_with_every_qp_solver(tmp_path, capsys):
+    """qpOASES prints a licence banner through CasADi's output (Python's stdout) when it is
+    made, whatever its print level; it once came before `--json`'s object."""
+    from ac2mpc.control.mpc import QP_SOLVERS
+
+    for solver in QP_SOLVERS:
+        assert main(["simulate", "--controller", "mpc", "--qp-solver", solver, "--plant",
+                     "kinematic", "--duration", "1", "--out", str(tmp_path / solver),
+                     "--json"]) == 0
+        summary = json.loads(capsys.readouterr().out)
+        assert summary["v_rms_error_mps"] > 0.0

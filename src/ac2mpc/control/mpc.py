@@ -21,7 +21,9 @@ return infeasible points and report success).
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import io
 import math
 import time
 from dataclasses import dataclass, field
@@ -312,12 +314,6 @@ class BicycleMPC:
         self._ebuf, self._ecall = _bind(self._expand, [self.xb.ravel(order="F"),
                                                        self.ub.ravel(order="F"), self.du],
                                         [self.x_new.ravel(order="F")])
-        qp = ca.conic("ac2mpc_qp", cfg.qp_solver,
-                      {"h": ca.Sparsity.dense(self.nv, self.nv),
-                       "a": ca.Sparsity.dense(self.nc, self.nv)},
-                      {"print_time": False, "error_on_fail": False,
-                       **_QP_OPTIONS[cfg.qp_solver]})
-        self._qp = qp
         self.lbx = np.zeros(self.nv)
         self.ubx = np.zeros(self.nv)
         self.lba = np.zeros(self.nc)
@@ -328,10 +324,21 @@ class BicycleMPC:
         self._qp_cost = np.zeros(1)
         self._qp_lam_a = np.zeros(self.nc)
         self._qp_lam_x = np.zeros(self.nv)
-        self._qbuf, self._qcall = _bind(qp, [self.h, self.g, self.a, self.lba, self.uba, self.lbx,
-                                             self.ubx, self._qp_zero_x, self._qp_zero_lx,
-                                             self._qp_zero_la],
-                                        [self.du, self._qp_cost, self._qp_lam_a, self._qp_lam_x])
+        # qpOASES prints its licence banner when made (twice: the solver and its memory),
+        # whatever its printLevel, through CasADi's output, which is Python's stdout: a
+        # command's --json output must stay one JSON object, so the banner is dropped
+        with contextlib.redirect_stdout(io.StringIO()):
+            qp = ca.conic("ac2mpc_qp", cfg.qp_solver,
+                          {"h": ca.Sparsity.dense(self.nv, self.nv),
+                           "a": ca.Sparsity.dense(self.nc, self.nv)},
+                          {"print_time": False, "error_on_fail": False,
+                           **_QP_OPTIONS[cfg.qp_solver]})
+            self._qbuf, self._qcall = _bind(qp, [self.h, self.g, self.a, self.lba, self.uba,
+                                                 self.lbx, self.ubx, self._qp_zero_x,
+                                                 self._qp_zero_lx, self._qp_zero_la],
+                                            [self.du, self._qp_cost, self._qp_lam_a,
+                                             self._qp_lam_x])
+        self._qp = qp
         lo = np.array([cfg.min_speed, -cfg.max_steer, -cfg.max_lateral_accel])
         hi = np.array([np.inf, cfg.max_steer, cfg.max_lateral_accel])
         self.c_lo = np.tile(lo, n)
