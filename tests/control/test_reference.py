@@ -27,6 +27,35 @@ def test_projection_gives_arc_length_and_signed_lateral_error():
     assert s == pytest.approx(30.0 + 0.6, abs=1.0) and e == pytest.approx(0.7, abs=0.05)
 
 
+@pytest.mark.parametrize("shape", ["circle", "figure-8"])
+def test_a_closed_path_starts_at_its_start_not_its_end(shape):
+    """A closed path ends where it starts, and its end continues straight past the start:
+    a run's first projection (no hint) once took the end there (a rotated circle's lateral
+    error read 38 m at a vehicle 6 m off). It takes the earliest pass; later ones follow the
+    hint (progress continues)."""
+    t = np.linspace(0.0, 2 * math.pi, 201)
+    rot = 0.5  # [rad] not along an axis
+    if shape == "circle":
+        x, y = 20 * np.sin(t), 20 - 20 * np.cos(t)
+    else:
+        x, y = 20 * np.sin(t), 10 * np.sin(2 * t)
+    pts = np.column_stack([x * math.cos(rot) - y * math.sin(rot),
+                           x * math.sin(rot) + y * math.cos(rot)])
+    path = ReferencePath(pts)
+    _, _, heading, _ = path.point(0.0)
+    along = np.array([math.cos(heading), math.sin(heading)])
+    normal = np.array([-along[1], along[0]])
+    # where a run starts: about at the start, a little behind or ahead of it, a little off
+    for d, off in [(0.0, 0.0), (0.01, 0.0), (0.01, 0.05), (-0.3, 0.05), (0.5, -0.05)]:
+        px, py = d * along + off * normal
+        s, e = path.project(px, py)
+        # behind the start: on its straight continuation backwards (s < 0)
+        assert s == pytest.approx(d, abs=0.01) and abs(e) < 0.06, (d, off, s, e)
+    # with a hint near the end, the end (a lap later)
+    s, _ = path.project(0.01, 0.0, s_hint=path.length - 1.0)
+    assert s > path.length - 1.0
+
+
 def test_references_follow_the_position_based_speed_profile():
     profile = SpeedProfile(np.array([0.0, 10.0, 20.0]), np.array([2.0, 2.0, 6.0]))
     gen = ReferenceGenerator(ReferencePath.straight(), profile, stages=10, stage_dt=0.5)

@@ -73,6 +73,11 @@ def _point(pts, s_nodes, seg_len, seg_dir, seg_heading, vcurv, s):
     return x, y, h, curvature
 
 
+FIRST_PASS_TIE = 0.1
+"""[m] A run's first projection onto the path takes the earliest of the path's passes within
+this distance of the closest one (so a closed path starts at its start, not its end)."""
+
+
 @kernel
 def _project(pts, s_nodes, seg_len, seg_dir, seg_heading, vcurv, x, y, s_hint, window,
              use_hint, out):
@@ -85,21 +90,35 @@ def _project(pts, s_nodes, seg_len, seg_dir, seg_heading, vcurv, x, y, s_hint, w
         hi = min(_segment(s_nodes, s_hint + window) + 1, nseg)
     best = 1e300
     best_s = 0.0
-    for k in range(lo, hi):
-        rx = x - pts[k, 0]
-        ry = y - pts[k, 1]
-        along = rx * seg_dir[k, 0] + ry * seg_dir[k, 1]
-        t = along
-        if k > 0 and t < 0.0:
-            t = 0.0
-        if k < nseg - 1 and t > seg_len[k]:
-            t = seg_len[k]
-        fx = pts[k, 0] + t * seg_dir[k, 0]
-        fy = pts[k, 1] + t * seg_dir[k, 1]
-        d2 = (x - fx) ** 2 + (y - fy) ** 2
-        if d2 < best:
-            best = d2
-            best_s = s_nodes[k] + t
+    # without a hint (a run's first projection), passes of the path within FIRST_PASS_TIE of
+    # the closest one are the same place, and the earliest is taken: a closed path ends
+    # where it starts, and its end's straight continuation is as close to the start
+    first_d = 1e300
+    first_s = 0.0
+    for sweep in range(1 if use_hint else 2):
+        for k in range(lo, hi):
+            rx = x - pts[k, 0]
+            ry = y - pts[k, 1]
+            along = rx * seg_dir[k, 0] + ry * seg_dir[k, 1]
+            t = along
+            if k > 0 and t < 0.0:
+                t = 0.0
+            if k < nseg - 1 and t > seg_len[k]:
+                t = seg_len[k]
+            fx = pts[k, 0] + t * seg_dir[k, 0]
+            fy = pts[k, 1] + t * seg_dir[k, 1]
+            d2 = (x - fx) ** 2 + (y - fy) ** 2
+            if sweep == 0:
+                if d2 < best:
+                    best = d2
+                    best_s = s_nodes[k] + t
+            elif math.sqrt(d2) <= first_d and s_nodes[k] + t < first_s:
+                first_s = s_nodes[k] + t
+        if sweep == 0:
+            first_d = math.sqrt(best) + FIRST_PASS_TIE
+            first_s = best_s
+    if not use_hint:
+        best_s = first_s
     px, py, heading, _ = _point(pts, s_nodes, seg_len, seg_dir, seg_heading, vcurv, best_s)
     out[0] = best_s
     out[1] = -math.sin(heading) * (x - px) + math.cos(heading) * (y - py)
