@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from ac2mpc.errors import ParameterError
+from ac2mpc.errors import DivergenceError, ParameterError
 from ac2mpc.soil.course import Course, Segment, as_course
 from ac2mpc.soil.params import PRESETS, RigidGround, resolve_terrain
 from ac2mpc.vehicle.dynamics import P, S
@@ -274,3 +274,15 @@ def test_trace_reports_the_ground_and_the_soils_crossed(tmp_path):
     assert set(tr["grade_percent"]) == {0.0, 10.0, -10.0}
     assert result.trace.soils_crossed() == ["terrain-1", "terrain-2", "terrain-3", "terrain-1"]
     assert list(tr["soil_rear"][:3]) == ["terrain-1"] * 3
+
+
+def test_a_runaway_down_a_slope_is_not_called_an_integration_error():
+    """Beyond 40 m/s the plant stops the run; on a course with grades that is a vehicle
+    sliding down a slope steeper than the soil holds (seen: 60% on terrain-2), which the
+    message once blamed on the integration alone."""
+    for terrain, slope in ((hill(60.0), True), (PRESETS["terrain-2"], False)):
+        plant = Plant(terrain, settled=isinstance(terrain, Course))
+        plant.state[S.U] = 41.0
+        with pytest.raises(DivergenceError, match="exceeds 40 m/s") as err:
+            plant._check_plausible()
+        assert ("slope" in str(err.value)) == slope, str(err.value)

@@ -175,9 +175,13 @@ class Plant:
         if self.settled and not self._start_rigid:
             raise ParameterError("settled = true needs rigid ground at the start (x = 0): on "
                                  "soil the vehicle settles by sinking in; drop or lower it")
+        sloped = any(seg.angle != 0.0 for seg in course.segments)
         self._plausible = (
             ("speed", PLAUSIBLE["speed_mps"], "m/s",
-             "twice the top speed: the integration went wrong"),
+             "twice the top speed on level ground: "
+             + ("the vehicle ran away down a slope steeper than the soil or the brakes can "
+                "hold, or the integration went wrong" if sloped
+                else "the integration went wrong")),
             ("wheel normal force", PLAUSIBLE["normal_force_weights"] * weight, "N",
              "five times the vehicle's weight: the integration went wrong"),
             ("wheel sinkage", PLAUSIBLE["sinkage_radii"] * radius, "m",
