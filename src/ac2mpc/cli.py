@@ -278,7 +278,7 @@ def _count(name: str, low: int = 1, high: int = 2**31 - 1):
                                              f"[{low}, {high}]")
         return v
 
-    parse.allowed = f"integers in [{low}, {high}]" if high < 2**31 - 1 else f"integers >= {low}"
+    parse.allowed = f"integers in [{low}, {high}]"
     return parse
 
 
@@ -318,7 +318,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--duration", type=_finite("--duration", 0.0, 86400.0, low_open=True,
                                                 unit="s"), required=True)
     sim.add_argument("--seed", type=_count("--seed", 0), default=0,
-                     help="seed of the plant's sensor noise")
+                     help="seed of the plant's random draws (its sensor noise, which this "
+                          "command leaves off: runs are deterministic, whatever the seed)")
     sim.add_argument("--out", type=_folder("--out"), required=True, help="output folder")
     sim.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     sim.set_defaults(func=cmd_simulate)

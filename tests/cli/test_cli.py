@@ -310,7 +310,7 @@ def test_help_shows_defaults_ranges_and_choices():
     for part in ("--duration DURATION allowed (0, 86400] s", "allowed [0, 1] (default: 0.0)",
                  "{open-loop,mpc,offset-free-mpc,pid,ac,ac2mpc,deployed}",
                  "(default: constant:3.0)",
-                 "allowed integers >= 0 (default: 0)"):
+                 "allowed integers in [0, 2147483647] (default: 0)"):
         assert part in text, part
 
 
