@@ -123,7 +123,13 @@ def test_corrupt_or_mismatched_controller_json_is_a_clear_error(exported, tmp_pa
         (good.replace('"obs_size": 32', '"obs_size": 33'), "observation layout"),
         (good.replace('"agent": "ac2mpc",\n  "compensate"', '"agent": "sac",\n  "compensate"'),
          "agent = 'sac'"),
+        # any other edit: the MPC's weights (a policy run around another controller than
+        # the one it was trained with), the record's hash itself
+        (good.replace('"q": [\n      1.0,', '"q": [\n      100.0,'),
+         "is not as exported \\(its record_sha256 differs\\)"),
+        (good.replace('"record_sha256"', '"record_sha"'), "it has no record_sha256"),
     ]
+    assert good.count('"q": [\n      1.0,') == 1 and good.count('"record_sha256"') == 1
     for text, message in cases:
         (model / "controller.json").write_text(text)
         with pytest.raises(ParameterError, match=message):

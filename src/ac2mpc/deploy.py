@@ -31,6 +31,15 @@ CONTROLLER_FILE = "controller.json"
 POLICY_FILE = "policy.onnx"
 
 
+def record_digest(record: dict[str, Any]) -> str:
+    """The hash of an export's ``controller.json`` record, written into it as
+    ``record_sha256`` (computed without that field): an edited record (the MPC's weights, a
+    bound) would run the policy around a controller it was not trained with."""
+    body = {k: v for k, v in record.items() if k != "record_sha256"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True,
+                                     separators=(",", ":")).encode()).hexdigest()
+
+
 def read_controller(folder: str | Path) -> dict[str, Any]:
     """``controller.json`` of an export, checked against this version of ac2mpc."""
     d = Path(folder)
@@ -45,6 +54,7 @@ def read_controller(folder: str | Path) -> dict[str, Any]:
         rec = json.loads(f.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ParameterError(f"{f} is corrupt: {exc}") from None
+    digest = record_digest(rec) if isinstance(rec, dict) else None  # before any default
     if not isinstance(rec, dict) or rec.get("format") != FORMAT:
         raise ParameterError(f"{f}: format {rec.get('format') if isinstance(rec, dict) else rec!r}"
                              f"; this version of ac2mpc reads format {FORMAT}")
@@ -59,6 +69,12 @@ def read_controller(folder: str | Path) -> dict[str, Any]:
     if rec.get("observation") != expected:
         raise ParameterError(f"{f}: observation layout {rec.get('observation')!r}, this "
                              f"version of ac2mpc builds {expected!r}")
+    if rec.get("record_sha256") != digest:
+        why = ("its record_sha256 differs" if "record_sha256" in rec
+               else "it has no record_sha256: an older version's export")
+        raise ParameterError(f"{f} is not as exported ({why}): export again (an edited "
+                             "record would run the policy around another controller than "
+                             "the one it was trained with)")
     onnx_file = d / str(rec.get("policy_file", ""))
     if not onnx_file.is_file():
         raise ParameterError(f"{f}: its policy file {str(onnx_file)!r} does not exist")

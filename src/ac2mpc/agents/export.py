@@ -34,7 +34,7 @@ from ac2mpc.agents.policy import (
 )
 from ac2mpc.control.mpc import MPCConfig
 from ac2mpc.control.reference import ReferencePath, SpeedProfile
-from ac2mpc.deploy import CONTROLLER_FILE, FORMAT, POLICY_FILE
+from ac2mpc.deploy import CONTROLLER_FILE, FORMAT, POLICY_FILE, record_digest
 from ac2mpc.envs.observations import CLIP, ObservationBuilder
 from ac2mpc.errors import ParameterError
 from ac2mpc.files import claim_output, write_json
@@ -123,7 +123,9 @@ def export_policy(policy: str | Path, out: str | Path) -> dict[str, Any]:
         "check": {"observations": len(obs), "recorded": CHECK_RECORDED,
                   "max_action_difference": diff, "tolerance": TOLERANCE},
     }
-    write_json(out / CONTROLLER_FILE, json.loads(json.dumps(record)))
+    record = json.loads(json.dumps(record))  # as it reads back
+    record["record_sha256"] = record_digest(record)
+    write_json(out / CONTROLLER_FILE, record)
     return record
 
 
