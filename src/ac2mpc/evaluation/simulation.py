@@ -159,6 +159,9 @@ def simulate(setup: SimulationSetup, out: str | Path) -> dict[str, Any]:
         "profile": setup.profile.name, "path": setup.path.name, "seed": setup.seed,
         "control_steps": len(result.trace.rows),
         "policy": setup.policy,
+        # a compensator's base comes from its policy (or export), so it is named here
+        **({"base": controller.base_name} if getattr(controller, "base", None) is not None
+           else {}),
         **plant_summary(result.trace, result.internals, result.sim_seconds,
                         result.wall_seconds),
         **metrics,
