@@ -2,6 +2,7 @@
 
 import csv
 import json
+import math
 import shutil
 import time
 
@@ -336,3 +337,17 @@ def test_an_idle_worker_stops_quietly_on_sigterm():
     assert proc.returncode == 0, proc.stderr[-500:]
     assert proc.stdout.strip() == "130"
     assert "Traceback" not in proc.stderr, proc.stderr[-500:]
+
+
+def test_the_claims_say_never_where_no_run_reached_the_mpcs_error():
+    """The data-efficiency claim's median over the runs that got there: none of AC's did
+    (seen in a 2-seed reproduction), which read 'AC nan (0 of 2)'."""
+    from ac2mpc.evaluation.report import claims_text
+
+    sc = ["1A"]
+    iqm = {("1A", c): (v, v, v) for c, v in (("mpc", 0.5), ("ac", 0.6), ("ac2mpc", 0.4))}
+    eff = [{"agent": "ac", "steps_to_90": math.nan, "steps_to_mpc": math.nan},
+           {"agent": "ac2mpc", "steps_to_90": 1600.0, "steps_to_mpc": 3636.0}]
+    text = " ".join(claims_text(sc, iqm, {}, iqm, {}, eff))
+    assert "AC²MPC 3636 (reached in 1 of 1 runs), AC never (0 of 1)" in text
+    assert "AC²MPC 1600, AC never" in text and "nan" not in text

@@ -263,14 +263,17 @@ def claims_text(scenarios: list[str], iqm_v: dict, imp_v: dict, iqm_j: dict, imp
             v = [e[key] for e in eff[a] if not math.isnan(e[key])]
             return (float(np.median(v)) if v else math.nan), len(v)
 
+        def steps(x: float) -> str:
+            return "never" if math.isnan(x) else f"{x:.0f}"  # no run got there
+
         (c90, _), (a90, _) = median("ac2mpc", "steps_to_90"), median("ac", "steps_to_90")
         (cm, kc), (am, ka) = median("ac2mpc", "steps_to_mpc"), median("ac", "steps_to_mpc")
         out.append(
             f"Data efficiency, median over seeds: steps until the training speed error falls "
-            f"below the MPC's on the training references: AC²MPC {cm:.0f} (reached in {kc} of "
-            f"{len(eff['ac2mpc'])} runs), AC {am:.0f} ({ka} of {len(eff['ac'])}); steps to 90% "
-            f"of each run's own final reward: AC²MPC {c90:.0f}, AC {a90:.0f} (paper: under "
-            "5,000 against about 20,000).")
+            f"below the MPC's on the training references: AC²MPC {steps(cm)} (reached in {kc} "
+            f"of {len(eff['ac2mpc'])} runs), AC {steps(am)} ({ka} of {len(eff['ac'])}); steps "
+            f"to 90% of each run's own final reward: AC²MPC {steps(c90)}, AC {steps(a90)} "
+            "(paper: under 5,000 against about 20,000).")
     pid = lowest(iqm_v, ("mpc", "pid", "ac", "ac2mpc"), "pid")
     out.append(f"PID, which the paper does not include, has the lowest IQM tracking error "
                f"in {pid} of {n} scenarios.")
