@@ -70,6 +70,13 @@ def test_bad_values_name_field_value_and_range(key, value, shown):
         SoilParams(**{**GOOD, key: value})
 
 
+def test_a_value_out_of_range_in_a_file_names_the_file(tmp_path):
+    f = write_toml(tmp_path, {**GOOD, "elastic_stiffness": -5e7})
+    with pytest.raises(ParameterError, match=r"^soil file '.*soil\.toml': elastic_stiffness = "
+                                             r"-5e\+07 Pa/m is outside the allowed range"):
+        load_soil_toml(f)
+
+
 def test_non_numeric_and_unreadable_files(tmp_path):
     with pytest.raises(ParameterError, match="bekker_n = 'soft' is not a number"):
         load_soil_toml(write_toml(tmp_path, {**GOOD, "bekker_n": "soft"}))

@@ -156,7 +156,10 @@ def soil_from_table(data: dict, p: Path) -> SoilParams:
         v = data[k]
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise ParameterError(f"soil file {str(p)!r}: {k} = {v!r} is not a number")
-    return SoilParams(**{k: float(data[k]) for k in SOIL_KEYS}, name=p.stem)
+    try:
+        return SoilParams(**{k: float(data[k]) for k in SOIL_KEYS}, name=p.stem)
+    except ParameterError as exc:  # a value out of its range: which file
+        raise ParameterError(f"soil file {str(p)!r}: {exc}") from None
 
 
 def resolve_terrain(spec: str):
