@@ -462,6 +462,10 @@ def test_collapse_is_flagged_in_the_training_summary(tmp_path, monkeypatch):
         return {"tracking": 1.0 if calls["n"] <= 150 else 0.1}
 
     monkeypatch.setattr(speed_tracking, "reward_terms", falling)
+    # the terrain check before training steps an environment too (calls not counted here)
+    from ac2mpc.agents import training
+
+    monkeypatch.setattr(training, "check_drivable", lambda cfg: None)
     r = train(TrainConfig("ac", 300, envs=1, **SMALL), tmp_path)
     summary = json.loads((tmp_path / "training_summary.json").read_text())
     # best 5-episode mean 30, final 3
@@ -478,6 +482,10 @@ def test_collapse_is_flagged_in_the_training_summary(tmp_path, monkeypatch):
         .endswith("; the last policy validates at 90% of the best")
     healthy = {**r.health, "collapsed": False, "degraded": False}
     assert health_text(healthy).startswith("healthy") and "validates" not in health_text(healthy)
+    # rewards below 0 throughout (every episode ended early): no ratio to show, not "0%"
+    negative = curve_health([[k + 1, 24 * (k + 1), -196.0, 1.0, 3.0] for k in range(50)])
+    assert health_text(negative) == ("COLLAPSED: final 5-episode mean reward -196.0, best "
+                                     "-196.0 (no positive best)")
 
 
 def test_resume_keeps_the_recipe_and_its_learning_rate_schedule(tmp_path, monkeypatch):
@@ -876,3 +884,19 @@ def test_the_controllers_act_as_sb3_predict_does_to_the_bit(trained, agent):
     for obs in observations:
         expected, _ = model.predict(obs, deterministic=True)
         assert act(obs) == float(np.asarray(expected).reshape(-1)[0])
+
+
+def test_a_terrain_the_vehicle_sinks_through_is_refused_before_training(tmp_path):
+    """On a soil where the wheels sink past their radius within a second, every episode
+    ended there: a run of 448 episodes of 0.6 s, then policies and only 'COLLAPSED'. The
+    base controller's drive is tried first, and the plant's reason given."""
+    from ac2mpc.errors import DivergenceError
+
+    soil = tmp_path / "soft.toml"
+    soil.write_text("bekker_kphi = 1e4\nbekker_kc = 0\nbekker_n = 1.0\nmohr_cohesion = 0\n"
+                    "mohr_friction_deg = 20\njanosi_shear = 0.02\nelastic_stiffness = 2e7\n"
+                    "damping = 3e4\n")
+    for agent in ("ac", "ac2mpc"):
+        with pytest.raises(DivergenceError, match=r"cannot drive on it .*wheel sinkage"):
+            train(TrainConfig(agent, 600, terrain=str(soil)), tmp_path / agent)
+        assert not (tmp_path / agent).exists()  # refused before any output

@@ -46,7 +46,7 @@ from ac2mpc.control.reference import SpeedProfile
 from ac2mpc.envs.observations import ObservationBuilder, check_agent, check_compensate
 from ac2mpc.envs.rewards import RewardWeights
 from ac2mpc.envs.speed_tracking import DEFAULT_MAX_LATERAL_ERROR, SpeedTrackingEnv
-from ac2mpc.errors import ParameterError, check_range
+from ac2mpc.errors import DivergenceError, ParameterError, check_range
 from ac2mpc.files import claim_output, release_output, write_atomic, write_json
 from ac2mpc.plotting import pyplot, save_figure
 from ac2mpc.scenarios import validation_path
@@ -546,9 +546,10 @@ def health_text(health: dict[str, Any]) -> str:
     else:
         word = ("COLLAPSED" if health["collapsed"] else "DEGRADED" if health["degraded"]
                 else "healthy")
+        share = health["final_over_best"]  # None where the best is not positive
         text = (f"{word}: final {health['window_episodes']}-episode mean reward "
                 f"{health['final_reward']:.1f}, best {health['best_reward']:.1f} "
-                f"({100 * (health['final_over_best'] or 0):.0f}%)")
+                + (f"({100 * share:.0f}%)" if share is not None else "(no positive best)"))
         ratio = last_validation_ratio(health)
         if word != "healthy" and ratio is not None:
             # the training episodes differ (speeds, curved paths); the validation's do not
@@ -571,12 +572,40 @@ def last_validation_ratio(health: dict[str, Any]) -> float | None:
     return last / best
 
 
+DRIVABLE_SECONDS = 5.0
+"""[s] How long the base controller must drive on the training terrain before training."""
+
+
+def check_drivable(cfg: TrainConfig) -> None:
+    """Refuse a training terrain the vehicle cannot be driven on: the base controller alone
+    (AC's: the MPC) at the fastest training reference on a straight path, for
+    DRIVABLE_SECONDS from rest, must not make the plant diverge (a soil the wheels sink
+    through, say). Otherwise every episode ends there and the agent learns nothing (seen:
+    448 episodes of 0.6 s each, reported only as a collapse)."""
+    base = cfg.base if cfg.agent == "ac2mpc" else DEFAULT_BASE
+    env = SpeedTrackingEnv("ac2mpc", cfg.terrain, SpeedProfile.constant(cfg.speed_range[1]),
+                           episode_seconds=DRIVABLE_SECONDS, base=base)
+    env.reset(seed=0)
+    zero = np.zeros(env.action_space.shape, np.float32)
+    while True:
+        _, _, terminated, truncated, info = env.step(zero)
+        if info["diverged"]:
+            raise DivergenceError(
+                f"training terrain {cfg.terrain!r}: the {base} alone cannot drive on it at "
+                f"{cfg.speed_range[1]:g} m/s ({info['divergence']}); every episode would end "
+                "there", float(info["t"]))
+        if terminated or truncated:
+            return
+
+
 def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
     """Train (or resume training) and write the outputs into ``out``, which this process
-    holds meanwhile (a second process on the same folder is refused)."""
+    holds meanwhile (a second process on the same folder is refused). A terrain the base
+    controller cannot drive on is refused first (:func:`check_drivable`)."""
     import torch
 
     torch.set_num_threads(1)
+    check_drivable(cfg)
     out = claim_output(out)
     try:
         return _train(cfg, out)

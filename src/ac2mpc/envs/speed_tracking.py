@@ -177,10 +177,12 @@ class SpeedTrackingEnv(gym.Env):
                 steer_rate = self.steering(self._m)
         terminated = False
         diverged = False
+        why = ""
         try:
             self._m = self.plant.step(pedal, steer_rate)
-        except DivergenceError:
+        except DivergenceError as exc:
             terminated = diverged = True
+            why = str(exc)
         self._steps += 1
         m = self._m
         self._v_ref, lateral = self.tracker(m)
@@ -217,6 +219,8 @@ class SpeedTrackingEnv(gym.Env):
             "u_mpc": u_mpc_applied, "command": pedal, "lateral_error": lateral, "t": m.t,
             "diverged": diverged,
         })
+        if diverged:
+            info["divergence"] = why  # the plant's reason
         if terminated or truncated:
             info["episode_v_rms"] = math.sqrt(self._sq_err / self._steps)
             if self.base is not None and self.base.stats is not None:
