@@ -41,6 +41,7 @@ from ac2mpc.evaluation.simulation import (
     check_path_start,
     fallback_warning,
     simulate,
+    start_warnings,
 )
 from ac2mpc.files import claim_output
 from ac2mpc.scenarios import resolve_path, resolve_profile
@@ -159,6 +160,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         check_path_start(setup.path)
     check_controller_inputs(setup)  # a missing or foreign policy or model: before --out
     claim_output(args.out)  # before the run, not after it
+    if args.controller != "open-loop":
+        for warning in start_warnings(setup.path, setup.profile):
+            print(f"ac2mpc: {warning}", file=sys.stderr)
     summary = simulate(setup, args.out)
     out = Path(args.out)
     warning = fallback_warning(summary)
@@ -257,6 +261,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     controllers = (None if args.controllers is None
                    else [c.strip() for c in args.controllers.split(",") if c.strip()])
+    for warning in start_warnings(resolve_path(args.path), resolve_profile(args.profile)):
+        print(f"ac2mpc: {warning}", file=sys.stderr)
     rows = evaluate(args.policies, args.terrain, args.profile, args.path, controllers,
                     args.duration, args.out, workers=args.workers)
     out = Path(args.out)

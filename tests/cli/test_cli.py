@@ -337,3 +337,22 @@ def test_json_output_is_one_object_with_every_qp_solver(tmp_path, capsys):
                      "--json"]) == 0
         summary = json.loads(capsys.readouterr().out)
         assert summary["v_rms_error_mps"] > 0.0
+
+
+def test_a_run_that_would_measure_nothing_is_warned_of(tmp_path):
+    """A path heading away from the vehicle at its start, a profile asking 0 m/s there: both
+    ran 30 s without moving and reported a tracking error (near 0 for the latter) as if
+    all were well. Each is one warning line; a usual run has none."""
+    back = tmp_path / "back.csv"
+    back.write_text("x_m,y_m\n0,0\n-300,0\n")
+    zero = tmp_path / "zero.csv"
+    zero.write_text("s_m,v_mps\n0,0\n10,3\n500,3\n")
+    res = run_cli("simulate", "--controller", "mpc", "--plant", "kinematic", "--path",
+                  str(back), "--profile", str(zero), "--duration", "1", "--out",
+                  str(tmp_path / "a"))
+    assert res.returncode == 0, res.stderr[-500:]
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 2 and "heads 180 deg" in lines[0] and "asks 0 m/s" in lines[1]
+    res = run_cli("simulate", "--controller", "mpc", "--plant", "kinematic", "--duration",
+                  "1", "--out", str(tmp_path / "b"))
+    assert res.returncode == 0 and res.stderr.strip() == "", res.stderr[-500:]

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -47,6 +48,25 @@ def check_path_start(path: ReferencePath) -> None:
         raise ParameterError(f"path {path.name!r} passes {abs(lateral):.3g} m from the "
                              f"vehicle's start at (0, 0) (it begins at ({x:.6g}, {y:.6g})); "
                              f"it must pass within {MAX_START_OFFSET:g} m")
+
+
+def start_warnings(path: ReferencePath, profile: SpeedProfile) -> list[str]:
+    """What makes a tracking run measure nothing, though it is allowed: a path that heads
+    away from the vehicle at its start (the vehicle starts at (0, 0) facing +x), a profile
+    whose speed at the start is 0 (a position-based profile then never moves a vehicle at
+    rest, and its error reads near 0)."""
+    s0, _ = path.project(0.0, 0.0)
+    _, _, heading, _ = path.point(s0)
+    out = []
+    turn = math.degrees(math.atan2(math.sin(heading), math.cos(heading)))
+    if abs(turn) > 90.0:
+        out.append(f"warning: path {path.name!r} heads {turn:.0f} deg at the vehicle's start, "
+                   "which faces 0 deg (+x): the vehicle starts facing away from it")
+    if profile(s0) <= 0.0:
+        out.append(f"warning: profile {profile.name!r} asks 0 m/s at the start: a speed "
+                   "against distance never moves a vehicle that starts at rest (its error "
+                   "reads near 0)")
+    return out
 
 
 def fallback_warning(summary: dict[str, Any]) -> str | None:
