@@ -138,6 +138,14 @@ def test_mismatched_missing_and_corrupt_policies_are_clear_errors(trained, tmp_p
         load_policy(old, "ac")
 
 
+def _without_terrain_check(monkeypatch) -> None:
+    """Training without its terrain check (which steps an environment before training: a
+    test that counts steps counts the training's only)."""
+    from ac2mpc.agents import training
+
+    monkeypatch.setattr(training, "check_drivable", lambda cfg: None)
+
+
 def test_interrupted_training_resumes_from_its_last_checkpoint(tmp_path, monkeypatch):
     from ac2mpc.envs import speed_tracking
 
@@ -152,6 +160,7 @@ def test_interrupted_training_resumes_from_its_last_checkpoint(tmp_path, monkeyp
         return real_step(self, action)
 
     monkeypatch.setattr(speed_tracking.SpeedTrackingEnv, "step", flaky)
+    _without_terrain_check(monkeypatch)  # its steps would count
     with pytest.raises(KeyboardInterrupt):
         train(cfg, tmp_path)
     state = json.loads((tmp_path / "train_state.json").read_text())
@@ -462,10 +471,7 @@ def test_collapse_is_flagged_in_the_training_summary(tmp_path, monkeypatch):
         return {"tracking": 1.0 if calls["n"] <= 150 else 0.1}
 
     monkeypatch.setattr(speed_tracking, "reward_terms", falling)
-    # the terrain check before training steps an environment too (calls not counted here)
-    from ac2mpc.agents import training
-
-    monkeypatch.setattr(training, "check_drivable", lambda cfg: None)
+    _without_terrain_check(monkeypatch)  # its steps would count
     r = train(TrainConfig("ac", 300, envs=1, **SMALL), tmp_path)
     summary = json.loads((tmp_path / "training_summary.json").read_text())
     # best 5-episode mean 30, final 3
@@ -514,6 +520,7 @@ def test_resume_keeps_the_recipe_and_its_learning_rate_schedule(tmp_path, monkey
         return real_step(self, action)
 
     monkeypatch.setattr(speed_tracking.SpeedTrackingEnv, "step", flaky)
+    _without_terrain_check(monkeypatch)  # its steps would count
     with pytest.raises(KeyboardInterrupt):
         train(cfg, tmp_path)
     monkeypatch.setattr(speed_tracking.SpeedTrackingEnv, "step", real_step)

@@ -56,6 +56,19 @@ def test_a_closed_path_starts_at_its_start_not_its_end(shape):
     assert s > path.length - 1.0
 
 
+def test_the_first_projection_of_a_point_off_a_single_pass_is_its_foot():
+    """The earliest-pass rule above picks between passes, not between the points of one:
+    its first version took the densely sampled path's own vertices just behind the foot (a
+    point 5 m off a straight line projected 1 m early). Unhinted and hinted agree."""
+    line = ReferencePath(np.column_stack([np.arange(-100, 201) * 0.1, np.zeros(301)]))
+    assert line.project(0.0, 5.0) == pytest.approx((10.0, 5.0), abs=1e-9)
+    a = np.linspace(0, 2 * math.pi, 2001)
+    circle = ReferencePath(np.column_stack([20 * np.sin(a), 20 - 20 * np.cos(a)]))
+    px, py = 18.0 * math.sin(0.9), 20 - 18.0 * math.cos(0.9)  # 2 m inside, at 18 m
+    assert circle.project(px, py) == pytest.approx(circle.project(px, py, 18.0), abs=1e-9)
+    assert circle.project(px, py)[0] == pytest.approx(18.0, abs=0.01)
+
+
 def test_references_follow_the_position_based_speed_profile():
     profile = SpeedProfile(np.array([0.0, 10.0, 20.0]), np.array([2.0, 2.0, 6.0]))
     gen = ReferenceGenerator(ReferencePath.straight(), profile, stages=10, stage_dt=0.5)

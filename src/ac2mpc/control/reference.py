@@ -91,8 +91,11 @@ def _project(pts, s_nodes, seg_len, seg_dir, seg_heading, vcurv, x, y, s_hint, w
     best = 1e300
     best_s = 0.0
     # without a hint (a run's first projection), passes of the path within FIRST_PASS_TIE of
-    # the closest one are the same place, and the earliest is taken: a closed path ends
-    # where it starts, and its end's straight continuation is as close to the start
+    # the closest one are the same place, and the earliest pass is taken: a closed path ends
+    # where it starts, and its end's straight continuation is as close to the start. A pass
+    # is a local minimum of the distance along the path (a foot inside a segment, on an end's
+    # continuation, or at a vertex both of whose segments clamp to it), so that the nodes of
+    # the closest pass itself, a little farther, are not taken for earlier passes
     first_d = 1e300
     first_s = 0.0
     for sweep in range(1 if use_hint else 2):
@@ -113,7 +116,13 @@ def _project(pts, s_nodes, seg_len, seg_dir, seg_heading, vcurv, x, y, s_hint, w
                     best = d2
                     best_s = s_nodes[k] + t
             elif math.sqrt(d2) <= first_d and s_nodes[k] + t < first_s:
-                first_s = s_nodes[k] + t
+                local = t == along  # inside the segment or on an end's continuation
+                if not local and t > 0.0:  # clamped to the segment's end vertex k + 1
+                    nx = x - pts[k + 1, 0]
+                    ny = y - pts[k + 1, 1]
+                    local = nx * seg_dir[k + 1, 0] + ny * seg_dir[k + 1, 1] <= 0.0
+                if local:
+                    first_s = s_nodes[k] + t
         if sweep == 0:
             first_d = math.sqrt(best) + FIRST_PASS_TIE
             first_s = best_s
