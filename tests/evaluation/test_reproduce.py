@@ -101,6 +101,11 @@ def test_every_base_and_mode_train_accepts_has_a_row_and_clashes_are_refused(tin
     assert {(b, c) for a, b, c in RUNS.values() if a == "ac2mpc"} == \
         {(b, c) for b in BASES for c in COMPENSATE}
     assert len({run_name("ac2mpc", b, c) for b in BASES for c in COMPENSATE}) == 9
+    # every row has a label and a colour for the report and its figures
+    from ac2mpc.evaluation.report import COLOURS, LABEL
+    from ac2mpc.evaluation.runs import EVALUATED
+
+    assert all(c in LABEL and c in COLOURS for c in EVALUATED)
     train(TrainConfig("ac2mpc", 300, base="pid", compensate="steering"), tmp_path / "p")
     assert set(find_policies(tmp_path / "p")) == {"ac2mpc-pid-steering"}
     # two policies of one row and seed: which one a row ran would be luck

@@ -383,7 +383,8 @@ def plot_paths(run_dir: Path, scenarios: list[str], controllers: list[str], out:
                name: str, title: str) -> Path:
     """The paths driven (x-y) and the lateral error against the distance travelled, the
     first seed of each controller (:func:`path_series`), per scenario."""
-    fig, axes = pyplot().subplots(2, len(scenarios), figsize=(7 * len(scenarios), 7),
+    plt = pyplot()
+    fig, axes = plt.subplots(2, len(scenarios), figsize=(7 * len(scenarios), 7),
                              squeeze=False)
     for j, sc in enumerate(scenarios):
         for c, d in path_series(run_dir, sc, controllers).items():
@@ -474,7 +475,8 @@ def plot_course(run_dir: Path, scenarios: list[str], controllers: list[str], out
                 name: str, title: str) -> Path:
     """Speed (each controller against its own reference, dashed), command and the ground's
     height against the distance travelled, per course scenario (means over seeds)."""
-    fig, axes = pyplot().subplots(3, len(scenarios), figsize=(6 * len(scenarios), 9), sharex=True,
+    plt = pyplot()
+    fig, axes = plt.subplots(3, len(scenarios), figsize=(6 * len(scenarios), 9), sharex=True,
                              squeeze=False, gridspec_kw={"height_ratios": [3, 2, 1]})
     for j, sc in enumerate(scenarios):
         series = course_series(run_dir, sc, controllers)
@@ -506,7 +508,8 @@ def plot_scenarios(run_dir: Path, scenarios: list[str], controllers: list[str],
     """Speed tracking (top, each controller against its own reference, dashed) and control
     effort (bottom) per scenario; lines are means over seeds, bands min-max."""
     colours = COLOURS
-    fig, axes = pyplot().subplots(2, len(scenarios), figsize=(6 * len(scenarios), 7), sharex=True,
+    plt = pyplot()
+    fig, axes = plt.subplots(2, len(scenarios), figsize=(6 * len(scenarios), 7), sharex=True,
                              squeeze=False)
     for j, sc in enumerate(scenarios):
         for c, series in scenario_series(run_dir, sc, controllers).items():
