@@ -356,3 +356,23 @@ def test_the_claims_say_never_where_no_run_reached_the_mpcs_error():
     text = " ".join(claims_text(sc, iqm, {}, iqm, {}, eff))
     assert "AC²MPC 3636 (reached in 1 of 1 runs), AC never (0 of 1)" in text
     assert "AC²MPC 1600, AC never" in text and "nan" not in text
+
+
+def test_the_lowest_error_is_named_among_every_row_of_the_table():
+    """The claim and the findings once compared only MPC, PID, AC and AC²MPC, and said 'PID
+    lowest in 6 of 6' beside a table whose lowest was the offset-free MPC (a quick
+    reproduction: AC²MPC/OF in 1B and 2B)."""
+    from ac2mpc.evaluation.report import claims_text, findings_text, lowest_text
+
+    sc = ["1A", "1B"]
+    values = {"mpc": 0.5, "pid": 0.34, "offset-free-mpc": 0.33, "ac": 0.6, "ac2mpc": 0.35}
+    iqm = {(s, c): (v, v, v) for s in sc for c, v in values.items()}
+    claims = " ".join(claims_text(sc, iqm, {}, iqm, {}, []))
+    assert "OF-MPC in 2 of 2 scenarios" in claims
+    assert "PID in" not in claims
+    rows = [{"scenario": s, "controller": c, "seed": k, "v_rms_error_mps": v,
+             "jerk_rms_mps3": 1.0} for s in sc for c, v in values.items() for k in (0, 1)]
+    tests = [{"mpc": (-0.15, 0.01), "ac": (-0.25, 0.01)}] * 2
+    for line in findings_text(rows, sc, tests):
+        assert "lowest mean tracking error OF-MPC (0.330)" in line
+    assert lowest_text({"mpc": 0.3401, "pid": 0.3399}) == "tied: MPC, PID (0.340)"

@@ -141,3 +141,55 @@ def test_cohesionless_fast_path_loads_the_same_nodes_as_the_general_scan():
         assert fast.sinkage_m == pytest.approx(general.sinkage_m, rel=1e-6)
         assert fast.drawbar_pull_n == pytest.approx(general.drawbar_pull_n, rel=1e-6, abs=1e-3)
         assert fast.driving_torque_nm == pytest.approx(general.driving_torque_nm, rel=1e-6)
+
+
+# Wong, Theory of Ground Vehicles, table 2.3: heavy clay (WES, 25% moisture). Its n = 0.13
+# makes s^n steeper than K_e below about 4 mm of sinkage.
+HEAVY_CLAY = SoilParams(1.556e6, 12.7e3, 0.13, 68.95e3, 34.0, 0.006, 2e8, 3e4,
+                        name="heavy clay")
+
+
+def test_a_bekker_curve_steeper_than_the_elastic_line_never_lifts_the_soil():
+    wheel = StaticWheel(HEAVY_CLAY)
+    for s in np.linspace(0.0002, 0.004, 20):
+        wheel.press(s)
+    nodes = [n for n in wheel.nodes_under() if n[N.SYIELD] > 0.0]
+    assert nodes
+    for n in nodes:  # a node loads on its elastic line until that meets the Bekker curve
+        assert n[N.SPLASTIC] >= 0.0
+        assert n[N.LEVEL] <= 0.0
+    # a wheel above the initial surface touches nothing
+    assert wheel.press(-0.0001) == 0.0
+    # rolling: a rut below the surface, and the soil takes energy from the wheel, never
+    # gives it (Chrono's rule, a negative plastic sinkage, gave -0.9 mm and -165 W here)
+    for slip in (0.0, 0.2):
+        r = wheel_test(HEAVY_CLAY, 6000.0, slip, distance=3.0)
+        assert r.sinkage_m > 0.0
+        assert r.compaction_resistance_n > 0.0
+        power = r.driving_torque_nm * r.wheel_speed_radps - r.drawbar_pull_n * r.carriage_speed_mps
+        assert power > 0.0
+
+
+@pytest.mark.parametrize("name", ["terrain-1", "terrain-2", "terrain-3"])
+def test_a_wheel_spinning_in_place_pulls_no_more_than_mohr_coulomb_allows(name):
+    # Slip 1 at 8 m/s of rim speed: the rear of the patch rises out of the soil and the
+    # damping term would put it in tension. The soils have no cohesion, so the patch's shear
+    # strength is tan(phi) times its normal force (the Janosi factor only lowers it); 0.5%
+    # for averaging two fluctuating forces over the rig's steady window. Before soil was
+    # kept from tension: +26% on terrain-1.
+    soil = PRESETS[name]
+    r = wheel_test(soil, 6000.0, 1.0, speed=8.0, distance=48.0)
+    assert r.drawbar_pull_n / r.normal_force_n <= soil.tan_friction * 1.005
+    assert r.drawbar_pull_n / r.normal_force_n > 0.95 * soil.tan_friction  # fully sheared
+
+
+def test_a_fine_grid_carries_the_wheel_as_the_default_one_does():
+    # At 0.01 m a wheel's box spans up to 9 x 9 tiles (3 x 3 at 0.05 m); it once lost contact.
+    soil = PRESETS["terrain-1"]
+    coarse = wheel_test(soil, 6000.0, 0.2, distance=2.0)
+    fine = wheel_test(soil, 6000.0, 0.2, distance=2.0, spacing=0.01)
+    assert fine.normal_force_n == pytest.approx(6000.0, rel=0.02)
+    # the grid's quadrature: sinkage scatters by about 4% between spacings of 0.04-0.005 m
+    # (0.0729-0.0789 m), pull by under 1%
+    assert fine.sinkage_m == pytest.approx(coarse.sinkage_m, rel=0.06)
+    assert fine.drawbar_pull_n == pytest.approx(coarse.drawbar_pull_n, rel=0.02)

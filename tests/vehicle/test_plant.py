@@ -86,6 +86,23 @@ def test_throttle_shifts_load_to_the_rear_and_braking_to_the_front():
     assert braking[:2].sum() - static[:2].sum() > 1000.0
 
 
+def test_a_finer_soil_grid_drives_as_the_default_one():
+    # At 0.015 m a wheel's bounding box spans more tiles than at 0.05 m (up to 6 x 6
+    # against 3 x 3), which the kernel once answered with no contact at all (the vehicle
+    # sank through the soil within 0.6 s). 4 s at full throttle on terrain-1: the same speed
+    # within 1% (4.756 against 4.764 m/s measured) and the sinkage within the grid's
+    # quadrature, a few percent.
+    runs = []
+    for spacing in (0.05, 0.015):
+        plant = Plant(PRESETS["terrain-1"], grid_spacing=spacing)
+        for _ in range(40):
+            m = plant.step(1.0)
+        runs.append((m.speed, plant.internals().sinkage))
+    (v0, s0), (v1, s1) = runs
+    assert v1 == pytest.approx(v0, rel=0.01)
+    assert s1 == pytest.approx(s0, rel=0.05)
+
+
 def test_same_seed_gives_bit_identical_traces():
     def run(seed, noise):
         plant = Plant(PRESETS["terrain-2"], seed=seed, speed_noise=noise)

@@ -183,20 +183,29 @@ def significance(rows: list[dict], scenarios: list[str]) -> tuple[str, list[dict
     return "\n".join(lines), findings
 
 
+def lowest_text(values: dict[str, float], digits: int = 3) -> str:
+    """'PID (0.339)', or 'tied: MPC, PID (0.339)' where several rows share the lowest value
+    (exactly, or as printed)."""
+    low = min(values.values())
+    tied = [c for c, v in values.items() if f"{v:.{digits}f}" == f"{low:.{digits}f}"]
+    names = ", ".join(LABEL[c] for c in tied)
+    return (f"{names} ({low:.{digits}f})" if len(tied) == 1
+            else f"tied: {names} ({low:.{digits}f})")
+
+
 def findings_text(rows: list[dict], scenarios: list[str], tests: list[dict]) -> list[str]:
     """Plain statements of what the table shows, whatever it shows."""
     cells_v = _by_cell(rows, "v_rms_error_mps")
     cells_j = _by_cell(rows, "jerk_rms_mps3")
     out = []
     for sc, t in zip(scenarios, tests, strict=True):
-        means = {c: np.mean(list(cells_v[(sc, c)].values())) for c in ("mpc", "pid", "ac",
-                                                                        "ac2mpc")
-                 if cells_v.get((sc, c))}
-        best = min(means, key=means.get)
+        # every row of the scenario, the rows not in the paper too
+        means = {c: float(np.mean(list(cells_v[key].values()))) for key in cells_v
+                 if key[0] == sc and cells_v[key] for c in [key[1]]}
         d_mpc, p_mpc = t["mpc"]
         d_ac, p_ac = t["ac"]
         rel = 100.0 * d_mpc / means["mpc"] if "mpc" in means else math.nan
-        s = (f"{sc}: lowest tracking error {LABEL[best]} ({means[best]:.3f} m/s). AC²MPC vs "
+        s = (f"{sc}: lowest mean tracking error {lowest_text(means)} m/s. AC²MPC vs "
              f"MPC {rel:+.0f}% (p = {p_mpc:.2g}, "
              f"{'significant' if p_mpc < 0.05 else 'not significant'} at 5%); vs AC "
              f"{d_ac:+.3f} m/s (p = {p_ac:.2g}).")
@@ -274,9 +283,14 @@ def claims_text(scenarios: list[str], iqm_v: dict, imp_v: dict, iqm_j: dict, imp
             f"of {len(eff['ac2mpc'])} runs), AC {steps(am)} ({ka} of {len(eff['ac'])}); steps "
             f"to 90% of each run's own final reward: AC²MPC {steps(c90)}, AC {steps(a90)} "
             "(paper: under 5,000 against about 20,000).")
-    pid = lowest(iqm_v, ("mpc", "pid", "ac", "ac2mpc"), "pid")
-    out.append(f"PID, which the paper does not include, has the lowest IQM tracking error "
-               f"in {pid} of {n} scenarios.")
+    rows_all = tuple(dict.fromkeys(c for (sc, c) in iqm_v if sc != "all"
+                                   and all((t, c) in iqm_v for t in scenarios)))
+    wins = {c: lowest(iqm_v, rows_all, c) for c in rows_all}
+    out.append("Lowest IQM tracking error of every row of the table (PID and the offset-free "
+               "rows are not in the paper): "
+               + ", ".join(f"{LABEL[c]} in {k} of {n} scenarios"
+                           for c, k in sorted(wins.items(), key=lambda x: -x[1]) if k)
+               + ".")
     return out
 
 

@@ -62,6 +62,8 @@ def rolling_sinkage(soil: SoilParams, radius: float, width: float, load: float) 
 
 
 def compaction_resistance(soil: SoilParams, width: float, sinkage: float) -> float:
-    """Bekker's compaction resistance [N]: the work of making the rut per unit length."""
+    """Bekker's compaction resistance [N]: the work of making the rut per unit length (0 for
+    a wheel that makes no rut, ``sinkage <= 0``)."""
     n = soil.bekker_n
-    return width * (soil.bekker_kc / width + soil.bekker_kphi) * sinkage ** (n + 1.0) / (n + 1.0)
+    s = max(sinkage, 0.0)
+    return width * (soil.bekker_kc / width + soil.bekker_kphi) * s ** (n + 1.0) / (n + 1.0)

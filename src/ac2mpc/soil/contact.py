@@ -20,8 +20,7 @@ This follows Chrono's SCM (``SCMTerrain::ComputeInternalForces``) node by node:
 Departures from Chrono, numerical rather than physical:
 
 * the shear direction is the slip direction regularised over ``SLIP_SPEED_EPS`` (Chrono divides
-  by |v_t| exactly, which makes the force jump at zero slip); and a node in tension (possible
-  through the unclamped damping term, as in Chrono) carries no shear;
+  by |v_t| exactly, which makes the force jump at zero slip);
 * besides the forces the kernel returns their secant sensitivities (the shear force is
   ``-c_k v_k`` with ``c_k = A tau / |v_k|``), so that the vehicle can integrate wheel spin and
   chassis velocities linearly implicitly at the 3 ms step instead of chattering;
@@ -30,6 +29,25 @@ Departures from Chrono, numerical rather than physical:
   ones that can carry load, are visited, and a node above its plastic surface is rejected
   before its ray is tested (the hit count then covers the loaded nodes only);
 * s^n and 1 - exp(-x) come from fine lookup tables (error below 1e-5, see below).
+
+Departures from Chrono, physical:
+
+* soil carries no tension: where the damping term ``-R v_n`` would make a node's pressure
+  negative (the rear of the patch of a wheel that spins, whose surface rises out of the
+  soil), the node carries nothing, neither pressure nor shear. Chrono does not clamp it and
+  still applies its shear ``(c + sigma tan phi)``, negative there; the revision before this
+  one kept the negative pressure but gave the node no shear, which let a wheel spinning in
+  place pull more than Mohr-Coulomb allows (drawbar pull / load 0.727 against tan phi =
+  0.577 on terrain-1 at slip 1 and 8 m/s rim speed, and the vehicle held on a 60% grade
+  there); now 0.577 (``tests/soil``).
+* where the Bekker curve lies above the elastic trial (near s = 0 when n < 1, whose s^n is
+  steeper there than any K_e), Chrono still sets sigma to the curve and so ``s_plastic =
+  s - sigma/K_e < 0``: the node then pushes on a wheel above the initial surface, lifts the
+  surface above z = 0 and returns more energy on unloading than its loading took (Wong's
+  heavy clay, n = 0.13: a wheel riding 0.1-0.9 mm *above* the surface, a negative
+  compaction resistance). Here the node stays on its elastic line until that meets the
+  curve (the yield pressure is the trial's), so ``s_plastic >= 0`` always. Of the study's
+  three terrains only terrain-3 (n = 0.7) has such a range, below 0.1 mm of sinkage.
 """
 
 from __future__ import annotations
@@ -43,6 +61,7 @@ from ac2mpc.soil.grid import (
     META,
     STATUS_GRID_FULL,
     STATUS_OK,
+    TILE,
     TILE_BITS,
     TILE_MASK,
     TILE_NODES,
@@ -119,10 +138,20 @@ def pack_soil(soil: SoilParams) -> np.ndarray:
 
 
 # Rows of the per-wheel scratch array holding the loaded nodes (structure of arrays).
-# WK.SLOT: slot * TILE_NODES + local; WK.TILES: the pool slots of the wheel's (up to) 3 x 3 tiles.
+# WK.SLOT: slot * TILE_NODES + local; WK.TILES: the pool slots of the tiles of the wheel's
+# bounding box (tile (ti0 + a, tj0 + b) at column a * ntj + b; fewer tiles than nodes).
 # WK.INV_VT, WK.BEKKER, WK.JAN: intermediate results of the node update (phase B).
 WK = layout("ContactScratch", "SLOT", "D", "LAT", "H", "S", "SY", "SP", "KSH", "INV_VT",
             "BEKKER", "JAN", "TILES")
+
+
+def tiles_per_wheel(radius: float, width: float, spacing: float) -> int:
+    """The most grid tiles one wheel's bounding box can span (whatever its heading): the
+    tiles :func:`scm_wheel_contact` may allocate in one call. The box's side is at most
+    2 radius + width; a length L spans at most ceil(L / tile) + 1 tiles. 9 at the default
+    0.05 m spacing; 256 at 0.005 m."""
+    side = int(math.ceil((2.0 * radius + width) / (TILE * spacing))) + 1
+    return side * side
 
 
 def contact_buffers(radius: float, width: float, spacing: float) -> tuple[np.ndarray, np.ndarray]:
@@ -277,8 +306,8 @@ def _hull_inv_b(rows, j0, nrows, spacing) -> float:
 
 
 @inline_kernel
-def _scan(data, rows, work, need_patch, i0, i1, j0, nrows, ti0, tj0, spacing, inv_d, xc, yc,
-          zc, cos_h, sin_h, radius, half_len, half_w):
+def _scan(data, rows, work, need_patch, i0, i1, j0, nrows, ti0, tj0, ntj, spacing, inv_d, xc,
+          yc, zc, cos_h, sin_h, radius, half_len, half_w):
     """Phase A: the nodes under the wheel's footprint whose ray hits it (extending the
     patch rows where the patch matters), and the loaded ones' state gathered into ``work``.
     Returns (loaded nodes, hit nodes)."""
@@ -327,7 +356,7 @@ def _scan(data, rows, work, need_patch, i0, i1, j0, nrows, ti0, tj0, spacing, in
         while i <= ib:
             ta = (i >> TILE_BITS) - ti0
             seg_end = min(ib, (((i >> TILE_BITS) + 1) << TILE_BITS) - 1)
-            slot = int(work[WK.TILES, 3 * ta + tb])
+            slot = int(work[WK.TILES, ntj * ta + tb])
             # The wheel surface above node ii is at zs = zc - R, R = sqrt(r^2 - d^2); the tests
             # compare R^2 instead, and only loaded nodes (phase B) take the root.
             if slot < 0:
@@ -384,7 +413,7 @@ def _update_nodes(work, soil, q0, n, zc, v_l, v_a, v_z, omega, yaw_rate, dt, kb,
     """Phase B: the SCM update of the loaded nodes ``q0 .. n-1`` in ``work`` (sinkage, shear
     displacement, elastic/plastic pressure, damping, Mohr-Coulomb-Janosi shear), all on the
     soil ``soil``, and the sums over them. Returns (f_l, f_a, f_z, m_l, m_a, m_z, s0, s1, s2,
-    spin damping sum, stiffness sum, work sum)."""
+    spin damping sum, stiffness sum, work sum, nodes in compression)."""
     n_exp = soil[SOIL.N]
     coh = soil[SOIL.COH]
     tanphi = soil[SOIL.TANPHI]
@@ -445,6 +474,7 @@ def _update_nodes(work, soil, q0, n, zc, v_l, v_a, v_z, omega, yaw_rate, dt, kb,
     spin_damp = 0.0
     kz = 0.0
     wk = 0.0
+    nc = 0.0
     for q in range(q0, n):
         d = work[WK.D, q]
         lat = work[WK.LAT, q]
@@ -456,13 +486,22 @@ def _update_nodes(work, soil, q0, n, zc, v_l, v_a, v_z, omega, yaw_rate, dt, kb,
         vn = v_z - omega * d
         trial = ke * (sinkage - work[WK.SP, q])  # the elastic trial pressure (>= 0 here)
         plastic = trial > work[WK.SY, q]
-        sigma = bekker if plastic else trial
+        # Beyond the yield pressure the node loads on the Bekker curve, or on its elastic line
+        # where that lies below the curve (s^n with n < 1 is steeper than K_e near s = 0):
+        # the plastic sinkage never falls below 0 (module docstring).
+        on_curve = plastic & (bekker <= trial)
+        sigma = bekker if on_curve else trial
         tangent = min(n_exp * bekker / max(sinkage, 1e-9), ke)
-        kz += tangent if plastic else ke
-        work[WK.SY, q] = bekker if plastic else work[WK.SY, q]
-        work[WK.SP, q] = sinkage - bekker * inv_ke if plastic else work[WK.SP, q]
+        work[WK.SY, q] = sigma if plastic else work[WK.SY, q]
+        work[WK.SP, q] = sinkage - bekker * inv_ke if on_curve else work[WK.SP, q]
         sigma -= damp * vn
-        tau_max = max(coh + sigma * tanphi, 0.0)
+        # soil carries no tension (module docstring): a node the damping term would pull
+        # carries nothing, neither pressure nor shear, and adds no stiffness or damping
+        pressed = sigma > 0.0
+        sigma = sigma if pressed else 0.0
+        kz += (tangent if on_curve else ke) if pressed else 0.0
+        nc += 1.0 if pressed else 0.0
+        tau_max = coh + sigma * tanphi if pressed else 0.0
         c = area * tau_max * work[WK.JAN, q] * work[WK.INV_VT, q]
         f_l = -c * vl
         f_a = -c * va
@@ -476,9 +515,9 @@ def _update_nodes(work, soil, q0, n, zc, v_l, v_a, v_z, omega, yaw_rate, dt, kb,
         s0 += c
         s1 += c * h
         s2 += c * h * h
-        spin_damp += d * d
+        spin_damp += d * d if pressed else 0.0
         wk += f_z * (zc - h + sinkage)  # times the node's descent: old level - new level
-    return fl, fa, fz, ml, ma, mz, s0, s1, s2, spin_damp, kz, wk
+    return fl, fa, fz, ml, ma, mz, s0, s1, s2, spin_damp, kz, wk, nc
 
 
 @inline_kernel
@@ -589,13 +628,12 @@ def scm_wheel_contact_mixed(
         for k in range(nrows):
             rows[k, 0] = 1 << 40
             rows[k, 1] = -(1 << 40)
-    # The bounding box spans at most 3 x 3 tiles: look each up once.
+    # The tiles of the bounding box (3 x 3 at most at the default spacing, more on a finer
+    # grid): look each up once.
     ti0 = i0 >> TILE_BITS
     tj0 = j0 >> TILE_BITS
     nti = (i1 >> TILE_BITS) - ti0 + 1
     ntj = (j1 >> TILE_BITS) - tj0 + 1
-    if nti > 3 or ntj > 3:
-        return STATUS_OK  # a wheel larger than two tiles: not a configuration we build
     # A wheel reaching below the initial surface may load nodes anywhere in its box: allocate
     # those tiles first, so that a full pool is reported before any node changes.
     allocate = zc < radius
@@ -606,7 +644,7 @@ def scm_wheel_contact_mixed(
                 keys, slots, key)
             if sl == -2:
                 return STATUS_GRID_FULL
-            work[WK.TILES, 3 * a + b] = sl  # pool slot of tile (ti0 + a, tj0 + b), -1: none
+            work[WK.TILES, ntj * a + b] = sl  # pool slot of tile (ti0 + a, tj0 + b), -1: none
 
     kphi = soil[SOIL.KPHI]
     kb = soil[SOIL.KC] * inv_b + kphi
@@ -614,16 +652,16 @@ def scm_wheel_contact_mixed(
     area = spacing * spacing
     eps2 = SLIP_SPEED_EPS * SLIP_SPEED_EPS
 
-    n, nhit = _scan(data, rows, work, need_patch, i0, i1, j0, nrows, ti0, tj0, spacing, inv_d,
-                    xc, yc, zc, cos_h, sin_h, radius, half_len, half_w)
+    n, nhit = _scan(data, rows, work, need_patch, i0, i1, j0, nrows, ti0, tj0, ntj, spacing,
+                    inv_d, xc, yc, zc, cos_h, sin_h, radius, half_len, half_w)
     n_lo = _partition(work, n, xc, cos_h, sin_h, boundary) if mixed else n
-    (fl, fa, fz, ml, ma, mz, s0, s1, s2, spin_damp, kz, wk) = _update_nodes(
+    (fl, fa, fz, ml, ma, mz, s0, s1, s2, spin_damp, kz, wk, nc) = _update_nodes(
         work, soil, 0, n_lo, zc, v_l, v_a, v_z, omega, yaw_rate, dt, kb, area, eps2)
     spin_hi = 0.0
-    cz = area * damp * n_lo
+    cz = area * damp * nc
     if n_lo < n:
         kb_hi = soil_hi[SOIL.KC] * inv_b + soil_hi[SOIL.KPHI]
-        (fl2, fa2, fz2, ml2, ma2, mz2, s02, s12, s22, spin2, kz2, wk2) = _update_nodes(
+        (fl2, fa2, fz2, ml2, ma2, mz2, s02, s12, s22, spin2, kz2, wk2, nc2) = _update_nodes(
             work, soil_hi, n_lo, n, zc, v_l, v_a, v_z, omega, yaw_rate, dt, kb_hi, area, eps2)
         fl += fl2
         fa += fa2
@@ -637,7 +675,7 @@ def scm_wheel_contact_mixed(
         spin_hi = area * soil_hi[SOIL.DAMP] * spin2
         kz += kz2
         wk += wk2
-        cz += area * soil_hi[SOIL.DAMP] * (n - n_lo)
+        cz += area * soil_hi[SOIL.DAMP] * nc2
     new_touched = _scatter(data, work, n)
     loaded = n
     work_done = wk

@@ -21,7 +21,13 @@ import numpy as np
 from ac2mpc.errors import ParameterError, check_range
 from ac2mpc.jit import kernel
 from ac2mpc.soil.bekker import compaction_resistance, rolling_sinkage
-from ac2mpc.soil.contact import C, contact_buffers, pack_soil, scm_wheel_contact
+from ac2mpc.soil.contact import (
+    C,
+    contact_buffers,
+    pack_soil,
+    scm_wheel_contact,
+    tiles_per_wheel,
+)
 from ac2mpc.soil.grid import STATUS_GRID_FULL, SoilGrid
 from ac2mpc.soil.params import SoilParams
 
@@ -67,11 +73,13 @@ class WheelTestResult:
 
 @kernel
 def _rig_run(keys, slots, data, meta, soil, spacing, radius, width, mass, load, v_carriage,
-             omega, dt, n_steps, ramp_steps, y_c, rows, work, out, rec, state, start):
-    """Integrate the rig from ``start``; ``state`` = [x, z, w, inv_b]. Returns (status, k)."""
+             omega, dt, n_steps, ramp_steps, y_c, rows, work, out, rec, state, start,
+             step_tiles):
+    """Integrate the rig from ``start``; ``state`` = [x, z, w, inv_b]; ``step_tiles``: the
+    tiles a step may allocate (:func:`tiles_per_wheel`). Returns (status, k)."""
     for k in range(start, n_steps):
         free = min(data.shape[0] - meta[0], keys.shape[0] // 2 - meta[2])
-        if free < 9:
+        if free < step_tiles:
             return STATUS_GRID_FULL, k
         x = state[0]
         z = state[1]
@@ -150,7 +158,8 @@ def wheel_test(
     while done < n_steps:
         status, done = _rig_run(*grid.state_arrays(), packed, spacing, radius, width,
                                 load / G, load, v_carriage, omega, dt, n_steps,
-                                max(1, n_steps // 10), y_c, rows, work, out, rec, state, done)
+                                max(1, n_steps // 10), y_c, rows, work, out, rec, state, done,
+                                tiles_per_wheel(radius, width, spacing))
         if status == STATUS_GRID_FULL:
             grid.grow()
     tail = rec[int(n_steps * (1.0 - steady_fraction)):]

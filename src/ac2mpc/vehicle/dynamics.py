@@ -45,7 +45,7 @@ import math
 import numpy as np
 
 from ac2mpc.jit import inline_kernel, kernel, layout
-from ac2mpc.soil.contact import C, scm_wheel_contact_mixed
+from ac2mpc.soil.contact import C, scm_wheel_contact_mixed, tiles_per_wheel
 from ac2mpc.soil.grid import META, STATUS_GRID_FULL
 from ac2mpc.vehicle.params import RPM, VehicleParams
 
@@ -71,6 +71,7 @@ P = layout("VehiclePack",
            "TSYS", "TFYS", "MU_GROUND",
            # steering, ground, lowering
            "SMAX", "SRATE", "RIGID", "SPACING", "LOWER_T",
+           "STEP_TILES",  # the most tiles the four wheels may allocate in one step
            ("CX", 4),  # corner x
            ("CY", 4),  # corner y
            ("KS", 4),  # wheel rate
@@ -149,6 +150,7 @@ def pack_vehicle(v: VehicleParams, rigid: bool, ground_friction: float, spacing:
     p[P.SRATE] = st.max_rate
     p[P.RIGID] = 1.0 if rigid else 0.0
     p[P.SPACING] = spacing
+    p[P.STEP_TILES] = 4 * tiles_per_wheel(w.radius, w.width, spacing)
     p[P.LOWER_T] = lowering_time
     p[P.CX:P.CX + 4] = corners[:, 0]
     p[P.CY:P.CY + 4] = corners[:, 1]
@@ -640,11 +642,12 @@ def advance(state, p, emap, lmap, tc_cap, tc_tr,
     rigid = p[P.RIGID] > 0.5
     for step in range(n_steps):
         if not rigid:
-            # Each wheel may allocate up to 3 x 3 tiles in a step; never start a step that
-            # could run out half-way (its nodes would be updated twice on the retry).
+            # Each wheel may allocate the tiles of its bounding box in a step (3 x 3 at the
+            # default spacing); never start a step that could run out half-way (its nodes
+            # would be updated twice on the retry).
             free = min(data.shape[0] - meta[META.TILES],
                        keys.shape[0] // 2 - meta[META.HASH_USED])
-            if free < 36:
+            if free < p[P.STEP_TILES]:
                 return STATUS_GRID_FULL, step
         t = state[S.TIME]
         yaw = state[S.YAW]
