@@ -67,3 +67,20 @@ def test_the_two_sides_of_a_difference_are_resampled_independently():
     assert d == 0.0 and lo < -0.5 and hi > 0.5
     p, plo, phi = probability_of_improvement(runs, runs)
     assert p == 0.5 and plo < 0.4 and phi > 0.6
+
+
+def test_a_missing_run_makes_the_probability_of_improvement_undefined_as_the_iqm():
+    # P(a < b) with a NaN run once read 0.5 one way and 0.0 the other (not summing to 1)
+    # while the IQM of the same runs was NaN: a missing value has no rank
+    a, b = [[math.nan, 1.0]], [[2.0, 2.0]]
+    assert math.isnan(probability_of_improvement(a, b)[0])
+    assert math.isnan(probability_of_improvement(b, a)[0])
+    assert math.isnan(iqm_ci(a)[0])
+
+
+def test_a_scenario_with_a_single_run_has_no_interval_and_no_error():
+    # scipy's bootstrap refuses a sample of one run (it raised once another had two)
+    point, lo, hi = iqm_ci([[1.0, 2.0, 3.0], [4.0]])
+    assert point == pytest.approx(2.5) and math.isnan(lo) and math.isnan(hi)
+    d, lo, hi = iqm_difference_ci([[1.0, 2.0], [3.0]], [[2.0, 2.0], [2.0, 2.5]])
+    assert math.isnan(lo) and math.isnan(hi)

@@ -376,3 +376,39 @@ def test_the_lowest_error_is_named_among_every_row_of_the_table():
     for line in findings_text(rows, sc, tests):
         assert "lowest mean tracking error OF-MPC (0.330)" in line
     assert lowest_text({"mpc": 0.3401, "pid": 0.3399}) == "tied: MPC, PID (0.340)"
+
+
+def test_runs_too_short_or_never_positive_are_not_called_healthy_or_counted_as_judged():
+    from ac2mpc.agents.training import curve_health
+    from ac2mpc.evaluation.report import claims_text
+    from ac2mpc.evaluation.reproduce import health_counts, health_flag
+
+    short = curve_health([[k + 1, 200 * (k + 1), 150.0, 0.5, 3.0] for k in range(3)])
+    rising = curve_health([[k + 1, 200 * (k + 1), -50.0 + k, 0.9, 3.0] for k in range(40)])
+    good = curve_health([[k + 1, 200 * (k + 1), 150.0, 0.4, 3.0] for k in range(40)])
+    eff = [{"agent": "ac", "seed": s, "steps_to_90": math.nan, "steps_to_mpc": math.nan,
+            **h} for s, h in ((0, short), (1, rising), (2, good))]
+    assert health_flag(eff[0]) == "not judged (too few episodes)"
+    assert health_flag(eff[1]) == "collapsed (no positive best)"
+    assert health_flag(eff[2]) == "healthy"
+    counts = health_counts(eff, "ac")
+    assert counts.startswith("collapsed 1 of 2 (seed 1)") and "not judged: seed 0" in counts
+    # the data-efficiency claim leaves the run it cannot judge out of its denominator
+    iqm = {("1A", c): (v, v, v) for c, v in (("mpc", 0.5), ("ac", 0.6), ("ac2mpc", 0.4))}
+    ours = [{"agent": "ac2mpc", "steps_to_90": 1.0, "steps_to_mpc": 1.0, **good}]
+    text = " ".join(claims_text(["1A"], iqm, {}, iqm, {}, eff + ours))
+    assert "AC never (0 of 2)" in text
+
+
+def test_with_one_seed_no_interval_is_printed_or_counted():
+    from ac2mpc.evaluation.report import claims_text, improvement_table, iqm_table
+
+    sc = ["1A", "1B"]
+    rows = [{"scenario": s, "controller": c, "seed": 0, "v_rms_error_mps": v,
+             "jerk_rms_mps3": v} for s in sc
+            for c, v in (("mpc", 0.5), ("pid", 0.45), ("ac", 0.6), ("ac2mpc", 0.4))]
+    table, imp = improvement_table(rows, "v_rms_error_mps", "ac2mpc", ["mpc", "pid", "ac"], sc)
+    assert "nan" not in table and "-0.100 |" in table
+    _, iqm = iqm_table(rows, "v_rms_error_mps", ["mpc", "pid", "ac", "ac2mpc"], sc)
+    text = " ".join(claims_text(sc, iqm, imp, iqm, imp, []))
+    assert "lies below 0 in — of 2" in text and "nan" not in text

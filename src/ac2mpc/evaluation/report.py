@@ -155,7 +155,7 @@ def improvement_table(rows: list[dict], metric: str, ours: str, others: list[str
             d = iqm_difference_ci(mine, theirs)
             pr = probability_of_improvement(mine, theirs)
             data[(sc, x)] = {"difference": d, "probability": pr}
-            parts += [f"{d[0]:+.3f} [{d[1]:+.3f}, {d[2]:+.3f}]", _interval(*pr, digits=2)]
+            parts += [_difference(d), _interval(*pr, digits=2)]
         name = f"all {len(scenarios)}" if sc == "all" else sc
         lines.append(f"| {name} | " + " | ".join(parts) + " |")
     return "\n".join(lines), data
@@ -221,6 +221,20 @@ def findings_text(rows: list[dict], scenarios: list[str], tests: list[dict]) -> 
 PAPER_CHANGE = {sc: 100 * (v["ac2mpc"][0] / v["mpc"][0] - 1) for sc, v in PAPER.items()}
 
 
+def _ci_count(imp: dict, scenarios: list[str], other: str, below: bool) -> int | str:
+    """Scenarios whose CI of the IQM difference lies wholly below 0 (``below``) or above
+    it; '—' where one of them has no CI (a single run of a controller there)."""
+    cis = [imp[(sc, other)]["difference"] for sc in scenarios if (sc, other) in imp]
+    if any(math.isnan(d[1]) for d in cis):
+        return "—"
+    return sum(1 for d in cis if (d[2] < 0 if below else d[1] > 0))
+
+
+def _difference(d: tuple[float, float, float]) -> str:
+    """'+0.012 [+0.004, +0.020]', or '+0.012' without a CI."""
+    return f"{d[0]:+.3f}" if math.isnan(d[1]) else f"{d[0]:+.3f} [{d[1]:+.3f}, {d[2]:+.3f}]"
+
+
 def claims_text(scenarios: list[str], iqm_v: dict, imp_v: dict, iqm_j: dict, imp_j: dict,
                 efficiency: list[dict]) -> list[str]:
     """The paper's claims (docs/method.md, The paper's published results), each checked
@@ -228,10 +242,10 @@ def claims_text(scenarios: list[str], iqm_v: dict, imp_v: dict, iqm_j: dict, imp
     :func:`improvement_table` (whatever they show)."""
     n = len(scenarios)
 
-    def below(imp: dict, other: str) -> int:
-        """Scenarios where the CI of IQM(AC2MPC) - IQM(other) lies wholly below 0."""
-        return sum(1 for sc in scenarios if (sc, other) in imp
-                   and imp[(sc, other)]["difference"][2] < 0)
+    def below(imp: dict, other: str) -> int | str:
+        """Scenarios where the CI of IQM(AC2MPC) - IQM(other) lies wholly below 0; '—'
+        where a scenario has no CI (a single run)."""
+        return _ci_count(imp, scenarios, other, below=True)
 
     def p_all(imp: dict, other: str) -> str:
         return (_interval(*imp[("all", other)]["probability"], digits=2)
@@ -266,7 +280,9 @@ def claims_text(scenarios: list[str], iqm_v: dict, imp_v: dict, iqm_j: dict, imp
                     if iqm_v[(sc, "u-ac2mpc")][0] < iqm_v[(sc, "mpc")][0])
         out.append(f"Under-trained (2,000 steps) AC²MPC: IQM below MPC's in {under} of {n} "
                    "scenarios (paper: it beats MPC even under-trained).")
-    eff = {a: [e for e in efficiency if e["agent"] == a] for a in ("ac", "ac2mpc")}
+    # a run with fewer episodes than the moving window is not judged (it has no window mean)
+    eff = {a: [e for e in efficiency if e["agent"] == a and e.get("best_reward", 0.0) is not None]
+           for a in ("ac", "ac2mpc")}
     if eff["ac"] and eff["ac2mpc"]:
         def median(a: str, key: str) -> tuple[float, int]:
             v = [e[key] for e in eff[a] if not math.isnan(e[key])]
@@ -312,8 +328,8 @@ def base_claims_text(scenarios: list[str], iqm_v: dict, imp_of: dict,
     for other in ("offset-free-mpc", "pid", "ac2mpc"):
         if ("all", other) not in imp_of:
             continue
-        below = sum(1 for sc in scenarios if imp_of[(sc, other)]["difference"][2] < 0)
-        above = sum(1 for sc in scenarios if imp_of[(sc, other)]["difference"][1] > 0)
+        below = _ci_count(imp_of, scenarios, other, below=True)
+        above = _ci_count(imp_of, scenarios, other, below=False)
         per = ", ".join(f"{sc} {imp_of[(sc, other)]['probability'][0]:.2f}" for sc in scenarios)
         d = imp_of[("all", other)]["difference"]
         out.append(
@@ -321,7 +337,7 @@ def base_claims_text(scenarios: list[str], iqm_v: dict, imp_of: dict,
             f"difference CI below 0 in {below} of {n} scenarios, above 0 in {above}; "
             f"P(AC²MPC/OF < {LABEL[other]}) per scenario {per}; over all "
             f"{_interval(*imp_of[('all', other)]['probability'], digits=2)}, IQM difference "
-            f"{d[0]:+.3f} [{d[1]:+.3f}, {d[2]:+.3f}] m/s.")
+            f"{_difference(d)} m/s.")
     return out
 
 

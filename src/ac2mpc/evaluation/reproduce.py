@@ -272,8 +272,11 @@ def lateral_counts(eff: list[dict], agent: str = "ac2mpc-both") -> str:
 
 
 def health_counts(eff: list[dict], agent: str) -> str:
-    """'collapsed k of n (seeds ...), degraded m of n (seeds ...)' for one agent."""
-    runs = [e for e in eff if e["agent"] == agent]
+    """'collapsed k of n (seeds ...), degraded m of n (seeds ...)' for one agent, over its
+    runs long enough to judge (the others are named apart)."""
+    every = [e for e in eff if e["agent"] == agent]
+    runs = [e for e in every if e["best_reward"] is not None]
+    short = [e["seed"] for e in every if e["best_reward"] is None]
 
     def count(flag: str) -> str:
         bad = [e for e in runs if e[flag]]
@@ -288,7 +291,11 @@ def health_counts(eff: list[dict], agent: str) -> str:
             detail += f"; last policy's validation {lo if lo == hi else lo + '-' + hi}% of the best"
         return f"{text} ({detail})"
 
-    return f"{count('collapsed')}, {count('degraded')}"
+    text = f"{count('collapsed')}, {count('degraded')}"
+    if short:
+        text += (f"; not judged: seed{'s' if len(short) > 1 else ''} "
+                 f"{', '.join(map(str, short))} (fewer episodes than the window)")
+    return text
 
 
 def health_windows(eff: list[dict]) -> str:
@@ -308,8 +315,20 @@ def _num(x: float | None, digits: int = 0) -> str:
     return "—" if x is None or math.isnan(x) else f"{x:.{digits}f}"
 
 
+def health_flag(e: dict) -> str:
+    """A run's health in the training table: 'healthy', 'degraded', 'collapsed' (with 'no
+    positive best' where its best moving-average reward is not positive, which the 80%
+    rule cannot judge: it never tracked) or 'not judged' (fewer episodes than the
+    window)."""
+    if e["best_reward"] is None:
+        return "not judged (too few episodes)"
+    if e["collapsed"] and e.get("final_over_best") is None:
+        return "collapsed (no positive best)"
+    return "collapsed" if e["collapsed"] else "degraded" if e["degraded"] else "healthy"
+
+
 def _efficiency_row(e: dict) -> str:
-    flag = "collapsed" if e["collapsed"] else "degraded" if e["degraded"] else "healthy"
+    flag = health_flag(e)
     ratio = e.get("last_validation_over_best")
     shown = "—" if ratio is None else f"{100 * ratio:.0f}%"
     return (f"| {LABEL[e['agent']]} | {e['seed']} | {_num(e['steps_to_90'])} | "
@@ -463,7 +482,8 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
         "agents; — never). Best and final: the moving-average reward over "
         f"{HEALTH_FRACTION:.0%} of the run's episodes (at least {HEALTH_WINDOW}; here "
         f"{health_windows(eff)}), best over the run and at its end; "
-        f"collapsed: final < {COLLAPSE_FRACTION:.0%} of best, "
+        f"collapsed: final < {COLLAPSE_FRACTION:.0%} of best (or no positive best: a run "
+        "that never tracked), "
         f"degraded: < {DEGRADED_FRACTION:.0%}. Last validation: the last policy's score on "
         "the fixed validation episodes over the best validated one's (the training episodes "
         "differ from one another, most of all on the lateral mode's curved paths; the "

@@ -73,7 +73,8 @@ def iqm(values, axis: int | None = -1):
 def _bootstrap(samples: list[np.ndarray], statistic, level: float) -> tuple[float, float, float]:
     """(statistic, low, high): percentile CI of a stratified bootstrap over ``samples``."""
     point = float(statistic(*samples, axis=-1))
-    if all(len(s) < 2 for s in samples):
+    if any(len(s) < 2 for s in samples) or math.isnan(point):
+        # a single run resamples to itself, and a NaN run has no rank: no interval
         return point, math.nan, math.nan
     res = _stats().bootstrap(samples, statistic, n_resamples=BOOTSTRAP_RESAMPLES,
                              paired=False, vectorized=True, confidence_level=level,
@@ -110,9 +111,11 @@ def iqm_difference_ci(a: Tasks, b: Tasks, level: float = 0.95) -> tuple[float, f
 
 
 def _p_lower(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """P(a run of x < a run of y), ties one half, over the last axis (broadcasting)."""
+    """P(a run of x < a run of y), ties one half, over the last axis (broadcasting); NaN
+    where a run of either is NaN (as the IQM is: a missing value has no rank)."""
     d = x[..., :, None] - y[..., None, :]
-    return np.mean((d < 0) + 0.5 * (d == 0), axis=(-2, -1))
+    p = np.mean((d < 0) + 0.5 * (d == 0), axis=(-2, -1))
+    return np.where(np.isnan(d).any(axis=(-2, -1)), np.nan, p)
 
 
 def probability_of_improvement(a: Tasks, b: Tasks,
