@@ -63,3 +63,20 @@ def test_a_second_process_is_refused_and_a_dead_ones_lock_taken_over(tmp_path):
     assert claim_output(out) == out and time.perf_counter() - t0 < 1.0
     assert (out / LOCK_NAME).read_text().strip() == f"process {os.getpid()}"
     release_output(out)
+
+
+def test_a_killed_writers_partial_files_are_removed_when_the_folder_is_claimed(tmp_path):
+    from ac2mpc.files import PARTIAL_SUFFIX, claim_output, release_output, write_json
+
+    out = tmp_path / "run"
+    write_json(out / "sub" / "result.json", {"a": 1})
+    stale = [out / f".checkpoint.zip.x6iinmju{PARTIAL_SUFFIX}",
+             out / "sub" / f".result.json.abcdefgh{PARTIAL_SUFFIX}"]
+    for f in stale:  # as a writer killed between mkstemp and its rename leaves them
+        f.write_bytes(b"half")
+    keep = out / ".hidden.of.the.user"
+    keep.write_text("mine")
+    claim_output(out)
+    assert not any(f.exists() for f in stale)
+    assert keep.exists() and (out / "sub" / "result.json").exists()
+    release_output(out)

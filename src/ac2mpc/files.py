@@ -4,6 +4,7 @@ the umask gives), and output folders that one process at a time may write."""
 from __future__ import annotations
 
 import fcntl
+import hashlib
 import json
 import os
 import tempfile
@@ -14,6 +15,9 @@ from typing import IO, Any
 from ac2mpc.errors import ParameterError
 
 LOCK_NAME = ".ac2mpc.lock"
+PARTIAL_SUFFIX = ".ac2mpc-partial"
+"""The end of a temporary file's name while it is written (``.NAME.XXXXXXXX`` + this): one
+left by a killed process is removed when the folder is next claimed."""
 
 
 def _umask() -> int:
@@ -37,7 +41,7 @@ def write_atomic(path: str | Path, write: Callable[[IO[Any]], None], binary: boo
     """Write through ``write(file)`` into a temporary file beside ``path``, then rename."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=PARTIAL_SUFFIX, dir=p.parent)
     try:
         os.fchmod(fd, _file_mode())  # mkstemp makes 0600; a written file follows the umask
         with os.fdopen(fd, "wb" if binary else "w", newline=None if binary else "") as fh:
@@ -49,6 +53,16 @@ def write_atomic(path: str | Path, write: Callable[[IO[Any]], None], binary: boo
         Path(tmp).unlink(missing_ok=True)
         raise
     return p
+
+
+def content_key(spec: str) -> str:
+    """What a run depends on when given ``spec``, a name or a file: for an existing file
+    ``sha256:`` and the start of its bytes' hash (a copy, or another spelling of its path, is
+    the same; an edited file is not), else ``spec`` itself."""
+    p = Path(spec)
+    if p.is_file():
+        return "sha256:" + hashlib.sha256(p.read_bytes()).hexdigest()[:16]
+    return spec
 
 
 def write_json(path: str | Path, obj: Any) -> Path:
@@ -92,7 +106,23 @@ def claim_output(folder: str | Path, what: str = "--out") -> Path:
     os.ftruncate(fd, 0)
     os.pwrite(fd, f"process {os.getpid()}\n".encode(), 0)
     _held[key] = fd
+    # what a killed writer left half-written (this process holds the folder: nobody else
+    # is writing in it)
+    for stale in p.rglob(f".*{PARTIAL_SUFFIX}"):
+        stale.unlink(missing_ok=True)
     return p
+
+
+def close_inherited_holds() -> None:
+    """In a process forked from a holder (a pool worker): close its copies of the holds'
+    lock files. A lock belongs to the open file, which a fork shares, so a worker left
+    running by a killed holder kept its folders locked."""
+    for fd in _held.values():
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+    _held.clear()
 
 
 def release_output(folder: str | Path) -> None:

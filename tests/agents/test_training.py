@@ -907,3 +907,30 @@ def test_a_terrain_the_vehicle_sinks_through_is_refused_before_training(tmp_path
         with pytest.raises(DivergenceError, match=r"cannot drive on it .*wheel sinkage"):
             train(TrainConfig(agent, 600, terrain=str(soil)), tmp_path / agent)
         assert not (tmp_path / agent).exists()  # refused before any output
+    # Wong's snow (US, table 2.3): the MPC holds 4.0 m/s on it but sinks past the hub at
+    # 1.5 m/s, the slowest training speed (once checked at the fastest only: exit 0)
+    snow = tmp_path / "snow.toml"
+    snow.write_text("bekker_kphi = 196720\nbekker_kc = 4370\nbekker_n = 1.6\n"
+                    "mohr_cohesion = 1030\nmohr_friction_deg = 19.7\njanosi_shear = 0.04\n"
+                    "elastic_stiffness = 2e7\ndamping = 3e4\n")
+    with pytest.raises(DivergenceError, match=r"cannot drive on it at 1.5 m/s .*sinkage"):
+        train(TrainConfig("ac2mpc", 600, terrain=str(snow)), tmp_path / "snow")
+    assert not (tmp_path / "snow").exists()
+
+
+def test_a_terrain_file_is_one_setting_by_its_contents(tmp_path, monkeypatch):
+    """A run on a soil file once resumed silently after the file had been edited (half of a
+    policy trained on dry sand, half on clay) and refused the same file spelled
+    './mysoil.toml'."""
+    monkeypatch.chdir(tmp_path)
+    soil = tmp_path / "mysoil.toml"
+    text = ("bekker_kphi = 1.528e6\nbekker_kc = 990\nbekker_n = 1.1\nmohr_cohesion = 1040\n"
+            "mohr_friction_deg = 28\njanosi_shear = 0.025\nelastic_stiffness = 2e8\n"
+            "damping = 3e4\n")
+    soil.write_text(text)
+    first = train(TrainConfig("ac", 300, terrain="mysoil.toml"), tmp_path / "run")
+    again = train(TrainConfig("ac", 300, terrain="./mysoil.toml"), tmp_path / "run")
+    assert again.already and again.steps == first.steps
+    soil.write_text(text.replace("mohr_friction_deg = 28", "mohr_friction_deg = 13"))
+    with pytest.raises(ParameterError, match=r"other settings \(terrain\)"):
+        train(TrainConfig("ac", 300, terrain="mysoil.toml"), tmp_path / "run")

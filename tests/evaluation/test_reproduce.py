@@ -412,3 +412,51 @@ def test_with_one_seed_no_interval_is_printed_or_counted():
     _, iqm = iqm_table(rows, "v_rms_error_mps", ["mpc", "pid", "ac", "ac2mpc"], sc)
     text = " ".join(claims_text(sc, iqm, imp, iqm, imp, []))
     assert "lies below 0 in — of 2" in text and "nan" not in text
+
+
+KILLED_PARENT = """
+import sys, time
+from ac2mpc.evaluation.executors import ProcessExecutor
+from ac2mpc.files import claim_output
+
+claim_output(sys.argv[1])
+ex = ProcessExecutor(1)
+jobs = ex.run([(time.sleep, (60,))])
+ex._pool.submit(int)  # the worker has been forked (the pool forks them all at once)
+time.sleep(0.5)
+print(next(iter(ex._pool._processes)), flush=True)  # the worker's pid
+time.sleep(60)
+"""
+
+
+def test_a_killed_holders_workers_end_with_it_and_free_its_folder(tmp_path):
+    """SIGKILL of `evaluate` or `reproduce` left their pool workers running for minutes
+    (children of init), and the flock they had inherited kept the folder 'in use by' the
+    dead process: a re-run was refused. The workers now get SIGTERM when their parent dies
+    and close their copies of its locks."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from ac2mpc.files import claim_output, release_output
+
+    folder = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-c", KILLED_PARENT, str(folder)],
+                            stdout=subprocess.PIPE, text=True)
+    worker = int(proc.stdout.readline())
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(10)
+    deadline = time.monotonic() + 10  # generous for a loaded CI machine; it takes ~0.1 s
+    while time.monotonic() < deadline:
+        try:
+            os.kill(worker, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.05)
+    else:
+        os.kill(worker, signal.SIGKILL)
+        raise AssertionError("the worker outlived its killed parent")
+    claim_output(folder)  # free: no ParameterError 'in use by process ...'
+    release_output(folder)

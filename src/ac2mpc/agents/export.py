@@ -37,11 +37,16 @@ from ac2mpc.control.reference import ReferencePath, SpeedProfile
 from ac2mpc.deploy import CONTROLLER_FILE, FORMAT, POLICY_FILE, record_digest
 from ac2mpc.envs.observations import CLIP, ObservationBuilder
 from ac2mpc.errors import ParameterError
-from ac2mpc.files import claim_output, write_json
+from ac2mpc.files import PARTIAL_SUFFIX, claim_output, write_json
 from ac2mpc.soil.params import PRESETS
 from ac2mpc.vehicle.plant import Plant
 
-TOLERANCE = 1e-6
+TOLERANCE = 1e-5
+"""Largest difference allowed between the ONNX and torch actions (of a range of 2). The two
+runtimes sum the same float32 products in different orders: measured 9e-8 to 2.7e-6 on
+policies of both recipes (a ``paper`` AC policy of 2,000 steps, seed 5, at 2.7e-6 failed the
+1e-6 this once was); 1e-5 of the pedal's range is far below what the plant responds to, and
+a wrong export (another network, a missing layer or bound) differs by orders more."""
 CHECK_RECORDED = 500
 CHECK_RANDOM = 500
 
@@ -85,7 +90,7 @@ def export_policy(policy: str | Path, out: str | Path) -> dict[str, Any]:
 
     compensate = policy_compensate(meta)
     size = ObservationBuilder(agent, compensate).size
-    fd, tmp = tempfile.mkstemp(prefix=f".{POLICY_FILE}.", dir=out)
+    fd, tmp = tempfile.mkstemp(prefix=f".{POLICY_FILE}.", suffix=PARTIAL_SUFFIX, dir=out)
     os.close(fd)
     try:
         with warnings.catch_warnings():  # the TorchScript-based exporter is deprecated

@@ -47,7 +47,7 @@ from ac2mpc.envs.observations import ObservationBuilder, check_agent, check_comp
 from ac2mpc.envs.rewards import RewardWeights
 from ac2mpc.envs.speed_tracking import DEFAULT_MAX_LATERAL_ERROR, SpeedTrackingEnv
 from ac2mpc.errors import DivergenceError, ParameterError, check_range
-from ac2mpc.files import claim_output, release_output, write_atomic, write_json
+from ac2mpc.files import claim_output, content_key, release_output, write_atomic, write_json
 from ac2mpc.plotting import pyplot, save_figure
 from ac2mpc.scenarios import validation_path
 
@@ -578,24 +578,27 @@ DRIVABLE_SECONDS = 5.0
 
 def check_drivable(cfg: TrainConfig) -> None:
     """Refuse a training terrain the vehicle cannot be driven on: the base controller alone
-    (AC's: the MPC) at the fastest training reference on a straight path, for
-    DRIVABLE_SECONDS from rest, must not make the plant diverge (a soil the wheels sink
-    through, say). Otherwise every episode ends there and the agent learns nothing (seen:
-    448 episodes of 0.6 s each, reported only as a collapse)."""
+    (AC's: the MPC) at the slowest and at the fastest training reference on a straight
+    path, for DRIVABLE_SECONDS from rest each, must not make the plant diverge (a soil the
+    wheels sink through, say: a slow wheel sinks deeper, so a soft snow let the vehicle run
+    at 4.0 m/s and sank it at 1.5). Otherwise every episode there ends early and the agent
+    learns nothing (seen: 448 episodes of 0.6 s each, reported only as a collapse)."""
     base = cfg.base if cfg.agent == "ac2mpc" else DEFAULT_BASE
-    env = SpeedTrackingEnv("ac2mpc", cfg.terrain, SpeedProfile.constant(cfg.speed_range[1]),
-                           episode_seconds=DRIVABLE_SECONDS, base=base)
-    env.reset(seed=0)
-    zero = np.zeros(env.action_space.shape, np.float32)
-    while True:
-        _, _, terminated, truncated, info = env.step(zero)
-        if info["diverged"]:
-            raise DivergenceError(
-                f"training terrain {cfg.terrain!r}: the {base} alone cannot drive on it at "
-                f"{cfg.speed_range[1]:g} m/s ({info['divergence']}); every episode would end "
-                "there", float(info["t"]))
-        if terminated or truncated:
-            return
+    for speed in dict.fromkeys(cfg.speed_range):
+        env = SpeedTrackingEnv("ac2mpc", cfg.terrain, SpeedProfile.constant(speed),
+                               episode_seconds=DRIVABLE_SECONDS, base=base)
+        env.reset(seed=0)
+        zero = np.zeros(env.action_space.shape, np.float32)
+        while True:
+            _, _, terminated, truncated, info = env.step(zero)
+            if info["diverged"]:
+                raise DivergenceError(
+                    f"training terrain {cfg.terrain!r}: the {base} alone cannot drive on it "
+                    f"at {speed:g} m/s ({info['divergence']}); every episode there would end "
+                    "early", float(info["t"]))
+            if terminated or truncated:
+                break
+        env.close()
 
 
 def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
@@ -688,6 +691,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
     # What may change between an interrupted run and its resumption: how long, how shown.
     volatile = ("steps", "progress_bar", "tensorboard")
     fixed = {k: v for k, v in json.loads(json.dumps(config_dict)).items() if k not in volatile}
+    terrain_key = content_key(cfg.terrain)  # a terrain file by its contents
     state: dict[str, Any] = {}
     if state_file.exists():
         try:
@@ -698,6 +702,8 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
         stored = _comparable(_with_new_defaults(
             {k: v for k, v in state.get("config", {}).items() if k not in volatile}))
         fixed = _comparable(fixed)
+        if "terrain_key" in state:  # runs before it compared the terrain as written
+            stored["terrain"], fixed["terrain"] = state["terrain_key"], terrain_key
         if stored != fixed:
             diff = sorted(k for k in fixed if stored.get(k) != fixed[k])
             raise ParameterError(f"{out} holds a training run with other settings "
@@ -780,7 +786,8 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
             rollbacks.append(steps)  # carried out when the next rollout starts
 
     def save_state(steps: int, finished: bool) -> None:
-        write_json(state_file, {"config": config_dict, "steps": steps, "finished": finished,
+        write_json(state_file, {"config": config_dict, "terrain_key": terrain_key,
+                                "steps": steps, "finished": finished,
                                 "validation": validation, "rollbacks": rollbacks})
 
     def save_checkpoint(steps: int) -> None:
@@ -879,10 +886,10 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
                               "recipe": cfg.recipe, "steps": steps, "episodes": len(rows),
                               "resumed_from": resumed_from, "wall_seconds": wall, **health,
                               "validation": validation})
-    save_state(steps, True)
     plot_curve(rows, out / "training_curve.png",
                f"{cfg.agent.upper()} on {cfg.terrain}, seed {cfg.seed}, "
                f"recipe {cfg.recipe}")
+    save_state(steps, True)  # last: a run interrupted before it resumes and writes it all
     vec.close()
     val_env.close()
     return TrainResult(out, steps, len(rows), resumed_from, time.perf_counter() - t_start, rows,

@@ -11,6 +11,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
 
 from ac2mpc.errors import ParameterError
+from ac2mpc.files import close_inherited_holds
 
 EXECUTORS = ("process", "ray")
 MAX_WORKERS = 256
@@ -35,7 +36,24 @@ def _worker_sigint(signum, frame) -> None:
     os._exit(130)  # idle, between jobs: leave quietly (no traceback on the terminal)
 
 
-def _worker_init() -> None:
+def _die_with(parent: int) -> None:
+    """Have the kernel send this process SIGTERM when its parent dies (Linux's
+    ``PR_SET_PDEATHSIG``): a worker of a killed CLI went on with its job for minutes, holding
+    its folder's lock and the caller's pipes. Elsewhere: nothing."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:  # it died before the request took effect
+        os._exit(130)
+
+
+def _worker_init(parent: int) -> None:
+    close_inherited_holds()
+    _die_with(parent)
     signal.signal(signal.SIGINT, _worker_sigint)
     # SIGTERM alike: a worker forked from the CLI inherits its handler (raise
     # KeyboardInterrupt), and the pool SIGTERMs its workers when one that left on an
@@ -54,7 +72,8 @@ def _call(fn: Callable, args: tuple) -> Any:
 
 class ProcessExecutor:
     def __init__(self, workers: int) -> None:
-        self._pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init)
+        self._pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
+                                         initargs=(os.getpid(),))
 
     def run(self, jobs: list[tuple[Callable, tuple]]) -> Iterator[Any]:
         """Run the jobs, yielding each result as it finishes (in any order). On an

@@ -69,7 +69,7 @@ from ac2mpc.evaluation.runs import (
     train_job,
     yardstick_job,
 )
-from ac2mpc.files import claim_output, write_atomic, write_json
+from ac2mpc.files import claim_output, content_key, write_atomic, write_json
 from ac2mpc.scenarios import (
     COURSE_SCENARIOS,
     LATERAL_SCENARIOS,
@@ -564,9 +564,8 @@ def _evaluation_settings(terrain: str, profile: str, path: str, seconds: float) 
     profile's and the path's points (so ``constant:3`` is ``constant:3.0`` and a copied file
     is the same file), and the duration. Resolving them refuses bad ones."""
     resolve_terrain(terrain)
-    t = Path(terrain)
     prof, route = resolve_profile(profile), resolve_path(path)
-    return {"terrain": f"sha256:{_digest(t.read_bytes())}" if t.is_file() else terrain,
+    return {"terrain": content_key(terrain),
             "profile": _digest(prof.s.tobytes() + prof.v.tobytes()),
             "path": _digest(route.points.tobytes()), "seconds": float(seconds)}
 
