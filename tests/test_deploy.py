@@ -134,6 +134,20 @@ def test_corrupt_or_mismatched_controller_json_is_a_clear_error(exported, tmp_pa
         (model / "controller.json").write_text(text)
         with pytest.raises(ParameterError, match=message):
             read_controller(model)
+    # an edit that recomputes the hash (a hand-made record) is checked like the rest: its
+    # MPC settings not a table raised AttributeError once, a bad value did not name the file
+    import json
+
+    from ac2mpc.deploy import record_digest
+
+    for mpc, message in (([1], r"controller.json: mpc = \[1\] must be a table"),
+                         ({"stages": 0}, r"controller.json: mpc: stages = 0")):
+        rec = json.loads(good)
+        rec["mpc"] = mpc
+        rec["record_sha256"] = record_digest(rec)
+        (model / "controller.json").write_text(json.dumps(rec))
+        with pytest.raises(ParameterError, match=message):
+            read_controller(model)
     (model / "controller.json").write_text(good)
     (model / "policy.onnx").write_bytes(b"not the exported network")
     with pytest.raises(ParameterError, match=r"does not match .*\(hash differs\)"):

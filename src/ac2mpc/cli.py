@@ -466,6 +466,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except DivergenceError as exc:  # physics, not usage: its own exit status
         print(f"ac2mpc: error: {exc}", file=sys.stderr)
         return 3
+    except OSError as exc:
+        if exc.filename is None:  # not about a file the user named
+            raise
+        # a path the system refuses (a name over 255 bytes, a folder where a file is
+        # expected, no permission): the path and the system's reason, as for bad input
+        print(f"ac2mpc: error: {exc.filename!s}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

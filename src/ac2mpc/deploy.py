@@ -84,10 +84,13 @@ def read_controller(folder: str | Path) -> dict[str, Any]:
         base = rec.setdefault("base", DEFAULT_BASE)  # exports from before --base: the MPC
         if base not in BASES:
             raise ParameterError(f"{f}: base = {base!r}; choose one of {', '.join(BASES)}")
+        mpc = rec.get("mpc") or {}
+        if not isinstance(mpc, dict):
+            raise ParameterError(f"{f}: mpc = {mpc!r} must be a table of MPC settings")
         try:
             rec["mpc_config"] = MPCConfig(**{k: tuple(v) if isinstance(v, list) else v
-                                             for k, v in (rec.get("mpc") or {}).items()})
-        except TypeError as exc:
+                                             for k, v in mpc.items()})
+        except (TypeError, ParameterError) as exc:
             raise ParameterError(f"{f}: mpc: {exc}") from None
     return rec
 

@@ -142,6 +142,11 @@ def _files(tmp_path):
     (tmp_path / "a_dir.csv").mkdir()
     (tmp_path / "a_dir.toml").mkdir()
     (tmp_path / "file").write_text("not a folder")
+    (tmp_path / "nan.csv").write_text("s_m,v_mps\n0,2\n10,nan\n")
+    import zipfile
+    with zipfile.ZipFile(tmp_path / "listmeta.zip", "w") as zf:  # metadata not an object
+        zf.writestr("ac2mpc.json", "[1]")
+        zf.writestr("data", "{}")
     return tmp_path
 
 
@@ -180,6 +185,13 @@ def _files(tmp_path):
           "--out", "{d}/o"], "--controller ac2mpc needs --policy PATH"),
         (["simulate", "--terrain", "rigid", "--duration", "1", "--controller", "deployed",
           "--model", "{d}/nowhere", "--out", "{d}/o"], "is not a folder"),
+        # these three raised a traceback once
+        (["simulate", "--terrain", "rigid", "--duration", "1", "--out", "{d}/" + "a" * 300],
+         "File name too long"),
+        (["simulate", "--terrain", "rigid", "--duration", "1", "--controller", "ac",
+          "--policy", "{d}/listmeta.zip", "--out", "{d}/o"], "is corrupt"),
+        (["simulate", "--terrain", "rigid", "--duration", "1", "--profile", "{d}/nan.csv",
+          "--out", "{d}/o"], "point 2 is (s_m, v_mps) = (10, nan)"),
     ],
 )
 def test_bad_files_and_folders_exit_2_with_one_line_before_any_work(tmp_path, args, expected):

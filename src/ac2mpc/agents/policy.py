@@ -54,12 +54,15 @@ def read_metadata(path: str | Path) -> dict[str, Any]:
     try:
         with zipfile.ZipFile(p) as zf:
             if META_NAME not in zf.namelist():
-                raise ParameterError(f"policy {str(p)!r} was not saved by ac2mpc "
-                                     f"(no {META_NAME} inside)")
+                raise ParameterError(f"policy {str(p)!r} has no {META_NAME} inside: it was "
+                                     "not saved by ac2mpc, or it is damaged (truncated)")
             meta = json.loads(zf.read(META_NAME))
             data = json.loads(zf.read("data")) if "data" in zf.namelist() else {}
     except (zipfile.BadZipFile, json.JSONDecodeError, OSError) as exc:
         raise ParameterError(f"policy {str(p)!r} is corrupt: {exc}") from None
+    if not isinstance(meta, dict) or not isinstance(data, dict):
+        raise ParameterError(f"policy {str(p)!r} is corrupt: its {META_NAME} or data is not "
+                             "a JSON object")
     if "n_epochs" not in data or "clip_range" not in data:  # PPO's, no other SB3 algorithm's
         raise ParameterError(f"policy {str(p)!r} is not a PPO policy: only PPO policies are "
                              "supported")

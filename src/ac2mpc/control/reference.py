@@ -167,7 +167,9 @@ class ReferencePath:
         if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 2:
             raise ParameterError(f"path {name!r} needs at least 2 points (x, y), got {pts.shape}")
         if not np.all(np.isfinite(pts)):
-            raise ParameterError(f"path {name!r} has non-finite coordinates")
+            k = int(np.flatnonzero(~np.isfinite(pts).all(axis=1))[0])
+            raise ParameterError(f"path {name!r} has non-finite coordinates: point {k + 1} "
+                                 f"is (x_m, y_m) = ({pts[k, 0]:g}, {pts[k, 1]:g})")
         seg = np.diff(pts, axis=0)
         length = np.hypot(seg[:, 0], seg[:, 1])
         keep = np.r_[True, length > 1e-9]  # drop repeated points
@@ -232,7 +234,9 @@ class SpeedProfile:
         if s.ndim != 1 or s.shape != v.shape or len(s) < 1:
             raise ParameterError(f"speed profile {name!r}: s and v must be 1-D of equal length")
         if not (np.all(np.isfinite(s)) and np.all(np.isfinite(v))):
-            raise ParameterError(f"speed profile {name!r} has non-finite values")
+            k = int(np.flatnonzero(~(np.isfinite(s) & np.isfinite(v)))[0])
+            raise ParameterError(f"speed profile {name!r} has non-finite values: point {k + 1} "
+                                 f"is (s_m, v_mps) = ({s[k]:g}, {v[k]:g})")
         if np.any(np.diff(s) <= 0):
             raise ParameterError(f"speed profile {name!r}: s_m must increase strictly")
         if np.any(v < 0) or np.any(v > 40.0):

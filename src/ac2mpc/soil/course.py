@@ -221,8 +221,11 @@ def _segment_soil(where: str, spec, path: Path) -> SoilParams | RigidGround:
         missing = [k for k in SOIL_KEYS if k not in spec]
         unknown = sorted(k for k in spec if k not in SOIL_KEYS)
         if unknown or missing:
-            raise ParameterError(f"{where}: soil table: unknown key(s) {unknown}, missing "
-                                 f"key(s) {missing}; the keys are {', '.join(SOIL_KEYS)}")
+            wrong = "; ".join(part for part in (
+                f"unknown key(s) {', '.join(unknown)}" if unknown else "",
+                f"missing key(s) {', '.join(missing)}" if missing else "") if part)
+            raise ParameterError(f"{where}: soil table: {wrong}; the keys are "
+                                 f"{', '.join(SOIL_KEYS)}")
         for k in SOIL_KEYS:
             v = spec[k]
             if isinstance(v, bool) or not isinstance(v, (int, float)):
