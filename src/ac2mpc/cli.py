@@ -39,6 +39,7 @@ from ac2mpc.evaluation.simulation import (
     SimulationSetup,
     check_controller_inputs,
     check_path_start,
+    end_warning,
     fallback_warning,
     simulate,
     start_warnings,
@@ -165,9 +166,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             print(f"ac2mpc: {warning}", file=sys.stderr)
     summary = simulate(setup, args.out)
     out = Path(args.out)
-    warning = fallback_warning(summary)
-    if warning:
-        print(f"ac2mpc: {warning}", file=sys.stderr)
+    for warning in (fallback_warning(summary), end_warning(summary)):
+        if warning:
+            print(f"ac2mpc: {warning}", file=sys.stderr)
     if args.json:
         print(json.dumps(summary))
     else:

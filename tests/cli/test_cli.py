@@ -368,3 +368,21 @@ def test_a_run_that_would_measure_nothing_is_warned_of(tmp_path):
     res = run_cli("simulate", "--controller", "mpc", "--plant", "kinematic", "--duration",
                   "1", "--out", str(tmp_path / "b"))
     assert res.returncode == 0 and res.stderr.strip() == "", res.stderr[-500:]
+
+
+def test_a_run_past_its_paths_end_says_so(tmp_path, capsys):
+    """After the end the path continues straight: a 30 m path driven for 20 s at 3 m/s (or a
+    lap of a closed path driven longer) was measured against a line nobody drew, silently."""
+    path = tmp_path / "short.csv"
+    path.write_text("x_m,y_m\n0,0\n30,0\n")
+    assert main(["simulate", "--controller", "pid", "--terrain", "rigid", "--path", str(path),
+                 "--profile", "constant:3", "--duration", "20", "--out",
+                 str(tmp_path / "o"), "--json"]) == 0
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out)
+    assert 9.0 < summary["path_end_s"] < 14.0  # 30 m at up to 3 m/s from rest
+    assert "passed the end of path 'short' at t = " in captured.err
+    assert main(["simulate", "--controller", "pid", "--terrain", "rigid", "--duration", "5",
+                 "--out", str(tmp_path / "p"), "--json"]) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["path_end_s"] is None and "warning" not in captured.err

@@ -69,6 +69,31 @@ def start_warnings(path: ReferencePath, profile: SpeedProfile) -> list[str]:
     return out
 
 
+def path_end_time(path: ReferencePath, trace) -> float | None:
+    """When the vehicle first passed the path's end [s] (followed along the path as the
+    metrics do), or None: beyond the end the path continues straight, so a run that outlasts
+    its path (a closed lap driven for longer than one lap, a 1 mm path) is measured against
+    that continuation, which nobody drew."""
+    s = None
+    for t, x, y in zip(trace.column("t_s"), trace.column("x_m"), trace.column("y_m"),
+                       strict=True):
+        s, _ = path.project(x, y, s)
+        if s >= path.length:
+            return float(t)
+    return None
+
+
+def end_warning(summary: dict[str, Any]) -> str | None:
+    """A one-line warning if the run went on past its path's end."""
+    t = summary.get("path_end_s")
+    if t is None:
+        return None
+    return (f"warning: the vehicle passed the end of path {summary.get('path')!r} at t = "
+            f"{t:.1f} s of {summary.get('sim_seconds', math.nan):.1f} s; from there on it is "
+            "measured against the path's straight continuation (a longer path, or a shorter "
+            "--duration)")
+
+
 def fallback_warning(summary: dict[str, Any]) -> str | None:
     """A one-line warning if the MPC fell back in more than FALLBACK_WARNING of the steps."""
     n = summary.get("mpc_fallbacks") or 0
@@ -185,6 +210,7 @@ def simulate(setup: SimulationSetup, out: str | Path) -> dict[str, Any]:
         **plant_summary(result.trace, result.internals, result.sim_seconds,
                         result.wall_seconds),
         **metrics,
+        "path_end_s": path_end_time(setup.path, result.trace),
     }
     summary = {k: (float(v) if isinstance(v, np.floating) else v) for k, v in summary.items()}
     write_json(out / "summary.json", summary)
