@@ -12,6 +12,7 @@ import threading
 from collections.abc import Sequence
 from pathlib import Path
 
+from ac2mpc.agents.policy import policy_base, policy_metadata
 from ac2mpc.agents.recipes import RECIPES
 from ac2mpc.agents.training import (
     CURVE_FILE,
@@ -147,8 +148,19 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         duration=args.duration, seed=args.seed,
         open_loop={"throttle": args.throttle, "brake": args.brake, "steer": args.steer,
                    "start_s": args.start},
-        mpc_options={"mode": args.mpc_mode, "qp_solver": args.qp_solver}, policy=args.policy,
+        mpc_options={k: v for k, v in (("mode", args.mpc_mode), ("qp_solver", args.qp_solver))
+                     if v is not None}, policy=args.policy,
         model=args.model)
+    if setup.mpc_options:
+        uses_mpc = args.controller in ("mpc", "offset-free-mpc") or (
+            args.controller == "ac2mpc" and args.policy is not None
+            and policy_base(policy_metadata(args.policy, "ac2mpc")) != "pid")
+        if not uses_mpc:
+            raise ParameterError(
+                "--mpc-mode/--qp-solver apply to the MPC and the controllers built on it "
+                f"(mpc, offset-free-mpc, ac2mpc on an MPC base), not {args.controller}"
+                + (" (an export runs the MPC it recorded)" if args.controller == "deployed"
+                   else " on the PID" if args.controller == "ac2mpc" else ""))
     if args.controller != "open-loop" and (args.throttle or args.brake or args.steer):
         raise ParameterError("--throttle/--brake/--steer apply to --controller open-loop only")
     if args.policy is not None and args.controller not in ("ac", "ac2mpc"):
@@ -306,10 +318,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="reference speed: constant:V | varying | FILE.csv (s_m,v_mps)")
     sim.add_argument("--path", default="straight",
                      help="straight | s-curve | tight-s-curve | FILE.csv (x_m,y_m)")
-    sim.add_argument("--mpc-mode", choices=MPC_MODES, default="rti",
-                     help="one SQP iteration per step (rti) or converged SQP")
-    sim.add_argument("--qp-solver", choices=QP_SOLVERS,
-                     default="daqp")
+    sim.add_argument("--mpc-mode", choices=MPC_MODES, default=None,
+                     help="one SQP iteration per step (rti, the default) or converged SQP")
+    sim.add_argument("--qp-solver", choices=QP_SOLVERS, default=None,
+                     help="the MPC's QP solver (default daqp)")
     sim.add_argument("--throttle", type=_finite("--throttle", 0.0, 1.0), default=0.0,
                      help="open loop: throttle pedal")
     sim.add_argument("--brake", type=_finite("--brake", 0.0, 1.0), default=0.0,

@@ -85,6 +85,9 @@ def test_wheel_test_json(capsys):
          "--load = -5 N"),
         (["wheel-test", "--terrain", "terrain-1", "--load", "5", "--slip", "1.5"],
          "--slip = 1.5"),
+        # the MPC's options were silently ignored by a controller without the MPC
+        (["simulate", "--controller", "pid", "--mpc-mode", "sqp", "--terrain", "rigid",
+          "--duration", "1"], "--mpc-mode/--qp-solver apply to the MPC"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(tmp_path, args, expected):
