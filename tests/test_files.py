@@ -76,7 +76,26 @@ def test_a_killed_writers_partial_files_are_removed_when_the_folder_is_claimed(t
         f.write_bytes(b"half")
     keep = out / ".hidden.of.the.user"
     keep.write_text("mine")
-    claim_output(out)
-    assert not any(f.exists() for f in stale)
-    assert keep.exists() and (out / "sub" / "result.json").exists()
+    # a subfolder another live process holds (a training writing its checkpoint) is left
+    import subprocess
+    import sys
+
+    busy = out / "busy"
+    busy.mkdir()
+    writing = busy / f".checkpoint.zip.abcdefgh{PARTIAL_SUFFIX}"
+    writing.write_bytes(b"being written")
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from ac2mpc.files "
+                               "import claim_output; claim_output(sys.argv[1]); "
+                               "print(flush=True); time.sleep(60)", str(busy)],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        holder.stdout.readline()  # it holds the folder now
+        writing.write_bytes(b"being written")  # its own claim cleaned it; it writes again
+        claim_output(out)
+        assert not any(f.exists() for f in stale)
+        assert keep.exists() and (out / "sub" / "result.json").exists()
+        assert writing.exists()
+    finally:
+        holder.kill()
+        holder.wait()
     release_output(out)

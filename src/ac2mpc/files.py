@@ -106,11 +106,37 @@ def claim_output(folder: str | Path, what: str = "--out") -> Path:
     os.ftruncate(fd, 0)
     os.pwrite(fd, f"process {os.getpid()}\n".encode(), 0)
     _held[key] = fd
-    # what a killed writer left half-written (this process holds the folder: nobody else
-    # is writing in it)
-    for stale in p.rglob(f".*{PARTIAL_SUFFIX}"):
-        stale.unlink(missing_ok=True)
+    _remove_partial_files(p)
     return p
+
+
+def _held_by_another(folder: Path) -> bool:
+    """Whether another process holds ``folder`` (its lock file is locked)."""
+    try:
+        fd = os.open(folder / LOCK_NAME, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        return False
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)  # also drops the shared lock taken to test it
+
+
+def _remove_partial_files(root: Path) -> None:
+    """Remove what killed writers left half-written under ``root``, which this process has
+    just claimed: nobody else writes in it, except in a subfolder another process holds
+    (a training of its own, say), which is left alone."""
+    for here, dirs, files in os.walk(root):
+        d = Path(here)
+        dirs[:] = [x for x in dirs if not (Path(here, x) / LOCK_NAME).exists()
+                   or str(Path(here, x).resolve()) in _held
+                   or not _held_by_another(Path(here, x))]
+        for name in files:
+            if name.startswith(".") and name.endswith(PARTIAL_SUFFIX):
+                (d / name).unlink(missing_ok=True)
 
 
 def close_inherited_holds() -> None:

@@ -934,3 +934,9 @@ def test_a_terrain_file_is_one_setting_by_its_contents(tmp_path, monkeypatch):
     soil.write_text(text.replace("mohr_friction_deg = 28", "mohr_friction_deg = 13"))
     with pytest.raises(ParameterError, match=r"other settings \(terrain\)"):
         train(TrainConfig("ac", 300, terrain="mysoil.toml"), tmp_path / "run")
+    # a preset is its name, as the terrain resolves, whatever file shares it
+    from ac2mpc.soil.params import terrain_key
+
+    (tmp_path / "terrain-1").write_text(text)
+    assert terrain_key("terrain-1") == "terrain-1"
+    assert terrain_key("./mysoil.toml").startswith("sha256:")

@@ -101,6 +101,18 @@ def test_a_finer_soil_grid_drives_as_the_default_one():
     (v0, s0), (v1, s1) = runs
     assert v1 == pytest.approx(v0, rel=0.01)
     assert s1 == pytest.approx(s0, rel=0.05)
+    # a finer grid needs more free tiles per step (100 at 0.02 m): a storage bound that
+    # cannot hold them is refused (within it, a full store evicted half and still could not
+    # start a step: the plant looped), and the least allowed one drives, evicting
+    from ac2mpc.soil.grid import SoilGrid
+
+    with pytest.raises(ParameterError, match="max_bytes"):
+        Plant(PRESETS["terrain-1"], grid_spacing=0.02, max_soil_bytes=SoilGrid._bytes_for(128))
+    plant = Plant(PRESETS["terrain-1"], grid_spacing=0.02,
+                  max_soil_bytes=SoilGrid._bytes_for(400))
+    for _ in range(60):
+        plant.step(1.0)
+    assert plant.grid.evicted_tiles > 0 and plant.measurement().speed > 4.0
 
 
 def test_same_seed_gives_bit_identical_traces():

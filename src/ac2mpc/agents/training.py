@@ -47,9 +47,10 @@ from ac2mpc.envs.observations import ObservationBuilder, check_agent, check_comp
 from ac2mpc.envs.rewards import RewardWeights
 from ac2mpc.envs.speed_tracking import DEFAULT_MAX_LATERAL_ERROR, SpeedTrackingEnv
 from ac2mpc.errors import DivergenceError, ParameterError, check_range
-from ac2mpc.files import claim_output, content_key, release_output, write_atomic, write_json
+from ac2mpc.files import claim_output, release_output, write_atomic, write_json
 from ac2mpc.plotting import pyplot, save_figure
 from ac2mpc.scenarios import validation_path
+from ac2mpc.soil.params import terrain_key
 
 RECIPE_FIELDS = tuple(f.name for f in fields(Recipe))
 """The :class:`TrainConfig` fields a recipe fixes unless given (and the policy's metadata
@@ -691,7 +692,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
     # What may change between an interrupted run and its resumption: how long, how shown.
     volatile = ("steps", "progress_bar", "tensorboard")
     fixed = {k: v for k, v in json.loads(json.dumps(config_dict)).items() if k not in volatile}
-    terrain_key = content_key(cfg.terrain)  # a terrain file by its contents
+    terrain_id = terrain_key(cfg.terrain)  # a terrain file by its contents
     state: dict[str, Any] = {}
     if state_file.exists():
         try:
@@ -703,7 +704,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
             {k: v for k, v in state.get("config", {}).items() if k not in volatile}))
         fixed = _comparable(fixed)
         if "terrain_key" in state:  # runs before it compared the terrain as written
-            stored["terrain"], fixed["terrain"] = state["terrain_key"], terrain_key
+            stored["terrain"], fixed["terrain"] = state["terrain_key"], terrain_id
         if stored != fixed:
             diff = sorted(k for k in fixed if stored.get(k) != fixed[k])
             raise ParameterError(f"{out} holds a training run with other settings "
@@ -786,7 +787,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
             rollbacks.append(steps)  # carried out when the next rollout starts
 
     def save_state(steps: int, finished: bool) -> None:
-        write_json(state_file, {"config": config_dict, "terrain_key": terrain_key,
+        write_json(state_file, {"config": config_dict, "terrain_key": terrain_id,
                                 "steps": steps, "finished": finished,
                                 "validation": validation, "rollbacks": rollbacks})
 

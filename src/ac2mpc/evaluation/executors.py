@@ -36,10 +36,12 @@ def _worker_sigint(signum, frame) -> None:
     os._exit(130)  # idle, between jobs: leave quietly (no traceback on the terminal)
 
 
-def _die_with(parent: int) -> None:
+def _die_with_parent() -> None:
     """Have the kernel send this process SIGTERM when its parent dies (Linux's
     ``PR_SET_PDEATHSIG``): a worker of a killed CLI went on with its job for minutes, holding
-    its folder's lock and the caller's pipes. Elsewhere: nothing."""
+    its folder's lock and the caller's pipes. Elsewhere: nothing. The parent is whichever
+    process started this one (the CLI under fork, a fork server under forkserver)."""
+    parent = os.getppid()
     try:
         import ctypes
 
@@ -51,9 +53,9 @@ def _die_with(parent: int) -> None:
         os._exit(130)
 
 
-def _worker_init(parent: int) -> None:
+def _worker_init() -> None:
     close_inherited_holds()
-    _die_with(parent)
+    _die_with_parent()
     signal.signal(signal.SIGINT, _worker_sigint)
     # SIGTERM alike: a worker forked from the CLI inherits its handler (raise
     # KeyboardInterrupt), and the pool SIGTERMs its workers when one that left on an
@@ -72,8 +74,7 @@ def _call(fn: Callable, args: tuple) -> Any:
 
 class ProcessExecutor:
     def __init__(self, workers: int) -> None:
-        self._pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
-                                         initargs=(os.getpid(),))
+        self._pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init)
 
     def run(self, jobs: list[tuple[Callable, tuple]]) -> Iterator[Any]:
         """Run the jobs, yielding each result as it finishes (in any order). On an

@@ -69,7 +69,7 @@ from ac2mpc.evaluation.runs import (
     train_job,
     yardstick_job,
 )
-from ac2mpc.files import claim_output, content_key, write_atomic, write_json
+from ac2mpc.files import claim_output, write_atomic, write_json
 from ac2mpc.scenarios import (
     COURSE_SCENARIOS,
     LATERAL_SCENARIOS,
@@ -78,7 +78,7 @@ from ac2mpc.scenarios import (
     resolve_path,
     resolve_profile,
 )
-from ac2mpc.soil.params import resolve_terrain
+from ac2mpc.soil.params import resolve_terrain, terrain_key
 
 SUMMARY_CONTROLLERS = ["mpc", "offset-free-mpc", "pid", "ac", "ac2mpc", "ac2mpc-of",
                        "ac2mpc-both", "u-ac", "u-ac2mpc"]
@@ -565,7 +565,7 @@ def _evaluation_settings(terrain: str, profile: str, path: str, seconds: float) 
     is the same file), and the duration. Resolving them refuses bad ones."""
     resolve_terrain(terrain)
     prof, route = resolve_profile(profile), resolve_path(path)
-    return {"terrain": content_key(terrain),
+    return {"terrain": terrain_key(terrain),
             "profile": _digest(prof.s.tobytes() + prof.v.tobytes()),
             "path": _digest(route.points.tobytes()), "seconds": float(seconds)}
 

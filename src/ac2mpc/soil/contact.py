@@ -40,8 +40,10 @@ Departures from Chrono, physical:
   place pull more than Mohr-Coulomb allows (drawbar pull / load 0.727 against tan phi =
   0.577 on terrain-1 at slip 1 and 8 m/s rim speed, and the vehicle held on a 60% grade
   there); now 0.577 (``tests/soil``).
-* where the Bekker curve lies above the elastic trial (near s = 0 when n < 1, whose s^n is
-  steeper there than any K_e), Chrono still sets sigma to the curve and so ``s_plastic =
+* where the Bekker curve lies above the elastic trial (wherever its tangent is steeper than
+  K_e: near s = 0 when n < 1, whose s^n is steeper there than any K_e; at depth for n > 1
+  with a small K_e; everywhere for n = 1 when K_c/b + K_phi exceeds K_e, which Chrono's
+  rule raises to K_phi only), Chrono still sets sigma to the curve and so ``s_plastic =
   s - sigma/K_e < 0``: the node then pushes on a wheel above the initial surface, lifts the
   surface above z = 0 and returns more energy on unloading than its loading took (Wong's
   heavy clay, n = 0.13: a wheel riding 0.1-0.9 mm *above* the surface, a negative

@@ -123,13 +123,15 @@ class SoilGrid:
     """
 
     def __init__(self, spacing: float = 0.05, initial_tiles: int = 64,
-                 max_bytes: int = MAX_SOIL_BYTES) -> None:
+                 max_bytes: int = MAX_SOIL_BYTES, step_tiles: int = 36) -> None:
         self.spacing = check_range("grid spacing", spacing, 0.005, 0.5, unit="m")
         self._initial_tiles = max(int(initial_tiles), 4)
-        # room for the pool to reach 128 tiles: eviction keeps half, leaving at least the
-        # 36 tiles that four wheels may need in one step
-        self.max_bytes = int(check_range("max_bytes", max_bytes,
-                                         self._bytes_for(max(128, 2 * self._initial_tiles)),
+        # Room for the pool to double to at least 4 x the ``step_tiles`` that one step may
+        # need (the four wheels' boxes; 36 at the default spacing, 1,024 at 0.005 m):
+        # eviction keeps half of it, leaving that many free. (At the limit the largest pool
+        # reachable by doubling is over half of it.)
+        least = max(128, 2 * self._initial_tiles, 4 * int(step_tiles))
+        self.max_bytes = int(check_range("max_bytes", max_bytes, self._bytes_for(least),
                                          None, unit="bytes"))
         self.evicted_tiles = 0
         self.reset()

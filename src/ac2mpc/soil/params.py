@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 from ac2mpc.errors import ParameterError, check_range
+from ac2mpc.files import content_key
 
 SOIL_RANGES: dict[str, tuple[float, float, str]] = {
     "bekker_kphi": (0.0, 1e8, "Pa/m^n"),
@@ -160,6 +161,18 @@ def soil_from_table(data: dict, p: Path) -> SoilParams:
         return SoilParams(**{k: float(data[k]) for k in SOIL_KEYS}, name=p.stem)
     except ParameterError as exc:  # a value out of its range: which file
         raise ParameterError(f"soil file {str(p)!r}: {exc}") from None
+
+
+def terrain_key(spec: str) -> str:
+    """What a run on terrain ``spec`` depends on, in :func:`resolve_terrain`'s order: a
+    preset's or a course's name, else the file's contents
+    (:func:`ac2mpc.files.content_key`: a copy or another spelling of its path is the same
+    terrain, an edited file is not)."""
+    from ac2mpc.soil.course import COURSES
+
+    if spec in PRESETS or spec == "rigid" or spec in COURSES:
+        return spec
+    return content_key(spec)
 
 
 def resolve_terrain(spec: str):

@@ -154,9 +154,10 @@ class Plant:
         self.settled = bool(settled)
         self.rigid = course.all_rigid
         """Rigid ground everywhere (no soil storage)."""
-        self.grid = SoilGrid(grid_spacing, max_bytes=max_soil_bytes)
         self._p, self._maps = pack_vehicle(self.vehicle, self.rigid, course.rigid_friction,
                                            grid_spacing, self.lowering_time)
+        self.grid = SoilGrid(grid_spacing, max_bytes=max_soil_bytes,
+                             step_tiles=int(self._p[P.STEP_TILES]))
         self._course, self._soils = pack_course(course)
         self._flat = all(seg.grade_percent == 0.0 for seg in course.segments)
         self._rows, self._work = contact_buffers(self.vehicle.wheel.radius,
