@@ -161,8 +161,11 @@ class TrainConfig:
       cycle after the launch in 6 of 10 AC2MPC seeds without it, in none of those measured
       with it; :data:`RECIPES`).
 
-    The sweep of this revision (seeds 0-39, README): ``paper``: AC2MPC collapsed in 5 of 40
-    seeds, AC in 24; ``robust``: AC2MPC 0 of 40 (none degraded), AC 0 of 40 (1 degraded).
+    The sweep of the revision before the soil's no-tension fix (seeds 0-39, README):
+    ``paper``: AC2MPC collapsed in 5 of 40 seeds, AC in 24; ``robust``: AC2MPC 0 of 40 (none
+    degraded), AC 0 of 40 (1 degraded). This revision's (seeds 0-19): ``paper``: AC2MPC 1 of
+    20, AC 11; ``robust``: AC2MPC 0 (none degraded), AC 1 (seed 19, final at 80.0% of its
+    best).
     """
 
     agent: str
