@@ -460,3 +460,36 @@ def test_a_killed_holders_workers_end_with_it_and_free_its_folder(tmp_path):
         raise AssertionError("the worker outlived its killed parent")
     claim_output(folder)  # free: no ParameterError 'in use by process ...'
     release_output(folder)
+
+
+KILLED_REPRODUCTION = """
+import os, sys, time
+from ac2mpc.evaluation import reproduce as r
+
+class Dies:  # runs two jobs' worth of time, then the process is killed (no cleanup)
+    def run(self, jobs):
+        for k in range(2):
+            time.sleep(0.3)
+            yield {}
+        os._exit(9)
+    def close(self):
+        pass
+
+r.make_executor = lambda kind, workers: Dies()
+r.TIME_SAVE_S = 0.0
+r.reproduce(r.ReproduceConfig.quick(), sys.argv[1])
+"""
+
+
+def test_a_killed_reproduction_keeps_the_time_it_had_spent(tmp_path):
+    """Only an interrupt wrote a session's wall time: a SIGKILLed session's was lost from
+    the total the report gives. It is recorded as the jobs finish."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "rq"
+    proc = subprocess.run([sys.executable, "-c", KILLED_REPRODUCTION, str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 9, proc.stderr[-500:]
+    stored = json.loads((out / "reproduce.json").read_text())
+    assert stored["finished"] is False and stored["wall_seconds"] >= 0.5  # two 0.3 s jobs

@@ -128,7 +128,12 @@ def _progress(total: int, desc: str):
         return None
 
 
-def _run_all(executor, jobs, desc: str) -> list:
+TIME_SAVE_S = 30.0
+"""[s] How often a running reproduction records its wall time so far in reproduce.json."""
+
+
+def _run_all(executor, jobs, desc: str, on_result=None) -> list:
+    """Run the jobs with a progress bar; ``on_result()`` after each finished one."""
     bar = _progress(len(jobs), desc)
     results = []
     try:
@@ -136,6 +141,8 @@ def _run_all(executor, jobs, desc: str) -> list:
             results.append(r)
             if bar is not None:
                 bar.update(1)
+            if on_result is not None:
+                on_result()
     finally:  # also on an interrupt: the bar's last line before any message
         if bar is not None:
             bar.close()
@@ -178,6 +185,16 @@ def reproduce(cfg: ReproduceConfig, out: str | Path) -> dict:
 
     write_json(stored, {"config": asdict(cfg), "finished": finished_before,
                         "wall_seconds": before})
+    last_saved = [time.perf_counter()]
+
+    def save_time() -> None:
+        """The time so far, every 30 s: a session that is killed (SIGKILL, a power cut)
+        cannot write it when it stops, and its time would be lost from the total."""
+        if not finished_before and time.perf_counter() - last_saved[0] > TIME_SAVE_S:
+            write_json(stored, {"config": asdict(cfg), "finished": False,
+                                "wall_seconds": spent()})
+            last_saved[0] = time.perf_counter()
+
     train_dir, run_dir = out / "train", out / "runs"
     profiles = {"constant": "constant", "varying": "varying"}
     executor = make_executor(cfg.executor, cfg.workers)
@@ -197,7 +214,7 @@ def reproduce(cfg: ReproduceConfig, out: str | Path) -> dict:
                                _path(sc, cfg), cfg.eval_seconds, None,
                                str(run_dir / sc.name / f"{c}_seed0.json")))
                    for sc in SCENARIOS.values() for c in BASELINES]
-        res1 = _run_all(executor, phase1, "train + baselines")
+        res1 = _run_all(executor, phase1, "train + baselines", save_time)
         phase2 = [(eval_job, (sc.name, c, s, sc.terrain, profiles.get(sc.reference,
                                                                         sc.reference),
                               _path(sc, cfg), cfg.eval_seconds,
@@ -206,7 +223,7 @@ def reproduce(cfg: ReproduceConfig, out: str | Path) -> dict:
                               str(run_dir / sc.name / f"{c}_seed{s}.json")))
                   for sc in SCENARIOS.values() for c in LEARNED if c in REPRODUCED
                   for s in cfg.seed_list]
-        res2 = _run_all(executor, phase2, "evaluate agents")
+        res2 = _run_all(executor, phase2, "evaluate agents", save_time)
         done = True
     finally:
         executor.close()
