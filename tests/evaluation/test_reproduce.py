@@ -493,3 +493,33 @@ def test_a_killed_reproduction_keeps_the_time_it_had_spent(tmp_path):
     assert proc.returncode == 9, proc.stderr[-500:]
     stored = json.loads((out / "reproduce.json").read_text())
     assert stored["finished"] is False and stored["wall_seconds"] >= 0.5  # two 0.3 s jobs
+
+
+RAY_SIGTERM = """
+import os, signal, time
+from ac2mpc.cli import _terminate
+from ac2mpc.evaluation.executors import make_executor
+
+signal.signal(signal.SIGTERM, _terminate)  # as the CLI does
+ex = make_executor("ray", 1)
+try:
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(5)
+    print("no interrupt")
+except KeyboardInterrupt:
+    print("interrupted")
+finally:
+    ex.close()
+"""
+
+
+def test_sigterm_stops_a_ray_run_like_ctrl_c():
+    """Ray's core replaced the CLI's SIGTERM handler: `reproduce --executor ray` died with a
+    native stack dump and status 1 instead of stopping with 130."""
+    pytest.importorskip("ray")
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-c", RAY_SIGTERM], capture_output=True, text=True,
+                          timeout=180)
+    assert proc.stdout.strip().splitlines()[-1:] == ["interrupted"], proc.stderr[-500:]

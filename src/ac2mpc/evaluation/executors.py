@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -116,11 +117,17 @@ class RayExecutor:
         self.ray = ray
         self._owned = not ray.is_initialized()
         if self._owned:
+            # Ray's core installs its own SIGTERM handler (a native stack dump, exit 1) over
+            # the CLI's, which stops like Ctrl-C; the CLI's is put back
+            main = threading.current_thread() is threading.main_thread()
+            previous = signal.getsignal(signal.SIGTERM) if main else None
             address = os.environ.get("RAY_ADDRESS")
             if address:
                 ray.init(address=address, log_to_driver=False)
             else:
                 ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
 
     def run(self, jobs: list[tuple[Callable, tuple]]) -> Iterator[Any]:
         ray = self.ray
