@@ -523,3 +523,22 @@ def test_sigterm_stops_a_ray_run_like_ctrl_c():
     proc = subprocess.run([sys.executable, "-c", RAY_SIGTERM], capture_output=True, text=True,
                           timeout=180)
     assert proc.stdout.strip().splitlines()[-1:] == ["interrupted"], proc.stderr[-500:]
+
+
+def test_a_partial_results_table_is_reported_not_a_crash():
+    """An edited or partial results.csv (AC²MPC missing in one scenario, a metric stored
+    as None) raised KeyError and TypeError in the claims and the findings."""
+    from ac2mpc.evaluation.report import claims_text, findings_text, significance
+
+    sc = ["1A", "1B"]
+    iqm = {(s, c): (0.5, 0.5, 0.5) for s in sc for c in ("mpc", "ac")}
+    iqm[("1A", "ac2mpc")] = (0.4, 0.4, 0.4)  # none in 1B
+    assert claims_text(sc, iqm, {}, iqm, {}, []) == [
+        "Not every scenario has runs of AC²MPC: the paper's claims are not checked."]
+    rows = [{"scenario": s, "controller": c, "seed": k, "v_rms_error_mps": v,
+             "jerk_rms_mps3": v} for s in sc for c, v in (("mpc", 0.5), ("ac", 0.6),
+                                                         ("ac2mpc", 0.4)) for k in range(3)]
+    rows[-1]["v_rms_error_mps"] = rows[-1]["jerk_rms_mps3"] = None  # a non-finite run
+    _, tests = significance(rows, sc)
+    lines = findings_text(rows, sc, tests)
+    assert len(lines) == 2 and "lowest mean tracking error AC²MPC (0.400)" in lines[1]

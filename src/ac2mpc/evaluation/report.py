@@ -174,7 +174,8 @@ def significance(rows: list[dict], scenarios: list[str]) -> tuple[str, list[dict
         parts = []
         for other in ("mpc", "ac"):
             theirs = cells.get((sc, other), {})
-            common = [s for s in seeds if s in theirs]
+            common = [s for s in seeds if s in theirs and ours[s] is not None
+                      and theirs[s] is not None]
             d, p = paired_t_test([ours[s] for s in common], [theirs[s] for s in common])
             out[other] = (d, p)
             parts.append(f"{d:+.3f} | {p:.3g}" if not math.isnan(d) else "— | —")
@@ -200,8 +201,8 @@ def findings_text(rows: list[dict], scenarios: list[str], tests: list[dict]) -> 
     out = []
     for sc, t in zip(scenarios, tests, strict=True):
         # every row of the scenario, the rows not in the paper too
-        means = {c: float(np.mean(list(cells_v[key].values()))) for key in cells_v
-                 if key[0] == sc and cells_v[key] for c in [key[1]]}
+        means = {key[1]: float(np.mean(vals)) for key in cells_v if key[0] == sc
+                 for vals in [[v for v in cells_v[key].values() if v is not None]] if vals}
         d_mpc, p_mpc = t["mpc"]
         d_ac, p_ac = t["ac"]
         rel = 100.0 * d_mpc / means["mpc"] if "mpc" in means else math.nan
@@ -209,9 +210,10 @@ def findings_text(rows: list[dict], scenarios: list[str], tests: list[dict]) -> 
              f"MPC {rel:+.0f}% (p = {p_mpc:.2g}, "
              f"{'significant' if p_mpc < 0.05 else 'not significant'} at 5%); vs AC "
              f"{d_ac:+.3f} m/s (p = {p_ac:.2g}).")
-        if cells_j.get((sc, "ac")) and cells_j.get((sc, "ac2mpc")):
-            ratio = (np.mean(list(cells_j[(sc, "ac2mpc")].values()))
-                     / np.mean(list(cells_j[(sc, "ac")].values())))
+        jerk = {c: [v for v in cells_j.get((sc, c), {}).values() if v is not None]
+                for c in ("ac", "ac2mpc")}
+        if jerk["ac"] and jerk["ac2mpc"]:
+            ratio = np.mean(jerk["ac2mpc"]) / np.mean(jerk["ac"])
             s += f" AC²MPC's jerk is {ratio:.2f} of AC's."
         out.append(s)
     return out
@@ -256,6 +258,11 @@ def claims_text(scenarios: list[str], iqm_v: dict, imp_v: dict, iqm_j: dict, imp
                    if all((sc, c) in data for c in among)
                    and min(among, key=lambda c: data[(sc, c)][0]) == who)
 
+    missing = [LABEL[c] for c in ("mpc", "ac", "ac2mpc")
+               if not all((sc, c) in iqm_v and (sc, c) in iqm_j for sc in scenarios)]
+    if missing:  # a partial results table (a reproduction always has them all)
+        return [f"Not every scenario has runs of {', '.join(missing)}: the paper's claims are "
+                "not checked."]
     change = [100 * (iqm_v[(sc, "ac2mpc")][0] / iqm_v[(sc, "mpc")][0] - 1) for sc in scenarios]
     paper = [PAPER_CHANGE[sc] for sc in scenarios if sc in PAPER_CHANGE]
     out = [
