@@ -111,7 +111,10 @@ def claim_output(folder: str | Path, what: str = "--out") -> Path:
 
 
 def _held_by_another(folder: Path) -> bool:
-    """Whether another process holds ``folder`` (its lock file is locked)."""
+    """Whether another process holds ``folder`` (its lock file is locked, and not by this
+    process: a second descriptor of this process would be refused by its own lock)."""
+    if str(folder.resolve()) in _held:
+        return False
     try:
         fd = os.open(folder / LOCK_NAME, os.O_RDONLY)
     except OSError:
@@ -131,9 +134,7 @@ def _remove_partial_files(root: Path) -> None:
     (a training of its own, say), which is left alone."""
     for here, dirs, files in os.walk(root):
         d = Path(here)
-        dirs[:] = [x for x in dirs if not (Path(here, x) / LOCK_NAME).exists()
-                   or str(Path(here, x).resolve()) in _held
-                   or not _held_by_another(Path(here, x))]
+        dirs[:] = [x for x in dirs if not _held_by_another(d / x)]
         for name in files:
             if name.startswith(".") and name.endswith(PARTIAL_SUFFIX):
                 (d / name).unlink(missing_ok=True)

@@ -201,8 +201,8 @@ def findings_text(rows: list[dict], scenarios: list[str], tests: list[dict]) -> 
     out = []
     for sc, t in zip(scenarios, tests, strict=True):
         # every row of the scenario, the rows not in the paper too
-        means = {key[1]: float(np.mean(vals)) for key in cells_v if key[0] == sc
-                 for vals in [[v for v in cells_v[key].values() if v is not None]] if vals}
+        means = {c: float(np.mean(_runs(cells_v, sc, c))) for (t, c) in cells_v
+                 if t == sc and _runs(cells_v, sc, c)}
         d_mpc, p_mpc = t["mpc"]
         d_ac, p_ac = t["ac"]
         rel = 100.0 * d_mpc / means["mpc"] if "mpc" in means else math.nan
@@ -210,8 +210,7 @@ def findings_text(rows: list[dict], scenarios: list[str], tests: list[dict]) -> 
              f"MPC {rel:+.0f}% (p = {p_mpc:.2g}, "
              f"{'significant' if p_mpc < 0.05 else 'not significant'} at 5%); vs AC "
              f"{d_ac:+.3f} m/s (p = {p_ac:.2g}).")
-        jerk = {c: [v for v in cells_j.get((sc, c), {}).values() if v is not None]
-                for c in ("ac", "ac2mpc")}
+        jerk = {c: _runs(cells_j, sc, c) for c in ("ac", "ac2mpc")}
         if jerk["ac"] and jerk["ac2mpc"]:
             ratio = np.mean(jerk["ac2mpc"]) / np.mean(jerk["ac"])
             s += f" AC²MPC's jerk is {ratio:.2f} of AC's."

@@ -69,7 +69,7 @@ from ac2mpc.evaluation.runs import (
     train_job,
     yardstick_job,
 )
-from ac2mpc.files import claim_output, write_atomic, write_json
+from ac2mpc.files import claim_output, content_key, write_atomic, write_json
 from ac2mpc.scenarios import (
     COURSE_SCENARIOS,
     LATERAL_SCENARIOS,
@@ -620,6 +620,7 @@ def evaluate(policies: str | Path, terrain: str, profile: str, path: str,
     """Evaluate controllers on a user's terrain and profile (scenario ``custom``).
     ``controllers`` None: MPC, PID and every learned controller found under ``policies``."""
     settings = _evaluation_settings(terrain, profile, path, seconds)  # checks them, once
+    found = None
     if controllers is None:
         found = find_policies(Path(policies))
         controllers = [*BASELINES, *(c for c in LEARNED if c in found)]
@@ -628,7 +629,8 @@ def evaluate(policies: str | Path, terrain: str, profile: str, path: str,
             raise ParameterError(f"controller {c!r}; choose from {', '.join(EVALUATED)}")
     if not controllers:
         raise ParameterError(f"controllers: none given; choose from {', '.join(EVALUATED)}")
-    found = find_policies(Path(policies)) if any(c in LEARNED for c in controllers) else {}
+    if found is None:  # not looked for yet
+        found = find_policies(Path(policies)) if any(c in LEARNED for c in controllers) else {}
     missing = [c for c in controllers if c in LEARNED and c not in found]
     if missing:
         raise ParameterError(f"no {missing[0]} policies under {str(policies)!r}")
@@ -639,7 +641,7 @@ def evaluate(policies: str | Path, terrain: str, profile: str, path: str,
     for c in controllers:
         if c in LEARNED:
             for seed, p in sorted(found[c].items()):
-                used[f"{c}_seed{seed}"] = f"sha256:{_digest(Path(p).read_bytes())}"
+                used[f"{c}_seed{seed}"] = content_key(str(p))
                 jobs.append((eval_job, ("custom", c, seed, terrain, profile, path, seconds,
                                         str(p), str(out / "runs" / "custom" /
                                                     f"{c}_seed{seed}.json"))))
