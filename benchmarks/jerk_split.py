@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ac2mpc.evaluation.metrics import command_change_rms
+from ac2mpc.evaluation.metrics import command_change_rms, jerk_rms_split
 from ac2mpc.evaluation.statistics import iqm
 from ac2mpc.evaluation.trace import read_trace_csv
 
@@ -25,12 +25,8 @@ CONTROLLERS = ("mpc", "pid", "ac", "ac2mpc")
 
 
 def split(trace: dict[str, np.ndarray], at: float) -> tuple[float, float, float]:
-    t, a = trace["t_s"], trace["accel_mps2"]
-    jerk = np.diff(a) / np.diff(t)
-    early = t[1:] < at
-    return (float(np.sqrt(np.mean(jerk[early] ** 2))),
-            float(np.sqrt(np.mean(jerk[~early] ** 2))),
-            command_change_rms(t, trace["command"], at))
+    return (*jerk_rms_split(trace["t_s"], trace["accel_mps2"], at),
+            command_change_rms(trace["t_s"], trace["command"], at))
 
 
 def main() -> None:

@@ -1,71 +1,136 @@
-"""Reward weights by experiment: train one seed per candidate on terrain-1 (the training
-soil) and score the final policy on terrain-1 at the A scenarios' constant 3 m/s.
+"""Reward weights by experiment, judged on training conditions only (terrain-1, constant
+references inside the training range, the straight path; never the evaluation scenarios).
 
-    python benchmarks/reward_weights.py [--steps 15000] [--workers 2] [--out DIR]
+    python benchmarks/reward_weights.py [--agent ac2mpc|ac] [--field w22] [--values
+        0.1,0.5,1.0] [--seeds 10] [--first-seed 0] [--speeds 2.0,3.0,4.0] [--steps 20000]
+        [--workers 2] [--out out/reward_weights]
 
-Prints, per candidate, the final training reward, the speed RMS error and the RMS jerk of
-a 30 s evaluation run from rest (straight path), so that tracking and smoothness can be
-weighed against each other.
+Trains the agent with the default recipe and each value of one weight of
+:class:`ac2mpc.envs.rewards.RewardWeights` (seeds ``first-seed`` ..), runs every delivered
+policy (``policy_final.zip``) and the MPC alone for 30 s from rest at each constant speed,
+and prints per value, over seeds and speeds: the IQM of the speed RMS error
+and of the RMS jerk (both as in the reproduction), the jerk of the first 5 s (the launch)
+and after, how many runs brake in the launch (a command below 0 in the first 5 s while the
+reference is positive) and the largest step of the command there, with the training's
+final reward (median; comparable only within one value: the reward changes with it) and the
+median steps until the training episodes' speed error falls below the MPC's own on the
+training references (the data-efficiency yardstick). Per speed, the jerk IQM against the
+MPC's. Resumable: finished trainings and runs are reused.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import os
-from concurrent.futures import ProcessPoolExecutor
+import statistics
 from pathlib import Path
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(var, "1")
 
-CANDIDATES = [
-    ("ac", dict(w12=0.5)),
-    ("ac", dict(w12=0.1)),
-    ("ac", dict(w12=1.0)),
-    ("ac2mpc", dict(w22=0.1, w23=0.5)),
-    ("ac2mpc", dict(w22=0.5, w23=0.5)),
-    ("ac2mpc", dict(w22=0.1, w23=0.0)),
-]
+import numpy as np  # noqa: E402
+
+from ac2mpc.agents.training import _read_curve, steps_below  # noqa: E402
+from ac2mpc.evaluation.executors import make_executor  # noqa: E402
+from ac2mpc.evaluation.metrics import jerk_rms_split  # noqa: E402
+from ac2mpc.evaluation.runs import eval_job, train_job, yardstick_job  # noqa: E402
+from ac2mpc.evaluation.statistics import iqm  # noqa: E402
+from ac2mpc.evaluation.trace import read_trace_csv  # noqa: E402
+
+LAUNCH_S = 5.0  # [s] the start-up: settling, launch from rest, the overshoot
 
 
-def run(job):
-    mode, weights, steps, out = job
-    from ac2mpc.agents.training import TrainConfig, steps_to_fraction, train
-    from ac2mpc.control.reference import ReferencePath
-    from ac2mpc.envs.rewards import RewardWeights
-    from ac2mpc.evaluation.simulation import (
-        SimulationSetup,
-        make_controller,
-        make_plant,
-        run_tracking,
-    )
-    from ac2mpc.scenarios import constant_profile
-    from ac2mpc.soil.params import PRESETS
-
-    tag = "_".join(f"{k}{v}" for k, v in weights.items())
-    folder = Path(out) / f"{mode}_{tag}"
-    r = train(TrainConfig(mode, steps, seed=0, reward_weights=RewardWeights(**weights)), folder)
-    s90, final = steps_to_fraction(r.curve)
-    setup = SimulationSetup(mode, "vehicle", PRESETS["terrain-1"], constant_profile(),
-                            ReferencePath.straight(), 30.0, policy=str(folder / "policy_final.zip"))
-    plant = make_plant("vehicle", setup.terrain, 0)
-    _, m = run_tracking(plant, make_controller(setup, plant.control_period), setup)
-    return mode, weights, final, s90, m["v_rms_error_mps"], m["jerk_rms_mps3"]
+def launch_figures(csv: Path) -> tuple[float, float, float, float]:
+    """(jerk RMS before LAUNCH_S, after it, lowest command before it, largest command step
+    before it) of one run's trace."""
+    tr = read_trace_csv(csv)
+    t, u = tr["t_s"], tr["command"]
+    return (*jerk_rms_split(t, tr["accel_mps2"], LAUNCH_S), float(u[t < LAUNCH_S].min()),
+            float(np.abs(np.diff(u)[t[1:] < LAUNCH_S]).max()))
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--steps", type=int, default=15000)
+    ap.add_argument("--agent", choices=("ac2mpc", "ac"), default="ac2mpc")
+    ap.add_argument("--field", default="w22")
+    ap.add_argument("--values", default="0.1,0.5,1.0")
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--first-seed", type=int, default=0)
+    ap.add_argument("--speeds", default="2.0,3.0,4.0")
+    ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default="out/reward_weights")
-    a = ap.parse_args()
-    jobs = [(m, w, a.steps, a.out) for m, w in CANDIDATES]
-    print("| agent | weights | final train reward | steps to 90% | dV_rms on 1A [m/s] | "
-          "jerk RMS [m/s^3] |")
-    print("|---|---|---|---|---|---|")
-    with ProcessPoolExecutor(a.workers) as pool:
-        for mode, w, final, s90, dv, jerk in pool.map(run, jobs):
-            print(f"| {mode} | {w} | {final:.1f} | {s90:.0f} | {dv:.3f} | {jerk:.3f} |",
-                  flush=True)
+    args = ap.parse_args()
+    weights = [float(w) for w in args.values.split(",")]
+    agent, field = args.agent, args.field
+    speeds = [float(v) for v in args.speeds.split(",")]
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    root = Path(args.out)
+
+    def folder(w: float, s: int) -> Path:
+        return root / f"{agent}_{field}={w:g}_seed{s}"
+
+    def run_json(name: str, v: float) -> Path:
+        return root / "runs" / f"{name}_v{v:g}.json"
+
+    executor = make_executor("process", args.workers)
+    try:
+        train = [(train_job, (agent, s, args.steps, str(folder(w, s)), "terrain-1",
+                              "robust", {"reward_weights": {field: w}}))
+                 for w in weights for s in seeds]
+        train.append((yardstick_job, (str(root / "mpc_training_error.json"),)))
+        list(executor.run(train))
+        runs = [(eval_job, ("train-ref", "mpc", 0, "terrain-1", f"constant:{v}", "straight",
+                            30.0, None, str(run_json("mpc", v)))) for v in speeds]
+        runs += [(eval_job, ("train-ref", agent, s, "terrain-1", f"constant:{v}",
+                             "straight", 30.0, str(folder(w, s) / "policy_final.zip"),
+                             str(run_json(folder(w, s).name, v))))
+                 for w in weights for s in seeds for v in speeds]
+        list(executor.run(runs))
+    finally:
+        executor.close()
+
+    mpc_error = json.loads((root / "mpc_training_error.json").read_text())[
+        "mpc_training_error_mps"]
+    mpc = {v: json.loads(run_json("mpc", v).read_text()) for v in speeds}
+    print(f"{agent.upper()}, {field}, seeds {seeds.start}-{seeds.stop - 1}, {args.steps} "
+          "steps, default recipe; "
+          f"runs: terrain-1, straight path, constant {args.speeds} m/s, 30 s from rest")
+    mpc_launch = [launch_figures(run_json("mpc", v).with_suffix(".csv")) for v in speeds]
+    print(f"MPC alone: dV_rms {statistics.mean(mpc[v]['v_rms_error_mps'] for v in speeds):.4f}"
+          f" m/s, jerk {statistics.mean(mpc[v]['jerk_rms_mps3'] for v in speeds):.3f} m/s^3 "
+          f"(mean over speeds), launch / after {statistics.mean(x[0] for x in mpc_launch):.2f}"
+          f" / {statistics.mean(x[1] for x in mpc_launch):.2f}")
+    print(f"| {field} | dV_rms IQM [m/s] | jerk IQM [m/s^3] | jerk IQM per speed (MPC) | launch "
+          "jerk / after, IQM | runs braking in the launch | largest launch step, median | "
+          "final reward median / min | steps to MPC's training error, median (reached) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for w in weights:
+        recs = {(s, v): json.loads(run_json(folder(w, s).name, v).read_text())
+                for s in seeds for v in speeds}
+        launch = {k: launch_figures(run_json(folder(w, k[0]).name, k[1]).with_suffix(".csv"))
+                  for k in recs}
+        dv = np.array([r["v_rms_error_mps"] for r in recs.values()])
+        jerk = np.array([r["jerk_rms_mps3"] for r in recs.values()])
+        per_speed = ", ".join(
+            f"{v:g}: {iqm(np.array([recs[s, v]['jerk_rms_mps3'] for s in seeds])):.3f} "
+            f"({mpc[v]['jerk_rms_mps3']:.3f})" for v in speeds)
+        summaries = [json.loads((folder(w, s) / "training_summary.json").read_text())
+                     for s in seeds]
+        finals = [r["final_reward"] for r in summaries]
+        reach = [steps_below(_read_curve(folder(w, s) / "training_curve.csv"), mpc_error)
+                 for s in seeds]
+        hit = [x for x in reach if not math.isnan(x)]
+        braking = sum(1 for x in launch.values() if x[2] < 0.0)
+        print(f"| {w:g} | {iqm(dv):.4f} | {iqm(jerk):.3f} | {per_speed} | "
+              f"{iqm(np.array([x[0] for x in launch.values()])):.2f} / "
+              f"{iqm(np.array([x[1] for x in launch.values()])):.2f} | "
+              f"{braking} of {len(launch)} | "
+              f"{statistics.median(x[3] for x in launch.values()):.3f} | "
+              f"{statistics.median(finals):.1f} / {min(finals):.1f} | "
+              f"{statistics.median(hit) if hit else math.nan:.0f} ({len(hit)}/{len(reach)}) |")
 
 
 if __name__ == "__main__":

@@ -40,9 +40,10 @@ class RewardWeights:
     Tracking is worth at most 1 per step (W11 = W21 = 1); N_sigma = 1 because actions lie in
     [-1, 1], so sigma <= 1; reversing costs as much as perfect tracking earns (W13 = 1);
     v_threshold = 1 m/s marks the start-up, where the vehicle climbs out of its settling
-    hole and the MPC alone should act. W12, W22 and W23 were chosen by experiment
-    (``benchmarks/reward_weights.py``: one seed, 15,000 steps on terrain-1 with constant
-    references, then a 30 s run at 3 m/s on terrain-1):
+    hole and the MPC alone should act. W12, W22 and W23 were chosen by experiment (the
+    first form of ``benchmarks/reward_weights.py``, before the ``robust`` recipe: one seed,
+    15,000 steps on terrain-1 with constant references, then a 30 s run at 3 m/s on
+    terrain-1):
 
     * AC, W12 = 0.1 / 0.5 / 1.0: dV_rms 0.735 / 0.817 / 0.539 m/s, jerk 1.42 / 4.02 /
       1.38 m/s^3; 1.0 tracked best and most smoothly.
@@ -51,6 +52,23 @@ class RewardWeights:
       6.1k steps. Tracking is alike within one seed's noise; W22 = 0.1 learned fastest and
       W23 = 0.5 lowered the jerk, so (0.1, 0.5) — which is also the paper's intent, a lower
       smoothness weight for the compensator than for AC.
+
+    W22 was measured again over 10 seeds, because AC2MPC's jerk is not below the MPC's:
+    ``python benchmarks/reward_weights.py --values 0.1,0.25,0.5,1,2`` (AC2MPC seeds 0-9,
+    the ``robust`` recipe, 20,000 steps; each delivered policy run 30 s from rest at 2, 3
+    and 4 m/s on terrain-1, straight path: training conditions, not the evaluation
+    scenarios). W22 = 0.1 / 0.25 / 0.5 / 1 / 2: dV_rms IQM 0.3519 / 0.3515 / 0.3515 /
+    0.3548 / 0.3527 m/s, jerk IQM 2.223 / 2.268 / 2.185 / 2.024 / 2.149 m/s^3 (the MPC
+    alone: 0.569 m/s, 2.130 mean over the speeds), at 2 m/s 2.437 / 2.610 / 2.459 / 2.247 /
+    2.429 (MPC 2.181), runs braking in the launch (a command below 0 in the first 5 s) 16 /
+    12 / 12 / 6 / 9 of 30, final training reward median / min 186.5 / 178.0, 184.9 / 175.3,
+    182.2 / 179.8, 177.7 / 163.4, 173.9 / 148.9. A larger weight brakes less often, but the
+    jerk does not follow it (not monotone; at no weight below the MPC's at 2 m/s): the launch
+    holds it (first 5 s 5.0-5.6 m/s^3 for every weight, the MPC 5.28; after it 0.12-0.15,
+    the MPC 0.10), where the compensator adds throttle while the MPC cuts it and the vehicle
+    overshoots, which is what r2's tracking term pays for; a smoothness weight on the
+    correction's spread does not price the vehicle's jerk. Above 0.5 the weakest seed
+    learns less. W22 = 0.1 is kept.
     """
 
     w11: float = 1.0

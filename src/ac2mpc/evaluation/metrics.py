@@ -8,6 +8,8 @@
   soil-contact noise); the jerk is its first difference divided by the control period.
   No further filtering.
 * ``max_lateral_error_m``: largest distance from the path.
+* :func:`jerk_rms_split` (benchmarks): the same jerk's RMS before and after a given time
+  (the start-up against the rest of a run).
 * :func:`command_change_rms` (benchmarks): RMS change of the command from one control step
   to the next after a given time, the signature of a limit cycle in the command.
 """
@@ -26,6 +28,19 @@ def jerk_rms(t: np.ndarray, accel: np.ndarray) -> float:
         return 0.0
     jerk = np.diff(np.asarray(accel)) / np.diff(np.asarray(t))
     return float(np.sqrt(np.mean(jerk**2)))
+
+
+def jerk_rms_split(t: np.ndarray, accel: np.ndarray, at: float) -> tuple[float, float]:
+    """RMS jerk (as :func:`jerk_rms`) over the steps that end before ``at`` [s] and over the
+    rest (NaN for a part without steps)."""
+    t, accel = np.asarray(t), np.asarray(accel)
+    jerk = np.diff(accel) / np.diff(t)
+    early = t[1:] < at
+
+    def rms(x: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(x**2))) if len(x) else float("nan")
+
+    return rms(jerk[early]), rms(jerk[~early])
 
 
 def command_change_rms(t: np.ndarray, command: np.ndarray, after: float = 0.0) -> float:
