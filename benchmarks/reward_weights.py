@@ -9,13 +9,16 @@ Trains the agent with the default recipe and each value of one weight of
 :class:`ac2mpc.envs.rewards.RewardWeights` (seeds ``first-seed`` ..), runs every delivered
 policy (``policy_final.zip``) and the MPC alone for 30 s from rest at each constant speed,
 and prints per value, over seeds and speeds: the IQM of the speed RMS error
-and of the RMS jerk (both as in the reproduction), the jerk of the first 5 s (the launch)
+and of the RMS jerk (both as in the reproduction; the jerk's with its 95% bootstrap CI,
+stratified by speed), the jerk of the first 5 s (the launch)
 and after, how many runs brake in the launch (a command below 0 in the first 5 s while the
 reference is positive) and the largest step of the command there, with the training's
 final reward (median; comparable only within one value: the reward changes with it) and the
 median steps until the training episodes' speed error falls below the MPC's own on the
 training references (the data-efficiency yardstick). Per speed, the jerk IQM against the
-MPC's. Resumable: finished trainings and runs are reused.
+MPC's. Resumable: finished trainings and runs are reused (the folders name the agent, the
+weight, its value, the steps and the seed). A weight the agent's reward does not contain
+is refused.
 """
 
 from __future__ import annotations
@@ -36,10 +39,12 @@ from ac2mpc.agents.training import _read_curve, steps_below  # noqa: E402
 from ac2mpc.evaluation.executors import make_executor  # noqa: E402
 from ac2mpc.evaluation.metrics import jerk_rms_split  # noqa: E402
 from ac2mpc.evaluation.runs import eval_job, train_job, yardstick_job  # noqa: E402
-from ac2mpc.evaluation.statistics import iqm  # noqa: E402
+from ac2mpc.evaluation.statistics import iqm, iqm_ci  # noqa: E402
 from ac2mpc.evaluation.trace import read_trace_csv  # noqa: E402
 
 LAUNCH_S = 5.0  # [s] the start-up: settling, launch from rest, the overshoot
+FIELDS = {"ac": ("w11", "w12", "w13"), "ac2mpc": ("w21", "w22", "w23")}
+"""The weights of each agent's reward with throttle compensation (r1, r2)."""
 
 
 def launch_figures(csv: Path) -> tuple[float, float, float, float]:
@@ -65,12 +70,14 @@ def main() -> None:
     args = ap.parse_args()
     weights = [float(w) for w in args.values.split(",")]
     agent, field = args.agent, args.field
+    if field not in FIELDS[agent]:
+        ap.error(f"--field {field}: {agent}'s reward has {', '.join(FIELDS[agent])}")
     speeds = [float(v) for v in args.speeds.split(",")]
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     root = Path(args.out)
 
     def folder(w: float, s: int) -> Path:
-        return root / f"{agent}_{field}={w:g}_seed{s}"
+        return root / f"{agent}_{field}={w:g}_steps{args.steps}_seed{s}"
 
     def run_json(name: str, v: float) -> Path:
         return root / "runs" / f"{name}_v{v:g}.json"
@@ -102,10 +109,12 @@ def main() -> None:
     print(f"MPC alone: dV_rms {statistics.mean(mpc[v]['v_rms_error_mps'] for v in speeds):.4f}"
           f" m/s, jerk {statistics.mean(mpc[v]['jerk_rms_mps3'] for v in speeds):.3f} m/s^3 "
           f"(mean over speeds), launch / after {statistics.mean(x[0] for x in mpc_launch):.2f}"
-          f" / {statistics.mean(x[1] for x in mpc_launch):.2f}")
-    print(f"| {field} | dV_rms IQM [m/s] | jerk IQM [m/s^3] | jerk IQM per speed (MPC) | launch "
-          "jerk / after, IQM | runs braking in the launch | largest launch step, median | "
-          "final reward median / min | steps to MPC's training error, median (reached) |")
+          f" / {statistics.mean(x[1] for x in mpc_launch):.2f}, braking in the launch at "
+          f"{sum(1 for x in mpc_launch if x[2] < 0.0)} of {len(speeds)} speeds")
+    print(f"| {field} | dV_rms IQM [m/s] | jerk IQM [95% CI] [m/s^3] | jerk IQM per speed "
+          "(MPC) | launch jerk / after, IQM | runs braking in the launch | largest launch "
+          "step, median | final reward median / min | steps to MPC's training error, "
+          "median (reached) |")
     print("|---|---|---|---|---|---|---|---|---|")
     for w in weights:
         recs = {(s, v): json.loads(run_json(folder(w, s).name, v).read_text())
@@ -113,7 +122,8 @@ def main() -> None:
         launch = {k: launch_figures(run_json(folder(w, k[0]).name, k[1]).with_suffix(".csv"))
                   for k in recs}
         dv = np.array([r["v_rms_error_mps"] for r in recs.values()])
-        jerk = np.array([r["jerk_rms_mps3"] for r in recs.values()])
+        jerk_iqm, jerk_lo, jerk_hi = iqm_ci(
+            [[recs[s, v]["jerk_rms_mps3"] for s in seeds] for v in speeds])
         per_speed = ", ".join(
             f"{v:g}: {iqm(np.array([recs[s, v]['jerk_rms_mps3'] for s in seeds])):.3f} "
             f"({mpc[v]['jerk_rms_mps3']:.3f})" for v in speeds)
@@ -124,7 +134,8 @@ def main() -> None:
                  for s in seeds]
         hit = [x for x in reach if not math.isnan(x)]
         braking = sum(1 for x in launch.values() if x[2] < 0.0)
-        print(f"| {w:g} | {iqm(dv):.4f} | {iqm(jerk):.3f} | {per_speed} | "
+        print(f"| {w:g} | {iqm(dv):.4f} | {jerk_iqm:.3f} [{jerk_lo:.3f}, {jerk_hi:.3f}] | "
+              f"{per_speed} | "
               f"{iqm(np.array([x[0] for x in launch.values()])):.2f} / "
               f"{iqm(np.array([x[1] for x in launch.values()])):.2f} | "
               f"{braking} of {len(launch)} | "

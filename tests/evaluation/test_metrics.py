@@ -21,9 +21,10 @@ def test_command_change_rms_sees_a_limit_cycle_after_the_start_only():
 
 
 def test_jerk_rms_split_separates_a_launch_from_a_steady_run():
-    t = np.arange(0.0, 10.0, 0.1) + 0.1
+    t = np.arange(1, 101) / 10.0  # 0.1 ... 10 s, with t = 3.0 exactly
     # acceleration ramps by 0.3 m/s^2 per 0.1 s step up to 2.9 s (jerk 3 m/s^3), then is
-    # constant: the split at 3 s gives 3 before and 0 after
+    # constant: the split at 3 s gives 3 before and 0 after (the step that ends at 3.0 s,
+    # with jerk 0, belongs to the part after)
     accel = np.minimum(np.arange(len(t)) * 0.3, 0.3 * 28)
     before, after = jerk_rms_split(t, accel, 3.0)
     assert before == pytest.approx(3.0, rel=1e-9)

@@ -58,17 +58,19 @@ class RewardWeights:
     the ``robust`` recipe, 20,000 steps; each delivered policy run 30 s from rest at 2, 3
     and 4 m/s on terrain-1, straight path: training conditions, not the evaluation
     scenarios). W22 = 0.1 / 0.25 / 0.5 / 1 / 2: dV_rms IQM 0.3519 / 0.3515 / 0.3515 /
-    0.3548 / 0.3527 m/s, jerk IQM 2.223 / 2.268 / 2.185 / 2.024 / 2.149 m/s^3 (the MPC
-    alone: 0.569 m/s, 2.130 mean over the speeds), at 2 m/s 2.437 / 2.610 / 2.459 / 2.247 /
-    2.429 (MPC 2.181), runs braking in the launch (a command below 0 in the first 5 s) 16 /
-    12 / 12 / 6 / 9 of 30, final training reward median / min 186.5 / 178.0, 184.9 / 175.3,
-    182.2 / 179.8, 177.7 / 163.4, 173.9 / 148.9. A larger weight brakes less often, but the
-    jerk does not follow it (not monotone; at no weight below the MPC's at 2 m/s): the launch
-    holds it (first 5 s 5.0-5.6 m/s^3 for every weight, the MPC 5.28; after it 0.12-0.15,
-    the MPC 0.10), where the compensator adds throttle while the MPC cuts it and the vehicle
-    overshoots, which is what r2's tracking term pays for; a smoothness weight on the
-    correction's spread does not price the vehicle's jerk. Above 0.5 the weakest seed
-    learns less. W22 = 0.1 is kept.
+    0.3548 / 0.3527 m/s; jerk IQM 2.223 [2.128, 2.349] / 2.268 [2.198, 2.336] / 2.185
+    [2.116, 2.252] / 2.024 [1.963, 2.099] / 2.149 [2.102, 2.212] m/s^3 (95% bootstrap CI
+    stratified by speed; the MPC alone: 0.569 m/s, 2.130); at 2 m/s 2.437 / 2.610 / 2.459 /
+    2.247 / 2.429 (MPC 2.181); runs braking in the launch (a command below 0 in the first
+    5 s) 16 / 12 / 12 / 6 / 9 of 30 (the MPC at 1 of 3 speeds); steps to the MPC's training
+    error 4040 / 3232 / 3232 / 2424 / 2424 (10 of 10 each). Only W22 = 1 has its jerk below
+    the MPC's with the CI (and below W22 = 0.1's), at 0.8% more speed error, and not at
+    2 m/s; its neighbours 0.5 and 2 do not, so the effect has no trend in the weight. The
+    jerk is the launch's at every weight (first 5 s 5.0-5.6 m/s^3, the MPC 5.28; after it
+    0.12-0.15, the MPC 0.10). W22 = 0.1 is kept in this revision: a new weight changes the
+    reward every training result rests on, and W22 = 1 (also AC's W12, against the paper's
+    intent) is a candidate to be measured by the collapse sweeps and two reproductions
+    first.
     """
 
     w11: float = 1.0
