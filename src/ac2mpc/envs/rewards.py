@@ -53,31 +53,34 @@ class RewardWeights:
       W23 = 0.5 lowered the jerk, so (0.1, 0.5) — which is also the paper's intent, a lower
       smoothness weight for the compensator than for AC.
 
-    W22 was measured again over 10 seeds, because AC2MPC's jerk is not below the MPC's:
-    ``python benchmarks/reward_weights.py --values 0.1,0.25,0.5,1,2`` (AC2MPC seeds 0-9,
-    the ``robust`` recipe, 20,000 steps; each delivered policy run 30 s from rest at 2, 3
-    and 4 m/s on terrain-1, straight path: training conditions, not the evaluation
-    scenarios). W22 = 0.1 / 0.25 / 0.5 / 1 / 2: dV_rms IQM 0.3519 / 0.3515 / 0.3515 /
-    0.3548 / 0.3527 m/s; jerk IQM 2.223 [2.128, 2.349] / 2.268 [2.198, 2.336] / 2.185
-    [2.116, 2.252] / 2.024 [1.963, 2.099] / 2.149 [2.102, 2.212] m/s^3 (95% bootstrap CI
-    stratified by speed; the MPC alone: 0.569 m/s, 2.130); at 2 m/s 2.437 / 2.610 / 2.459 /
-    2.247 / 2.429 (MPC 2.181); runs braking in the launch (a command below 0 in the first
-    5 s) 16 / 12 / 12 / 6 / 9 of 30 (the MPC at 1 of 3 speeds); steps to the MPC's training
-    error 4040 / 3232 / 3232 / 2424 / 2424 (10 of 10 each). Only W22 = 1 has its jerk below
-    the MPC's with the CI (and below W22 = 0.1's), at 0.8% more speed error, and not at
-    2 m/s; its neighbours 0.5 and 2 do not, so the effect has no trend in the weight. The
-    jerk is the launch's at every weight (first 5 s 5.0-5.6 m/s^3, the MPC 5.28; after it
-    0.12-0.15, the MPC 0.10). W22 = 0.1 is kept in this revision: a new weight changes the
-    reward every training result rests on, and W22 = 1 (also AC's W12, against the paper's
-    intent) is a candidate to be measured by the collapse sweeps and two reproductions
-    first.
+    W22 = 1 (until 2026-12-17 it was 0.1, chosen above), measured over 20 seeds because the
+    compensator's jerk was not below the MPC's: ``python
+    benchmarks/reward_weights.py --values 0.1,0.25,0.5,1,2`` and ``--first-seed 10 --values
+    0.1,1`` (AC2MPC, the ``robust`` recipe, 20,000 steps; each delivered policy run 30 s
+    from rest at 2, 3 and 4 m/s on terrain-1, straight path: training conditions, not the
+    evaluation scenarios; the MPC alone there: 0.569 m/s, jerk 2.130 m/s^3, braking in the
+    launch at 1 of 3 speeds). Seeds 0-9, W22 = 0.1 / 0.25 / 0.5 / 1 / 2: dV_rms IQM 0.3519 /
+    0.3515 / 0.3515 / 0.3548 / 0.3527 m/s; jerk IQM 2.223 [2.128, 2.349] / 2.268 [2.198,
+    2.336] / 2.185 [2.116, 2.252] / 2.024 [1.963, 2.099] / 2.149 [2.102, 2.212] m/s^3 (95%
+    bootstrap CI stratified by speed); at 2 m/s 2.437 / 2.610 / 2.459 / 2.247 / 2.429 (MPC
+    2.181); runs braking in the launch (a command below 0 in the first 5 s) 16 / 12 / 12 /
+    6 / 9 of 30; steps to the MPC's training error 4040 / 3232 / 3232 / 2424 / 2424 (10 of
+    10 each). Seeds 10-19, W22 = 0.1 / 1: dV_rms 0.3547 / 0.3518, jerk 2.212 [2.107, 2.324]
+    / 2.102 [2.075, 2.137], braking 14 / 9 of 30, steps 3636 / 2424. The jerk falls between
+    0.5 and 1 and not further at 2; W22 = 1 is the lowest in both seed sets (below the
+    MPC's with the CI in the first), tracks alike (+0.8% and -0.8%), learns the MPC's error
+    sooner and brakes half as often; the jerk stays the launch's at every weight (first 5 s
+    5.0-5.6 m/s^3, the MPC 5.28; after it 0.12-0.15, the MPC 0.10). It is AC's W12 too:
+    the paper's "lower smoothness weight for the compensator" does not carry over, because
+    the compensator's launch correction, not the MPC, is what shapes the jerk here. The
+    reproductions with it are in the README.
     """
 
     w11: float = 1.0
     w12: float = 1.0
     w13: float = 1.0
     w21: float = 1.0
-    w22: float = 0.1
+    w22: float = 1.0
     w23: float = 0.5
     w24: float = 1.0
     """Lateral tracking (lateral compensation only). W24 and W25 were chosen by experiment
