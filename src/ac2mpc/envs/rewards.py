@@ -67,12 +67,14 @@ class RewardWeights:
     6 / 9 of 30; steps to the MPC's training error 4040 / 3232 / 3232 / 2424 / 2424 (10 of
     10 each). Seeds 10-19, W22 = 0.1 / 1: dV_rms 0.3547 / 0.3518, jerk 2.212 [2.107, 2.324]
     / 2.102 [2.075, 2.137], braking 14 / 9 of 30, steps 3636 / 2424. The jerk falls between
-    0.5 and 1 and not further at 2; W22 = 1 is the lowest in both seed sets (below the
-    MPC's with the CI in the first), tracks alike (+0.8% and -0.8%), learns the MPC's error
-    sooner and brakes half as often; the jerk stays the launch's at every weight (first 5 s
-    5.0-5.6 m/s^3, the MPC 5.28; after it 0.12-0.15, the MPC 0.10). It is AC's W12 too:
-    the paper's "lower smoothness weight for the compensator" does not carry over, because
-    the compensator's launch correction, not the MPC, is what shapes the jerk here. The
+    0.5 and 1 and not further at 2; W22 = 1 is the lowest of the five on seeds 0-9 (below
+    the MPC's with the CI) and below 0.1 on seeds 10-19 (the two tried there), tracks alike
+    (+0.8% and -0.8%), learns the MPC's error sooner and brakes half as often; at 2 m/s it
+    stays above the MPC's (2.247 and 2.273 against 2.181). The jerk stays the launch's at
+    every weight (first 5 s 5.0-5.6 m/s^3, the MPC 5.28; after it 0.12-0.15, the MPC
+    0.10). It is AC's W12 too: the paper's "lower smoothness weight for the compensator"
+    does not carry over, because the compensator's launch correction adds to the MPC's
+    launch jerk. The
     reproductions with it are in the README.
     """
 
