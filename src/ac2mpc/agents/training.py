@@ -163,9 +163,12 @@ class TrainConfig:
 
     The sweep of the revision before the soil's no-tension fix (seeds 0-39, README):
     ``paper``: AC2MPC collapsed in 5 of 40 seeds, AC in 24; ``robust``: AC2MPC 0 of 40 (none
-    degraded), AC 0 of 40 (1 degraded). This revision's (seeds 0-19): ``paper``: AC2MPC 1 of
-    20, AC 11; ``robust``: AC2MPC 0 (none degraded), AC 1 (seed 19, final at 80.0% of its
-    best).
+    degraded), AC 0 of 40 (1 degraded). After it (seeds 0-19): ``paper``: AC2MPC 1 of 20,
+    AC 11; ``robust``: AC2MPC 0 (none degraded), AC 1 (seed 19, final at 80.0% of its best).
+    With the reward's W22 = 1 (:class:`~ac2mpc.envs.rewards.RewardWeights`; AC's reward has
+    no W22): ``paper`` AC2MPC 3 of 20, ``robust`` 0 (none degraded), its median final
+    training reward 178.9 against ``paper``'s 182.7 (its larger exploration noise, priced by
+    W22) while its delivered policies validate as well (README).
     """
 
     agent: str
