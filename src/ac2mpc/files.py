@@ -55,13 +55,18 @@ def write_atomic(path: str | Path, write: Callable[[IO[Any]], None], binary: boo
     return p
 
 
+def digest(data: bytes) -> str:
+    """The short content hash the run keys use: the first 16 hex digits of sha256."""
+    return hashlib.sha256(data).hexdigest()[:16]
+
+
 def content_key(spec: str) -> str:
     """What a run depends on when given ``spec``, a name or a file: for an existing file
     ``sha256:`` and the start of its bytes' hash (a copy, or another spelling of its path, is
     the same; an edited file is not), else ``spec`` itself."""
     p = Path(spec)
     if p.is_file():
-        return "sha256:" + hashlib.sha256(p.read_bytes()).hexdigest()[:16]
+        return "sha256:" + digest(p.read_bytes())
     return spec
 
 

@@ -23,19 +23,22 @@ def v_rms_error(speed: np.ndarray, v_ref: np.ndarray) -> float:
     return float(np.sqrt(np.mean((np.asarray(speed) - np.asarray(v_ref)) ** 2)))
 
 
+def _jerk(t: np.ndarray, accel: np.ndarray) -> np.ndarray:
+    """The jerk of each control step (the acceleration's first difference over the step)."""
+    return np.diff(np.asarray(accel)) / np.diff(np.asarray(t))
+
+
 def jerk_rms(t: np.ndarray, accel: np.ndarray) -> float:
     if len(t) < 2:
         return 0.0
-    jerk = np.diff(np.asarray(accel)) / np.diff(np.asarray(t))
-    return float(np.sqrt(np.mean(jerk**2)))
+    return float(np.sqrt(np.mean(_jerk(t, accel)**2)))
 
 
 def jerk_rms_split(t: np.ndarray, accel: np.ndarray, at: float) -> tuple[float, float]:
     """RMS jerk (as :func:`jerk_rms`) over the steps that end before ``at`` [s] and over the
     rest (NaN for a part without steps)."""
-    t, accel = np.asarray(t), np.asarray(accel)
-    jerk = np.diff(accel) / np.diff(t)
-    early = t[1:] < at
+    jerk = _jerk(t, accel)
+    early = np.asarray(t)[1:] < at
 
     def rms(x: np.ndarray) -> float:
         return float(np.sqrt(np.mean(x**2))) if len(x) else float("nan")

@@ -11,7 +11,6 @@ they run once per scenario and their row is repeated for every seed.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import time
@@ -69,7 +68,7 @@ from ac2mpc.evaluation.runs import (
     train_job,
     yardstick_job,
 )
-from ac2mpc.files import claim_output, content_key, write_atomic, write_json
+from ac2mpc.files import claim_output, content_key, digest, write_atomic, write_json
 from ac2mpc.scenarios import (
     COURSE_SCENARIOS,
     LATERAL_SCENARIOS,
@@ -572,10 +571,6 @@ EVALUATION_FILE = "evaluation.json"
 so a folder takes further controllers, never other settings)."""
 
 
-def _digest(data: bytes) -> str:
-    return hashlib.sha256(data).hexdigest()[:16]
-
-
 def _evaluation_settings(terrain: str, profile: str, path: str, seconds: float) -> dict:
     """What the runs depend on, by content: a terrain file's bytes (a preset's name), the
     profile's and the path's points (so ``constant:3`` is ``constant:3.0`` and a copied file
@@ -583,8 +578,8 @@ def _evaluation_settings(terrain: str, profile: str, path: str, seconds: float) 
     resolve_terrain(terrain)
     prof, route = resolve_profile(profile), resolve_path(path)
     return {"terrain": terrain_key(terrain),
-            "profile": _digest(prof.s.tobytes() + prof.v.tobytes()),
-            "path": _digest(route.points.tobytes()), "seconds": float(seconds)}
+            "profile": digest(prof.s.tobytes() + prof.v.tobytes()),
+            "path": digest(route.points.tobytes()), "seconds": float(seconds)}
 
 
 def _check_evaluation_settings(out: Path, settings: dict, policies: dict[str, str]) -> None:
