@@ -374,6 +374,7 @@ def test_recipe_round_trips_into_policy_metadata(tmp_path, recipe, capsys):
         assert meta["lr_schedule"] == want.lr_schedule
         assert meta["bounded_mean"] == want.bounded_mean
         assert meta["action_smoothness"] == want.action_smoothness
+        assert meta["constant_noise_lr"] == want.constant_noise_lr
     summary = json.loads((tmp_path / "training_summary.json").read_text())
     assert summary["recipe"] == recipe and summary["steps"] == 300
     model, _ = load_policy(tmp_path / "policy_final.zip", "ac2mpc")
@@ -413,6 +414,55 @@ def test_the_recipe_sets_the_learning_rate_unless_given(tmp_path, monkeypatch):
     train(TrainConfig("ac", 600, seed=3, **SMALL), tmp_path / "robust")
     train(TrainConfig("ac", 300, seed=3, recipe="paper", **SMALL), tmp_path / "paper")
     assert used == [pytest.approx(0.005 * 0.5), pytest.approx(0.0), pytest.approx(0.01)]
+
+
+def test_constant_noise_lr_keeps_the_noise_learning_while_the_rest_anneals(tmp_path,
+                                                                          monkeypatch):
+    """The robust schedule falls linearly to 0; with ``constant_noise_lr`` the noise's log
+    std keeps the step-0 rate in every update, a resumed run's included, and the rest
+    follows the schedule. On a constant schedule the noise's own group changes nothing."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from ac2mpc.agents.networks import NOISE_GROUP
+
+    seen = []
+    real_train = PPO.train
+
+    def recording(self):
+        before = [p.detach().clone() for p in self.policy.parameters()]
+        real_train(self)
+        groups = {g.get("name"): g["lr"] for g in self.policy.optimizer.param_groups}
+        after = list(self.policy.parameters())
+        moved = {p is self.policy.log_std: False for p in after}
+        for a, b in zip(before, after, strict=True):
+            moved[b is self.policy.log_std] |= not torch.equal(a, b)
+        seen.append((groups, moved[True], moved[False]))
+
+    monkeypatch.setattr(PPO, "train", recording)
+    cfg = dict(seed=3, constant_noise_lr=True, **SMALL)
+    train(TrainConfig("ac", 600, **cfg), tmp_path / "held")
+    # extended to 900 steps: resumed from the checkpoint at 600 (steps may change)
+    resumed = train(TrainConfig("ac", 900, **cfg), tmp_path / "held")
+    assert resumed.resumed_from == 600
+    # updates at 300 and 600 of 600 steps, then at 900 of 900: the schedule is at 0 at the
+    # end of each run (SB3 counts a resumed run's progress over its new total)
+    rest = [g[None] for g, _, _ in seen]
+    assert rest == [pytest.approx(0.005 * 0.5), 0.0, 0.0]
+    assert all(g[NOISE_GROUP] == 0.005 for g, _, _ in seen)
+    # at a rest rate of 0 only the noise moves (Adam's step is lr times its direction)
+    assert [(n, r) for g, n, r in seen if g[None] == 0.0] == [(True, False)] * 2
+    meta = read_metadata(tmp_path / "held" / "policy_final.zip")
+    assert meta["constant_noise_lr"] is True
+    # on a constant schedule the group alone changes nothing: the same weights, bit for bit
+    flat = dict(seed=3, lr_schedule="constant", **SMALL)
+    train(TrainConfig("ac", 600, **flat), tmp_path / "one")
+    train(TrainConfig("ac", 600, constant_noise_lr=True, **flat), tmp_path / "two")
+    one = PPO.load(str(tmp_path / "one" / "policy_last.zip"), device="cpu")
+    two = PPO.load(str(tmp_path / "two" / "policy_last.zip"), device="cpu")
+    assert [g.get("name") for g in two.policy.optimizer.param_groups] == [None, NOISE_GROUP]
+    assert all(torch.equal(a, b) for a, b in zip(one.policy.parameters(),
+                                                 two.policy.parameters(), strict=True))
 
 
 def test_collapse_and_degradation_are_flagged():

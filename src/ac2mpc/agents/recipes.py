@@ -45,6 +45,10 @@ class Recipe:
     action_smoothness: float = 0.0
     """Weight of the temporal action-smoothness loss on the policy
     (:mod:`ac2mpc.agents.smoothness`, CAPS' temporal term); 0: none."""
+    constant_noise_lr: bool = False
+    """The exploration noise's log standard deviation is learned at the learning rate of
+    step 0 throughout, outside ``lr_schedule`` (its own parameter group of the same Adam,
+    :class:`~ac2mpc.agents.networks.NoiseGroupPolicy`); else on the schedule with the rest."""
 
 
 SMOOTHNESS = 0.01
@@ -55,7 +59,7 @@ RECIPES: dict[str, Recipe] = {
                     target_kl=None, keep_best=False),
     "robust": Recipe(learning_rate=0.005, lr_schedule="linear", envs=4, bounded_mean=True,
                      target_kl=None, keep_best=True, rollback=True,
-                     action_smoothness=SMOOTHNESS),
+                     action_smoothness=SMOOTHNESS, constant_noise_lr=True),
 }
 """``robust`` departs from ``paper`` in seven settings, chosen by experiment for both agents
 alike (``python benchmarks/collapse_rate.py --recipe R --seeds 20``: seeds 0-19 of both

@@ -248,6 +248,9 @@ class TrainConfig:
     action_smoothness: float | None = None
     """Weight of the temporal action-smoothness loss (:mod:`ac2mpc.agents.smoothness`; 0:
     none); None: the recipe's."""
+    constant_noise_lr: bool | None = None
+    """The exploration noise's log std learned at the step-0 learning rate throughout
+    (:class:`~ac2mpc.agents.recipes.Recipe`); None: the recipe's."""
     reward_weights: RewardWeights = field(default_factory=RewardWeights)
     tensorboard: str | None = None
     progress_bar: bool = False
@@ -623,6 +626,29 @@ def train(cfg: TrainConfig, out: str | Path) -> TrainResult:
         release_output(out)
 
 
+def hold_noise_learning_rate(model: Any, rate: float) -> None:
+    """Make every step of the SB3 ``model``'s optimiser take the noise's parameter group
+    (:data:`~ac2mpc.agents.networks.NOISE_GROUP`) at ``rate``, whatever the schedule set
+    for the step; every other group follows the schedule as before. Call again on a model
+    made by ``PPO.load`` (a new optimiser)."""
+    from ac2mpc.agents.networks import NOISE_GROUP
+
+    optimizer = model.policy.optimizer
+    if not any(g.get("name") == NOISE_GROUP for g in optimizer.param_groups):
+        raise ParameterError("constant_noise_lr = true needs a policy whose optimiser holds "
+                             "the noise in a group of its own (NoiseGroupPolicy)")
+    step = optimizer.step
+
+    def step_at_noise_rate(closure=None):
+        # looked up at each step: loading a state (a rollback) replaces the group dicts
+        for group in optimizer.param_groups:
+            if group.get("name") == NOISE_GROUP:
+                group["lr"] = rate
+        return step(closure)
+
+    optimizer.step = step_at_noise_rate
+
+
 def _with_new_defaults(stored: dict[str, Any]) -> dict[str, Any]:
     """A stored run's settings with the fields a later version added (``compensate``, new
     reward weights) at their defaults: they did not exist, so the run had their default
@@ -632,7 +658,8 @@ def _with_new_defaults(stored: dict[str, Any]) -> dict[str, Any]:
     # what a run from before each field had: the defaults, no rollback, no smoothness loss,
     # ReLUs, the environment's 10 m departure limit
     absent = {"compensate": defaults["compensate"], "base": defaults["base"],
-              "rollback": None, "action_smoothness": 0.0, "activation": "relu",
+              "rollback": None, "action_smoothness": 0.0, "constant_noise_lr": False,
+              "activation": "relu",
               "max_lateral_error": DEFAULT_MAX_LATERAL_ERROR}
     for key, value in absent.items():
         out.setdefault(key, value)
@@ -763,22 +790,29 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
         # and its under-trained policy are made again
         pending_file.unlink(missing_ok=True)
         undertrained.unlink(missing_ok=True)
-        from ac2mpc.agents.networks import BoundedMeanPolicy
+        from ac2mpc.agents.networks import BoundedMeanPolicy, NoiseGroupPolicy
 
+        if cfg.bounded_mean:
+            policy_class = BoundedMeanPolicy
+        else:  # SB3's own unless the noise needs its group
+            policy_class = NoiseGroupPolicy if cfg.constant_noise_lr else "MlpPolicy"
+        noise_kwargs = {"noise_group": True} if cfg.constant_noise_lr else {}
         model = PPO(
-            BoundedMeanPolicy if cfg.bounded_mean else "MlpPolicy", vec, learning_rate=schedule,
+            policy_class, vec, learning_rate=schedule,
             n_steps=cfg.rollout_steps // cfg.envs,
             batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma,
             clip_range=cfg.clip_range, ent_coef=cfg.ent_coef, target_kl=cfg.target_kl,
             seed=cfg.seed, device="cpu", verbose=0,
             policy_kwargs={"net_arch": {"pi": list(cfg.net_arch), "vf": list(cfg.net_arch)},
                            "activation_fn": getattr(torch.nn, ACTIVATIONS[cfg.activation]),
-                           "log_std_init": cfg.log_std_init,
+                           "log_std_init": cfg.log_std_init, **noise_kwargs,
                            # the same Adam, in one kernel for all parameters (faster on CPU)
                            "optimizer_kwargs": {"fused": True}})
         rows = []
 
     attach_temporal_smoothness(model, cfg.action_smoothness, cfg.batch_size, cfg.seed)
+    if cfg.constant_noise_lr:
+        hold_noise_learning_rate(model, cfg.learning_rate)
     val_env = _validation_env(cfg)
 
     def run_validation(steps: int, last: bool = False) -> None:
