@@ -17,28 +17,51 @@ policy scores < 90% of their best validation ("last < 90%"), and the speed error
 policy each run delivers as policy_final.zip (the best-validated one for a recipe that keeps
 it, else the last), median and worst; median steps until the 5-episode mean training speed
 error falls below the MPC's own on the training references (the data-efficiency yardstick;
-runs that never get there are counted apart); median wall time per run.
+runs that never get there are counted apart); the median over the runs of the exploration
+noise's standard deviation at the end (the last policy's, averaged over its action
+dimensions: the reward's smoothness terms price it in every training episode); median wall
+time per run.
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import math
 import os
 import statistics
 import sys
+import zipfile
 from pathlib import Path
 
 for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
     os.environ.setdefault(var, "1")
 
 from ac2mpc.agents.recipes import RECIPES  # noqa: E402
-from ac2mpc.agents.training import DEGRADED_FRACTION, _read_curve, steps_below  # noqa: E402
+from ac2mpc.agents.training import (  # noqa: E402
+    DEGRADED_FRACTION,
+    FINAL_POLICY,
+    LAST_POLICY,
+    _read_curve,
+    steps_below,
+)
 from ac2mpc.evaluation.executors import make_executor  # noqa: E402
 from ac2mpc.evaluation.runs import train_job, yardstick_job  # noqa: E402
 
 AGENTS = ("ac2mpc", "ac")
+
+
+def final_std(run: Path) -> float:
+    """The exploration noise's standard deviation of the run's last policy (the mean over
+    the action dimensions), read from the saved weights."""
+    import torch
+
+    last = run / LAST_POLICY if (run / LAST_POLICY).exists() else run / FINAL_POLICY
+    with zipfile.ZipFile(last) as archive:
+        state = torch.load(io.BytesIO(archive.read("policy.pth")), map_location="cpu",
+                           weights_only=True)
+    return float(state["log_std"].exp().mean())
 
 
 def main() -> None:
@@ -76,8 +99,8 @@ def main() -> None:
     print("| agent | collapsed (<80%) | degraded (<90%) | final reward median / min | "
           "validation: last < 90% of best | delivered policy's validation error [m/s] "
           "median / worst | steps to MPC's error, median (reached) | wall per run [s], "
-          "median | runs rolled back (rollbacks) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "median | runs rolled back (rollbacks) | exploration std at the end, median |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for a in agents:
         runs = [json.loads((root / f"{a}_seed{s}" / "training_summary.json").read_text())
                 for s in seeds]
@@ -99,7 +122,8 @@ def main() -> None:
               f"{statistics.median(hit) if hit else math.nan:.0f} ({len(hit)}/{len(reach)}) | "
               f"{statistics.median(walls) if walls else math.nan:.1f} | "
               f"{sum(1 for r in runs if r.get('rollbacks'))} "
-              f"({sum(len(r.get('rollbacks', [])) for r in runs)}) |")
+              f"({sum(len(r.get('rollbacks', [])) for r in runs)}) | "
+              f"{statistics.median(final_std(root / f'{a}_seed{s}') for s in seeds):.3f} |")
 
 
 if __name__ == "__main__":

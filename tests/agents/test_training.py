@@ -430,14 +430,21 @@ def test_constant_noise_lr_keeps_the_noise_learning_while_the_rest_anneals(tmp_p
     real_train = PPO.train
 
     def recording(self):
+        # the rates each of the update's Adam steps used (a pre-hook runs inside the real
+        # step, after the wrappers), and which parameters the update moved
+        rates = []
+        hook = self.policy.optimizer.register_step_pre_hook(
+            lambda opt, _args, _kwargs: rates.append(
+                {g.get("name"): g["lr"] for g in opt.param_groups}))
         before = [p.detach().clone() for p in self.policy.parameters()]
         real_train(self)
-        groups = {g.get("name"): g["lr"] for g in self.policy.optimizer.param_groups}
+        hook.remove()
         after = list(self.policy.parameters())
         moved = {p is self.policy.log_std: False for p in after}
         for a, b in zip(before, after, strict=True):
             moved[b is self.policy.log_std] |= not torch.equal(a, b)
-        seen.append((groups, moved[True], moved[False]))
+        assert len(rates) == 60 and all(r == rates[0] for r in rates)  # 10 epochs x 6
+        seen.append((rates[0], moved[True], moved[False]))
 
     monkeypatch.setattr(PPO, "train", recording)
     cfg = dict(seed=3, constant_noise_lr=True, **SMALL)
@@ -456,13 +463,39 @@ def test_constant_noise_lr_keeps_the_noise_learning_while_the_rest_anneals(tmp_p
     assert meta["constant_noise_lr"] is True
     # on a constant schedule the group alone changes nothing: the same weights, bit for bit
     flat = dict(seed=3, lr_schedule="constant", **SMALL)
-    train(TrainConfig("ac", 600, **flat), tmp_path / "one")
+    train(TrainConfig("ac", 600, constant_noise_lr=False, **flat), tmp_path / "one")
     train(TrainConfig("ac", 600, constant_noise_lr=True, **flat), tmp_path / "two")
     one = PPO.load(str(tmp_path / "one" / "policy_last.zip"), device="cpu")
     two = PPO.load(str(tmp_path / "two" / "policy_last.zip"), device="cpu")
+    assert [g.get("name") for g in one.policy.optimizer.param_groups] == [None]
     assert [g.get("name") for g in two.policy.optimizer.param_groups] == [None, NOISE_GROUP]
     assert all(torch.equal(a, b) for a, b in zip(one.policy.parameters(),
                                                  two.policy.parameters(), strict=True))
+
+
+def test_the_noise_rate_survives_a_rollback(tmp_path):
+    """A rollback loads a saved optimiser state, which replaces the parameter groups' dicts
+    (their learning rates with them): the next step still takes the noise at its rate."""
+    from stable_baselines3 import PPO
+
+    from ac2mpc.agents.networks import NOISE_GROUP, NoiseGroupPolicy
+    from ac2mpc.agents.training import LinearSchedule, hold_noise_learning_rate
+
+    model = PPO(NoiseGroupPolicy, SpeedTrackingEnv("ac"), learning_rate=LinearSchedule(0.005),
+                n_steps=64, batch_size=32, device="cpu",
+                policy_kwargs={"noise_group": True, "optimizer_kwargs": {"fused": True}})
+    hold_noise_learning_rate(model, 0.005)
+    optimizer = model.policy.optimizer
+    for group in optimizer.param_groups:
+        group["lr"] = 0.0  # what the schedule sets at its end
+    model.save(tmp_path / "best.zip")
+    model.set_parameters(str(tmp_path / "best.zip"), exact_match=True, device="cpu")
+    assert model.policy.optimizer is optimizer
+    used = []
+    optimizer.register_step_pre_hook(lambda opt, _a, _k: used.append(
+        {g.get("name"): g["lr"] for g in opt.param_groups}))
+    optimizer.step()  # no gradients: nothing moves, but the rates are set
+    assert used == [{None: 0.0, NOISE_GROUP: 0.005}]
 
 
 def test_collapse_and_degradation_are_flagged():

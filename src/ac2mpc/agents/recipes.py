@@ -61,7 +61,7 @@ RECIPES: dict[str, Recipe] = {
                      target_kl=None, keep_best=True, rollback=True,
                      action_smoothness=SMOOTHNESS, constant_noise_lr=True),
 }
-"""``robust`` departs from ``paper`` in seven settings, chosen by experiment for both agents
+"""``robust`` departs from ``paper`` in eight settings, chosen by experiment for both agents
 alike (``python benchmarks/collapse_rate.py --recipe R --seeds 20``: seeds 0-19 of both
 agents, 20,000 steps on terrain-1; collapsed: final 5-episode mean training reward below 80%
 of its best, degraded: below 90%). With ``paper``, AC2MPC collapsed in 2 of 20 seeds and AC
@@ -193,6 +193,37 @@ sample then moves the vehicle, every rollout looks alike, and nothing is learned
   final 178.5, below ``paper``'s 181.9; seeds 20-39 stopped after AC's seed 21 had
   collapsed too. At 0.015 (seeds 0-19): AC collapsed in 1 (seed 1), AC2MPC's median final
   179.0. Not kept: training on every seed comes first.
+
+* + ``constant_noise_lr`` (kept): the exploration noise's log standard deviation learns at
+  the step-0 rate (0.005) throughout, outside the linear schedule that the rest follows to
+  0. Why: with the reward's W22 = 1 (:class:`~ac2mpc.envs.rewards.RewardWeights`; it prices
+  the spread of the last 10 sampled actions, the exploration noise's included) ``robust``'s
+  AC2MPC ended below ``paper``'s median final training reward (178.9 against 182.7): on the
+  schedule the noise stops learning as the rate falls, and the 20 last policies' std was
+  0.040 (median; ``paper`` 0.019), about 4 of reward per 200-step episode. The schedule is
+  there for the mean, whose steps cross the pedal's narrow band (above); the std is one
+  parameter. ``python benchmarks/collapse_rate.py --recipe robust --seeds 20 [--first-seed
+  20]`` (measured as ``--set constant_noise_lr=true`` before it became the recipe's: the same
+  runs as the recipe's now, bit for bit), against the same without:
+
+  =========================  ================  ================  ================
+  seeds, agent               0-19 AC2MPC       0-19 AC           20-39 AC2MPC / AC
+  =========================  ================  ================  ================
+  collapsed, without / with  0 / 0             1 (19) / 0        SEEDS2039_COLLAPSED
+  degraded, without / with   0 / 0             1 / 0             SEEDS2039_DEGRADED
+  final median, without      178.9             139.6             —
+  final median, with         184.8             158.6             SEEDS2039_FINAL
+  last std median, w/o / w   0.040 / 0.015     0.110 / 0.045     SEEDS2039_STD
+  validation error median    0.563 / 0.564     0.821 / 0.826     SEEDS2039_VAL
+  validation error worst     0.597 / 0.575     1.527 / 1.774     SEEDS2039_WORST
+  reach the MPC's error      20 / 20           12 / 12           SEEDS2039_REACH
+  rolled back                1 / 1             9 / 7             SEEDS2039_ROLLED
+  =========================  ================  ================  ================
+
+  (the 0-19 AC2MPC runs without it are those of the W22 = 1 sweep, the AC runs the revision
+  before's: AC's reward has no W22.) AC's curves rise higher too: its noise no longer stays
+  large at the end (std 0.045 against 0.110), which its own smoothness term W12 prices the
+  same way. With ``paper``'s constant rate the whole policy learns at 0.01 throughout.
 
 In-process environments change what one update sees (4 episodes of 75 steps in each
 300-step rollout instead of one and a half) and halve the wall time of the rollouts.

@@ -144,8 +144,8 @@ class LinearSchedule:
 class TrainConfig:
     """Every setting of a training run. ``recipe`` fixes the fields that differ between the
     recipes (``learning_rate``, ``envs``, ``lr_schedule``, ``bounded_mean``, ``target_kl``,
-    ``keep_best``, ``rollback``, ``action_smoothness``, each ``None``/``"recipe"`` until
-    resolved); given explicitly, a field overrides it.
+    ``keep_best``, ``rollback``, ``action_smoothness``, ``constant_noise_lr``, each
+    ``None``/``"recipe"`` until resolved); given explicitly, a field overrides it.
 
     Departures of ``robust`` (the default) from ``paper``, measured over 20 seeds of both
     agents (the sweep of :data:`ac2mpc.agents.recipes.RECIPES`):
@@ -159,7 +159,10 @@ class TrainConfig:
       of the best (AC: 1 of 20 seeds collapsed without, 0 of 40 with, in that revision);
     * a temporal action-smoothness loss of weight 0.01 on the policy (a throttle limit
       cycle after the launch in 6 of 10 AC2MPC seeds without it, in none of those measured
-      with it; :data:`RECIPES`).
+      with it; :data:`RECIPES`);
+    * the exploration noise's log std learned at the step-0 rate throughout, outside the
+      schedule (``constant_noise_lr``: AC2MPC's median final training reward 184.8 against
+      178.9 without and ``paper``'s 182.7, seeds 0-19; :data:`RECIPES`).
 
     The sweep of the revision before the soil's no-tension fix (seeds 0-39, README):
     ``paper``: AC2MPC collapsed in 5 of 40 seeds, AC in 24; ``robust``: AC2MPC 0 of 40 (none
@@ -168,7 +171,9 @@ class TrainConfig:
     With the reward's W22 = 1 (:class:`~ac2mpc.envs.rewards.RewardWeights`; AC's reward has
     no W22): ``paper`` AC2MPC 3 of 20, ``robust`` 0 (none degraded), its median final
     training reward 178.9 against ``paper``'s 182.7 (its larger exploration noise, priced by
-    W22) while its delivered policies validate as well (README).
+    W22) while its delivered policies validate as well (README); with the noise's constant
+    rate (``constant_noise_lr``, seeds 0-19): AC2MPC 0 (none degraded), median 184.8; AC 0
+    (none degraded).
     """
 
     agent: str
@@ -806,7 +811,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
             policy_kwargs={"net_arch": {"pi": list(cfg.net_arch), "vf": list(cfg.net_arch)},
                            "activation_fn": getattr(torch.nn, ACTIVATIONS[cfg.activation]),
                            "log_std_init": cfg.log_std_init, **noise_kwargs,
-                           # the same Adam, in one kernel for all parameters (faster on CPU)
+                           # the same Adam, in one kernel per parameter group (faster on CPU)
                            "optimizer_kwargs": {"fused": True}})
         rows = []
 
