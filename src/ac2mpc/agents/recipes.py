@@ -206,24 +206,31 @@ sample then moves the vehicle, every rollout looks alike, and nothing is learned
   20]`` (measured as ``--set constant_noise_lr=true`` before it became the recipe's: the same
   runs as the recipe's now, bit for bit), against the same without:
 
-  =========================  ================  ================  ================
-  seeds, agent               0-19 AC2MPC       0-19 AC           20-39 AC2MPC / AC
-  =========================  ================  ================  ================
-  collapsed, without / with  0 / 0             1 (19) / 0        SEEDS2039_COLLAPSED
-  degraded, without / with   0 / 0             1 / 0             SEEDS2039_DEGRADED
-  final median, without      178.9             139.6             —
-  final median, with         184.8             158.6             SEEDS2039_FINAL
-  last std median, w/o / w   0.040 / 0.015     0.110 / 0.045     SEEDS2039_STD
-  validation error median    0.563 / 0.564     0.821 / 0.826     SEEDS2039_VAL
-  validation error worst     0.597 / 0.575     1.527 / 1.774     SEEDS2039_WORST
-  reach the MPC's error      20 / 20           12 / 12           SEEDS2039_REACH
-  rolled back                1 / 1             9 / 7             SEEDS2039_ROLLED
-  =========================  ================  ================  ================
+  ==========================  ==============  ==============  ==============  ==============
+  seeds, agent; without/with  0-19 AC2MPC     0-19 AC         20-39 AC2MPC    20-39 AC
+  ==========================  ==============  ==============  ==============  ==============
+  collapsed                   0 / 0           1 (19) / 0      0 / 0           1 (32) / 1 (26)
+  degraded                    0 / 0           1 / 0           0 / 0           2 / 1
+  final median                178.9 / 184.8   139.6 / 158.6   179.1 / 185.7   143.3 / 166.0
+  last std median             0.040 / 0.015   0.110 / 0.045   0.037 / 0.012   0.100 / 0.043
+  validation error median     0.563 / 0.564   0.821 / 0.826   0.562 / 0.563   0.759 / 0.756
+  validation error worst      0.597 / 0.575   1.527 / 1.774   0.582 / 0.568   1.104 / 1.714
+  reach the MPC's error       20 / 20         12 / 12         20 / 20         15 / 18
+  rolled back                 1 / 1           9 / 7           0 / 1           5 / 3
+  ==========================  ==============  ==============  ==============  ==============
 
   (the 0-19 AC2MPC runs without it are those of the W22 = 1 sweep, the AC runs the revision
-  before's: AC's reward has no W22.) AC's curves rise higher too: its noise no longer stays
-  large at the end (std 0.045 against 0.110), which its own smoothness term W12 prices the
-  same way. With ``paper``'s constant rate the whole policy learns at 0.01 throughout.
+  before's: AC's reward has no W22; 20-39 without: ``--set constant_noise_lr=false``.)
+  AC2MPC's median final reward is now above ``paper``'s (182.7 on seeds 0-19) in both sets,
+  with the same delivered policies' error. AC's curves rise higher too: its noise no longer
+  stays large at the end (std 0.043-0.045 against 0.100-0.110), which its own smoothness
+  term W12 prices the same way; more AC runs beat the MPC's training error (30 of 40 against
+  27). AC collapsed in 1 of 40 with it and 2 of 40 without, each a run that never learned
+  well (best validation score 43.7 for seed 26 with it, 59.8 and 60.7 for seeds 19 and 32
+  without, against a median of 80.5 over the 40 with it; seed 26's noise grew back to std
+  0.19), and its worst delivered error is higher with it in both sets; AC's collapse rate
+  stays a few percent either way. With ``paper``'s constant rate the whole policy learns at 0.01
+  throughout.
 
 In-process environments change what one update sees (4 episodes of 75 steps in each
 300-step rollout instead of one and a half) and halve the wall time of the rollouts.
