@@ -162,7 +162,8 @@ class TrainConfig:
       with it; :data:`RECIPES`);
     * the exploration noise's log std learned at the step-0 rate throughout, outside the
       schedule (``constant_noise_lr``: AC2MPC's median final training reward 184.8 against
-      178.9 without and ``paper``'s 182.7, seeds 0-19; :data:`RECIPES`).
+      178.9 without and ``paper``'s 182.7, seeds 0-19, 185.7 against 179.1 on 20-39;
+      :data:`RECIPES`).
 
     The sweep of the revision before the soil's no-tension fix (seeds 0-39, README):
     ``paper``: AC2MPC collapsed in 5 of 40 seeds, AC in 24; ``robust``: AC2MPC 0 of 40 (none
@@ -172,8 +173,8 @@ class TrainConfig:
     no W22): ``paper`` AC2MPC 3 of 20, ``robust`` 0 (none degraded), its median final
     training reward 178.9 against ``paper``'s 182.7 (its larger exploration noise, priced by
     W22) while its delivered policies validate as well (README); with the noise's constant
-    rate (``constant_noise_lr``, seeds 0-19): AC2MPC 0 (none degraded), median 184.8; AC 0
-    (none degraded).
+    rate (``constant_noise_lr``): AC2MPC 0 of 40 (seeds 0-39, none degraded), median 184.8
+    and 185.7 in the two halves; AC 1 of 40 (seed 26; 2 of 40 without it).
     """
 
     agent: str
