@@ -219,15 +219,17 @@ sample then moves the vehicle, every rollout looks alike, and nothing is learned
   rolled back                 1 / 1           9 / 7           0 / 1           5 / 3
   ==========================  ==============  ==============  ==============  ==============
 
-  (the 0-19 AC2MPC runs without it are those of the W22 = 1 sweep, the AC runs the revision
-  before's: AC's reward has no W22; 20-39 without: ``--set constant_noise_lr=false``.)
-  AC2MPC's median final reward is now above ``paper``'s (182.7 on seeds 0-19) in both sets,
+  (the 0-19 AC2MPC runs without it are those of the W22 = 1 sweep, the AC runs those of the
+  sweep before it, with W22 = 0.1: AC's reward has no W22; 20-39 without: ``--set
+  constant_noise_lr=false``.)
+  AC2MPC's median final reward is now above ``paper``'s 182.7 (seeds 0-19; ``paper`` was not
+  swept on 20-39) in both sets,
   with the same delivered policies' error. AC's curves rise higher too: its noise no longer
   stays large at the end (std 0.043-0.045 against 0.100-0.110), which its own smoothness
   term W12 prices the same way; more AC runs beat the MPC's training error (30 of 40 against
   27). AC collapsed in 1 of 40 with it and 2 of 40 without, each a run that never learned
   well (best validation score 43.7 for seed 26 with it, 59.8 and 60.7 for seeds 19 and 32
-  without, against a median of 80.5 over the 40 with it; seed 26's noise grew back to std
+  without, against a median of 80.9 over the 40 with it; seed 26's noise grew back to std
   0.19), and its worst delivered error is higher with it in both sets; AC's collapse rate
   stays a few percent either way. With ``paper``'s constant rate the whole policy learns at 0.01
   throughout.
