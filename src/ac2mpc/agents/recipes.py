@@ -221,20 +221,19 @@ sample then moves the vehicle, every rollout looks alike, and nothing is learned
 
   (the 0-19 AC2MPC runs without it are those of the W22 = 1 sweep, the AC runs those of the
   sweep before it, with W22 = 0.1: AC's reward has no W22; 20-39 without: ``--set
-  constant_noise_lr=false``.)
-  AC2MPC's median final reward is now above ``paper``'s 182.7 (seeds 0-19; ``paper`` was not
-  swept on 20-39) in both sets, with the same delivered policies' error. AC's curves rise
-  higher too: its noise no longer stays large at the end (std 0.043-0.045 against
-  0.100-0.110), which its own smoothness term W12 prices the same way; more AC runs beat the
-  MPC's training error (30 of 40 against 27). AC collapsed in 1 of 40 with it and 2 of 40 without, and on seeds 40-59 (AC alone,
-  ``--first-seed 40 --agents ac``) in 0 with it (0 degraded, median final 161.1, 15 reach
-  the MPC's error) and 1 without (seed 58; 4 degraded, 144.9, 11 reach it): 1 of 60 against
-  3. Each collapse was a run that never learned well (best validation score 43.7 for seed
-  26 with it; 59.8, 60.7 and 47.5 for seeds 19, 32 and 58 without; the median over the 40
-  of seeds 0-39 with it: 80.9; seed 26's noise grew back to std 0.19). AC's worst delivered
-  error is higher with it on seeds 0-39 and lower on 40-59 (1.104 against 1.512 m/s); its
-  collapse rate stays small, not zero. With ``paper``'s constant rate the whole policy learns
-  at 0.01 throughout.
+  constant_noise_lr=false``.) AC2MPC's median final reward is now above ``paper``'s 182.7
+  (seeds 0-19; ``paper`` was not swept on 20-39) in both sets, with the same delivered
+  policies' error. AC's curves rise higher too: its noise no longer stays large at the end
+  (std 0.043-0.045 against 0.100-0.110), which its own smoothness term W12 prices the same
+  way; more AC runs beat the MPC's training error (30 of 40 against 27). AC collapsed in 1
+  of 40 with it and 2 of 40 without, and on seeds 40-59 (AC alone, ``--first-seed 40
+  --agents ac``) in 0 with it (0 degraded, median final 161.1, 15 reach the MPC's error) and
+  1 without (seed 58; 4 degraded, 144.9, 11 reach it): 1 of 60 against 3. Each collapse was
+  a run that never learned well (best validation score 43.7 for seed 26 with it; 59.8, 60.7
+  and 47.5 for seeds 19, 32 and 58 without; the median over the 40 of seeds 0-39 with it:
+  80.9; seed 26's noise grew back to std 0.19). AC's worst delivered error is higher with it
+  on seeds 0-39 and lower on 40-59 (1.104 against 1.512 m/s); its collapse rate stays small,
+  not zero. With ``paper``'s constant rate the whole policy learns at 0.01 throughout.
 
 In-process environments change what one update sees (4 episodes of 75 steps in each
 300-step rollout instead of one and a half) and halve the wall time of the rollouts.
