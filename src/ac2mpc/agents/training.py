@@ -174,7 +174,7 @@ class TrainConfig:
     training reward 178.9 against ``paper``'s 182.7 (its larger exploration noise, priced by
     W22) while its delivered policies validate as well (README); with the noise's constant
     rate (``constant_noise_lr``): AC2MPC 0 of 40 (seeds 0-39, none degraded), median 184.8
-    and 185.7 in the two halves; AC 1 of 40 (seed 26; 2 of 40 without it).
+    and 185.7 in the two halves; AC 1 of 60 (seeds 0-59: seed 26; 3 of 60 without it).
     """
 
     agent: str
