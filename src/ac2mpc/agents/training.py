@@ -173,8 +173,8 @@ class TrainConfig:
     no W22): ``paper`` AC2MPC 3 of 20, ``robust`` 0 (none degraded), its median final
     training reward 178.9 against ``paper``'s 182.7 (its larger exploration noise, priced by
     W22) while its delivered policies validate as well (README); with the noise's constant
-    rate (``constant_noise_lr``): AC2MPC 0 of 40 (seeds 0-39, none degraded), median 184.8
-    and 185.7 in the two halves; AC 1 of 60 (seeds 0-59: seed 26; 3 of 60 without it).
+    rate (``constant_noise_lr``): AC2MPC 0 of 60 (seeds 0-59, none degraded), median 184.8,
+    185.7 and 184.9 in the three sets of 20; AC 1 of 60 (seeds 0-59: seed 26; 3 of 60 without it).
     """
 
     agent: str
