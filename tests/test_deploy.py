@@ -48,6 +48,13 @@ def test_export_round_trip_onnx_equals_torch(exported, agent):
     saved = json.loads((d / "model" / "controller.json").read_text())
     assert saved["agent"] == agent and saved["training"]["seed"] == 7
     assert saved["recipe"] == "robust"
+    # every setting of the recipe travels with the deployed policy, as it was trained
+    from ac2mpc.agents.policy import read_metadata
+    from ac2mpc.agents.recipes import RECIPES
+
+    meta = read_metadata(d / "train" / "policy_final.zip")
+    for name, value in vars(RECIPES["robust"]).items():
+        assert saved["training"][name] == meta[name] == value
 
 
 DEPLOYED_RUN = """

@@ -32,6 +32,7 @@ from ac2mpc.agents.policy import (
     policy_compensate,
     read_metadata,
 )
+from ac2mpc.agents.recipes import RECIPE_FIELDS
 from ac2mpc.control.mpc import MPCConfig
 from ac2mpc.control.reference import ReferencePath, SpeedProfile
 from ac2mpc.deploy import CONTROLLER_FILE, FORMAT, POLICY_FILE, record_digest
@@ -121,9 +122,7 @@ def export_policy(policy: str | Path, out: str | Path) -> dict[str, Any]:
         "mpc": asdict(MPCConfig()) if agent == "ac2mpc" else None,
         "recipe": meta.get("recipe"),
         "training": {k: meta.get(k) for k in ("seed", "steps", "terrain", "recipe",
-                                              "learning_rate", "lr_schedule", "envs",
-                                              "bounded_mean",
-                                              "reward_weights", "health")},
+                                              *RECIPE_FIELDS, "reward_weights", "health")},
         "policy_file": POLICY_FILE, "policy_sha256": digest, "source": str(policy),
         "check": {"observations": len(obs), "recorded": CHECK_RECORDED,
                   "max_action_difference": diff, "tolerance": TOLERANCE},

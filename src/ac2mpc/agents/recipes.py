@@ -7,7 +7,7 @@ policy's metadata and in the reproduction's ``summary.md``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 LR_SCHEDULES = ("constant", "linear")
 
@@ -50,6 +50,10 @@ class Recipe:
     step 0 throughout, outside ``lr_schedule`` (its own parameter group of the same Adam,
     :class:`~ac2mpc.agents.networks.NoiseGroupPolicy`); else on the schedule with the rest."""
 
+
+RECIPE_FIELDS = tuple(f.name for f in fields(Recipe))
+"""The settings a recipe fixes, by name: the ``TrainConfig`` fields it sets unless given,
+recorded in every policy's metadata and in an exported controller's record."""
 
 SMOOTHNESS = 0.01
 """The ``robust`` recipe's action-smoothness weight (see :data:`RECIPES`)."""
@@ -240,4 +244,4 @@ In-process environments change what one update sees (4 episodes of 75 steps in e
 """
 
 
-__all__ = ["LR_SCHEDULES", "RECIPES", "Recipe"]
+__all__ = ["LR_SCHEDULES", "RECIPES", "RECIPE_FIELDS", "Recipe"]

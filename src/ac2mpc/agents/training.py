@@ -32,14 +32,14 @@ import importlib.util
 import json
 import math
 import os
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ac2mpc.agents.policy import read_metadata, save_policy
-from ac2mpc.agents.recipes import LR_SCHEDULES, RECIPES, Recipe
+from ac2mpc.agents.recipes import LR_SCHEDULES, RECIPE_FIELDS, RECIPES
 from ac2mpc.agents.smoothness import attach_temporal_smoothness
 from ac2mpc.control.bases import DEFAULT_BASE, check_base
 from ac2mpc.control.reference import SpeedProfile
@@ -51,10 +51,6 @@ from ac2mpc.files import claim_output, release_output, write_atomic, write_json
 from ac2mpc.plotting import pyplot, save_figure
 from ac2mpc.scenarios import validation_path
 from ac2mpc.soil.params import terrain_key
-
-RECIPE_FIELDS = tuple(f.name for f in fields(Recipe))
-"""The :class:`TrainConfig` fields a recipe fixes unless given (and the policy's metadata
-records)."""
 
 #: The files of a training run, by what they hold.
 FINAL_POLICY = "policy_final.zip"
