@@ -26,13 +26,11 @@ time per run.
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import math
 import os
 import statistics
 import sys
-import zipfile
 from pathlib import Path
 
 for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
@@ -55,13 +53,11 @@ AGENTS = ("ac2mpc", "ac")
 def final_std(run: Path) -> float:
     """The exploration noise's standard deviation of the run's last policy (the mean over
     the action dimensions), read from the saved weights."""
-    import torch
+    from stable_baselines3.common.save_util import load_from_zip_file
 
     last = run / LAST_POLICY if (run / LAST_POLICY).exists() else run / FINAL_POLICY
-    with zipfile.ZipFile(last) as archive:
-        state = torch.load(io.BytesIO(archive.read("policy.pth")), map_location="cpu",
-                           weights_only=True)
-    return float(state["log_std"].exp().mean())
+    _, params, _ = load_from_zip_file(last, load_data=False, device="cpu")
+    return float(params["policy"]["log_std"].exp().mean())
 
 
 def main() -> None:
