@@ -43,7 +43,7 @@ from ac2mpc.evaluation.statistics import iqm, iqm_ci  # noqa: E402
 from ac2mpc.evaluation.trace import read_trace_csv  # noqa: E402
 
 LAUNCH_S = 5.0  # [s] the start-up: settling, launch from rest, the overshoot
-FIELDS = {"ac": ("w11", "w12", "w13"), "ac2mpc": ("w21", "w22", "w23")}
+FIELDS = {"ac": ("w11", "w12", "w13"), "ac2mpc": ("w21", "w22", "w23", "w26")}
 """The weights of each agent's reward with throttle compensation (r1, r2)."""
 
 

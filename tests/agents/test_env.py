@@ -44,6 +44,38 @@ def test_seeded_runs_are_identical(agent):
     assert not np.array_equal(a[0], c[0])  # another seed draws another reference speed
 
 
+
+def test_the_vehicle_jerk_term_prices_the_jerk_metric_and_changes_nothing_else():
+    """W26 > 0 adds -W26 (j / J_n)^2, j the control step's jerk as the reproduction's metric
+    computes it (:mod:`ac2mpc.evaluation.metrics`: the measured acceleration's change over
+    the step); the plant and every other term are those of the same run without it."""
+    from ac2mpc.envs.rewards import RewardWeights
+    from ac2mpc.evaluation.metrics import jerk_rms
+
+    plain = SpeedTrackingEnv("ac2mpc", episode_seconds=3.0)
+    priced = SpeedTrackingEnv("ac2mpc", episode_seconds=3.0,
+                              reward_weights=RewardWeights(w26=2.0, jerk_scale=5.0))
+    plain.reset(seed=3)
+    priced.reset(seed=3)
+    start = priced.plant.measurement()
+    t, accel, terms = [start.t], [start.accel], []
+    for k in range(30):
+        a = np.array([0.2 * np.sin(k)], np.float32)
+        _, r0, *_, i0 = plain.step(a)
+        _, r1, *_, i1 = priced.step(a)
+        assert "vehicle_jerk" not in i0["rewards"]
+        assert {k: v for k, v in i1["rewards"].items() if k != "vehicle_jerk"} == i0["rewards"]
+        assert r1 == pytest.approx(r0 + i1["rewards"]["vehicle_jerk"], abs=1e-12)
+        t.append(i1["t"])
+        accel.append(priced.plant.measurement().accel)
+        terms.append(i1["rewards"]["vehicle_jerk"])
+    jerk = np.diff(accel) / np.diff(t)
+    np.testing.assert_allclose(terms, -2.0 * (jerk / 5.0) ** 2, rtol=1e-9)
+    # the sum of the terms is the metric's mean square (same steps), priced
+    assert -np.mean(terms) * 25.0 / 2.0 == pytest.approx(jerk_rms(np.array(t), np.array(accel))
+                                                         ** 2, rel=1e-9)
+    assert min(terms) < -0.5  # the launch from rest: several m/s^3, not noise
+
 def test_reward_terms_sum_to_the_reward_and_the_mpc_runs_inside():
     env = SpeedTrackingEnv("ac2mpc", episode_seconds=3.0)
     obs, _ = env.reset(seed=1)

@@ -104,6 +104,25 @@ class RewardWeights:
     tighter curve less often."""
     w25: float = 0.1
     """Steering smoothness (lateral compensation only); see W24."""
+    w26: float = 0.0
+    """Vehicle jerk (r2 only; not in the paper's reward, 0 leaves it out): the term
+    ``-W26 (j / J_n)^2`` with j the jerk of the control step (the change of the measured
+    longitudinal acceleration over the step, divided by the control period: the quantity
+    whose RMS is the reproduction's jerk metric) and J_n = ``jerk_scale``. Measured, and not
+    adopted, because the compensator's jerk is above AC's (the README): ``python
+    benchmarks/reward_weights.py --field w26 --values 0,0.3,1,3 --seeds 6`` (seeds 0-5, the
+    protocol of W22 above, J_n = 10 m/s^3): jerk IQM 2.049 [1.990, 2.114] / 2.112 [2.104,
+    2.121] / 2.138 [2.106, 2.172] / 2.138 [2.100, 2.180] m/s^3, the launch's (first 5 s)
+    5.07 / 5.23 / 5.30 / 5.30, dV_rms IQM 0.353 / 0.354 / 0.457 / 0.450 m/s, final training
+    reward median 184.8 / 176.4 / 140.6 / 96.4: priced, the jerk does not fall and the
+    tracking gets worse. Most of the launch's jerk is the plant's, not the command's: a
+    constant pedal from rest on terrain-1 (the plant alone, 3 s) gives a largest jerk of
+    7.3 / 13.6 / 22.1 / 19.6 m/s^3 at 0.3 / 0.5 / 0.7 / 1.0 as the wheels climb out of their
+    settling ruts, and a squared jerk summed over the first second of 195 / 487 / 641 / 692
+    (m/s^3)^2 (134 at 0.2, where the vehicle does not move: the settling itself); a launch
+    as gentle as 0.5 reaches 1.65 m/s after 1 s against 2.91 at full pedal."""
+    jerk_scale: float = 10.0
+    """[m/s^3] J_n: the jerk that costs W26 per step."""
     lateral_scale: float = 0.1
     """[m] L_lat: the lateral error that halves the lateral tracking term."""
     n_sigma: float = 1.0
@@ -111,7 +130,8 @@ class RewardWeights:
 
     def __post_init__(self) -> None:
         check_range("lateral_scale", self.lateral_scale, 0.0, None, low_open=True, unit="m")
-        for name in ("w11", "w12", "w13", "w21", "w22", "w23", "w24", "w25"):
+        check_range("jerk_scale", self.jerk_scale, 0.0, None, low_open=True, unit="m/s^3")
+        for name in ("w11", "w12", "w13", "w21", "w22", "w23", "w24", "w25", "w26"):
             check_range(name, getattr(self, name), 0.0, None)
         check_range("n_sigma", self.n_sigma, 0.0, None, low_open=True)
         check_range("v_threshold", self.v_threshold, 0.0, None, unit="m/s")
@@ -129,9 +149,20 @@ def speed_factor(speed: float, v_ref: float) -> float:
 
 def reward_terms(agent: str, w: RewardWeights, v_err: float, sigma: float, speed: float,
                  action: float, lateral: float | None = None,
-                 steer_sigma: float = 0.0, v_ref: float = 0.0) -> dict[str, float]:
+                 steer_sigma: float = 0.0, v_ref: float = 0.0,
+                 jerk: float = 0.0) -> dict[str, float]:
     """The named terms of r1 (``agent='ac'``) or r2 (``'ac2mpc'``; with ``lateral`` given, the
-    lateral compensation's two more); the reward is their sum."""
+    lateral compensation's two more; with W26 > 0, ``vehicle_jerk`` from ``jerk``, the
+    control step's jerk [m/s^3]); the reward is their sum."""
+    terms = _terms(agent, w, v_err, sigma, speed, action, lateral, steer_sigma, v_ref)
+    if agent == "ac2mpc" and w.w26 > 0.0:
+        terms["vehicle_jerk"] = -w.w26 * (jerk / w.jerk_scale) ** 2
+    return terms
+
+
+def _terms(agent: str, w: RewardWeights, v_err: float, sigma: float, speed: float,
+           action: float, lateral: float | None, steer_sigma: float,
+           v_ref: float) -> dict[str, float]:
     if lateral is not None:
         return {
             "tracking": w.w21 / (1.0 + abs(v_err)),

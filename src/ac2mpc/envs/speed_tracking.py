@@ -150,6 +150,7 @@ class SpeedTrackingEnv(gym.Env):
             self.steering.reset()
         self.compensation.reset()
         self._m = self.plant.reset()
+        self._accel = self._m.accel
         self._v_ref, _ = self.tracker(self._m)
         self._steps = 0
         self._sq_err = 0.0
@@ -188,16 +189,18 @@ class SpeedTrackingEnv(gym.Env):
         self._v_ref, lateral = self.tracker(m)
         v_err = m.speed - self._v_ref
         self._sq_err += v_err * v_err
+        jerk = (m.accel - self._accel) / self.plant.control_period
+        self._accel = m.accel
         if self.lateral:
             self.compensation.record(m.speed, self._v_ref, lateral,
                                      self.tracker.heading_error(m))
             terms = reward_terms(self.agent, self.weights, v_err,
                                  self.compensation.action_std(), m.speed, u_rl, lateral,
-                                 self.compensation.steer_std(), self._v_ref)
+                                 self.compensation.steer_std(), self._v_ref, jerk)
         else:
             self.compensation.record(m.speed, self._v_ref)
             terms = reward_terms(self.agent, self.weights, v_err,
-                                 self.compensation.action_std(), m.speed, u_rl)
+                                 self.compensation.action_std(), m.speed, u_rl, jerk=jerk)
         truncated = self._steps >= self.max_steps
         if abs(lateral) > self.max_lateral_error or not math.isfinite(m.speed):
             terminated = True
