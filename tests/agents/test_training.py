@@ -549,7 +549,7 @@ def test_collapse_is_flagged_in_the_training_summary(tmp_path, monkeypatch):
 
     calls = {"n": 0}
 
-    def falling(*args):
+    def falling(*args, **kwargs):
         calls["n"] += 1  # 1 per step for 150 steps (5 episodes of 30 steps), then 0.1
         return {"tracking": 1.0 if calls["n"] <= 150 else 0.1}
 
