@@ -11,6 +11,14 @@ to time what the loss costs). ``--compensate`` times the lateral modes' training
 The one-time imports of a fresh process (torch, stable-baselines3, and torch's compiler
 stack that its optimisers import) are timed apart from the training, which includes
 creating the environments, the validations and writing every output file.
+
+Where the training's time goes (medians over the repeats): SB3's PPO updates (``PPO.train``,
+per gradient step), the environments' steps during the rollouts (``DummyVecEnv.step_wait``
+outside the validations), the rest of the rollouts (the policy's forward, the buffer, the
+callbacks), the validations, and the rest (setup, files). For scale, the same PPO gradient
+step in bare PyTorch (the recipe's networks, batch and losses, the smoothness loss's pairs,
+the gradient clip and the fused Adam, without SB3 around it): what no change to the code
+around PyTorch could go below.
 """
 
 from __future__ import annotations
@@ -45,6 +53,122 @@ def env_rate(mode: str, steps: int = 2000, repeats: int = 3) -> float:
     return statistics.median(rates)
 
 
+class Breakdown:
+    """Wall time spent inside SB3's PPO update, its rollouts, the vectorised environments'
+    step and the training's validations (the methods wrapped while it lives)."""
+
+    def __init__(self) -> None:
+        from stable_baselines3 import PPO
+        from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+        from stable_baselines3.common.vec_env import DummyVecEnv
+
+        from ac2mpc.agents import training
+
+        self.seconds = dict.fromkeys(("update", "rollouts", "env", "validation", "env_val"), 0.0)
+        self.steps = 0
+        self._in_validation = False
+        self._wrap(PPO, "train", "update")
+        self._wrap(OnPolicyAlgorithm, "collect_rollouts", "rollouts")
+        self._wrap(DummyVecEnv, "step_wait", "env")
+        self._wrap(training, "validate", "validation")
+        original = PPO.train
+
+        def counting(model):
+            self.steps += model.n_epochs * (model.rollout_buffer.buffer_size
+                                            * model.n_envs // model.batch_size)
+            return original(model)
+
+        PPO.train = counting
+
+    def _wrap(self, owner, name: str, key: str) -> None:
+        original = getattr(owner, name)
+
+        def timed(*args, **kwargs):
+            if key == "validation":
+                self._in_validation = True
+            t0 = time.perf_counter()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                spent = time.perf_counter() - t0
+                if key == "env" and self._in_validation:
+                    self.seconds["env_val"] += spent
+                else:
+                    self.seconds[key] += spent
+                if key == "validation":
+                    self._in_validation = False
+
+        setattr(owner, name, timed)
+
+    def parts(self, wall: float) -> dict[str, float]:
+        s = self.seconds
+        validation_in_rollouts = s["validation"]  # the callback validates inside rollouts
+        return {"PPO updates": s["update"], "environment steps": s["env"],
+                "rest of the rollouts": s["rollouts"] - s["env"] - validation_in_rollouts,
+                "validations": s["validation"],
+                "setup and files": wall - s["update"] - s["rollouts"]}
+
+
+def bare_gradient_step_ms(cfg, repeats: int = 2000) -> tuple[float, float]:
+    """(ms per PPO gradient step in bare PyTorch, ms with the smoothness loss's gradient too)
+    for the networks and batch of ``cfg`` (module docstring)."""
+    import torch
+
+    from ac2mpc.agents.training import ACTIVATIONS
+
+    obs, n, pairs = cfg_obs_size(cfg), cfg.batch_size, cfg.batch_size
+    activation = getattr(torch.nn, ACTIVATIONS[cfg.activation])
+
+    def mlp(out: int):
+        layers, size = [], obs
+        for width in cfg.net_arch:
+            layers += [torch.nn.Linear(size, width), activation()]
+            size = width
+        return torch.nn.Sequential(*layers, torch.nn.Linear(size, out))
+
+    torch.manual_seed(0)
+    actions = 2 if cfg.compensate == "both" else 1
+    pi, vf = mlp(actions), mlp(1)
+    log_std = torch.nn.Parameter(torch.zeros(actions))
+    params = [*pi.parameters(), *vf.parameters(), log_std]
+    actor = [*pi.parameters()]
+    opt = torch.optim.Adam(params, lr=1e-3, fused=True)
+    x = torch.randn(n + 2 * pairs, obs)
+    act, adv, ret, old = (torch.randn(n, actions), torch.randn(n), torch.randn(n),
+                          torch.randn(n))
+
+    def step(smooth: bool) -> None:
+        mean = pi(x if smooth else x[:n])
+        dist = torch.distributions.Normal(mean[:n], log_std.exp())
+        ratio = torch.exp(dist.log_prob(act).sum(1) - old)
+        loss = (-torch.min(adv * ratio, adv * ratio.clamp(1 - cfg.clip_range,
+                                                          1 + cfg.clip_range)).mean()
+                + 0.5 * ((ret - vf(x[:n]).flatten()) ** 2).mean() - 0.0 * dist.entropy().mean())
+        if smooth:
+            torch.autograd.grad((mean[n:n + pairs] - mean[n + pairs:]).abs().mean(), actor,
+                                retain_graph=True)
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(params, 0.5)
+        opt.step()
+
+    out = []
+    for smooth in (False, True):
+        for _ in range(200):
+            step(smooth)
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            step(smooth)
+        out.append((time.perf_counter() - t0) / repeats * 1e3)
+    return out[0], out[1]
+
+
+def cfg_obs_size(cfg) -> int:
+    from ac2mpc.envs.observations import obs_size
+
+    return obs_size(cfg.agent, cfg.compensate)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--train-steps", type=int, default=20000)
@@ -65,14 +189,19 @@ def main() -> None:
 
     torch.optim.Adam([torch.zeros(1, requires_grad=True)], fused=True)  # its lazy imports
     print(f"one-time imports of a fresh process: {time.perf_counter() - t0:.1f} s")
-    walls = []
+    walls, parts, steps = [], [], []
+    timers = Breakdown()
     for k in range(args.repeats):
+        timers.seconds = dict.fromkeys(timers.seconds, 0.0)
+        timers.steps = 0
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
             r = train(TrainConfig("ac2mpc", args.train_steps, seed=k,
                                   compensate=args.compensate,
                                   action_smoothness=args.action_smoothness), tmp)
             walls.append(time.perf_counter() - t0)
+        parts.append(timers.parts(walls[-1]))
+        steps.append(timers.steps)
     wall = statistics.median(walls)
     cfg = TrainConfig("ac2mpc", 1, compensate=args.compensate,
                       action_smoothness=args.action_smoothness)
@@ -81,6 +210,13 @@ def main() -> None:
           f"core: {wall:.1f} s wall, median of {args.repeats} seeds "
           f"({', '.join(f'{w:.1f}' for w in walls)}); {r.steps / wall:.0f} steps/s, "
           "environments, validations and files included")
+    print("where it goes, median over the repeats [s]: " + ", ".join(
+        f"{name} {statistics.median(p[name] for p in parts):.1f}" for name in parts[0]))
+    update = statistics.median(p["PPO updates"] for p in parts)
+    bare, smooth = bare_gradient_step_ms(cfg)
+    print(f"PPO gradient step: {update / statistics.median(steps) * 1e3:.2f} ms in SB3 "
+          f"({statistics.median(steps)} steps); in bare PyTorch {bare:.2f} ms, "
+          f"{smooth:.2f} ms with the smoothness loss's gradient (median of 2000)")
 
 
 if __name__ == "__main__":
