@@ -76,6 +76,48 @@ def test_the_vehicle_jerk_term_prices_the_jerk_metric_and_changes_nothing_else()
                                                          ** 2, rel=1e-9)
     assert min(terms) < -0.5  # the launch from rest: several m/s^3, not noise
 
+
+@pytest.mark.parametrize("compensate", ["throttle", "both"])
+def test_the_base_is_told_the_throttle_the_plant_got(compensate):
+    """In training and in evaluation (CompensatedController) the base controller learns the
+    composed throttle, its own plus the correction, saturated: the offset-free MPC's
+    observer predicts with it (tests/control/test_offset_free.py has why)."""
+    from ac2mpc.envs.compensation import CompensatedController
+
+    def predicting_with(observer) -> list:
+        """The command the observer predicts with at each of its updates."""
+        seen, update = [], observer.update
+
+        def recording(speed):
+            seen.append(observer._command)
+            return update(speed)
+
+        observer.update = recording
+        return seen
+
+    env = SpeedTrackingEnv("ac2mpc", episode_seconds=3.0, base="offset-free-mpc",
+                           compensate=compensate)
+    env.reset(seed=2)
+    seen = predicting_with(env.base.observer)
+    action = np.full(env.action_space.shape, 0.2, np.float32)
+    applied, own = [], []
+    for _ in range(12):
+        _, _, _, _, info = env.step(action)
+        applied.append(info["command"])
+        own.append(info["u_mpc"])
+    assert seen == applied  # each step ends with the base acting for the next
+    assert applied != own and max(applied) == 1.0  # saturated at the launch, then 0.2 more
+    policy = (lambda obs: action) if compensate == "both" else (lambda obs: float(action[0]))
+    ctl = CompensatedController("ac2mpc", policy, env.path, env.profile,
+                                base="offset-free-mpc", compensate=compensate)
+    seen = predicting_with(ctl.base.observer)
+    m, applied = env.plant.reset(), []
+    for _ in range(12):
+        c = ctl.act(m)
+        applied.append(c.pedal)
+        m = env.plant.step(c.pedal, c.steer_rate)
+    assert seen[1:] == applied[:-1]  # the first update predicts from rest (no command yet)
+
 def test_reward_terms_sum_to_the_reward_and_the_mpc_runs_inside():
     env = SpeedTrackingEnv("ac2mpc", episode_seconds=3.0)
     obs, _ = env.reset(seed=1)

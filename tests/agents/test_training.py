@@ -887,6 +887,24 @@ def test_base_controller_round_trips_and_a_policy_refuses_another_base(tmp_path,
                                              "not 'mpc'"):
         AC2MPCController(policy, ReferencePath.straight(), SpeedProfile.constant(3.0),
                          base="mpc")
+    # a policy from before the observer was told the composed throttle is refused: on the
+    # offset-free MPC it learned against a controller that cancelled its corrections
+    import zipfile
+
+    from ac2mpc.agents.policy import META_NAME
+
+    assert read_metadata(policy)["base_input"] == "applied"
+    old = tmp_path / "old.zip"
+    with zipfile.ZipFile(policy) as src, zipfile.ZipFile(old, "w") as dst:
+        for item in src.namelist():
+            data = src.read(item)
+            if item == META_NAME:
+                meta = json.loads(data)
+                del meta["base_input"]
+                data = json.dumps(meta)
+            dst.writestr(item, data)
+    with pytest.raises(ParameterError, match="offset-free MPC of an earlier version"):
+        AC2MPCController(old, ReferencePath.straight(), SpeedProfile.constant(3.0))
     # the training environment runs the base inside step
     env = SpeedTrackingEnv("ac2mpc", base="pid")
     assert isinstance(env.base, PIDController)

@@ -66,6 +66,30 @@ def test_offset_free_mpc_without_disturbance_is_the_mpc(drive_speeds):
     assert np.max(np.abs(a - b)) < 1e-9
 
 
+
+@pytest.mark.parametrize("told", [True, False])
+def test_the_observer_estimates_the_plant_from_the_command_it_got(told):
+    """A compensator adds a constant 0.1 to the offset-free MPC's throttle on the kinematic
+    plant with a known resistance of -0.8 m/s^2. Told the applied command (``applied``, as
+    AC2MPC does), the observer estimates the plant's resistance, -0.8; not told, it reads the
+    correction's 5 x 0.1 m/s^2 as part of the disturbance (-0.3) and cancels it."""
+    path, profile = ReferencePath.straight(), SpeedProfile.constant(3.0)
+    ctl, plant = OffsetFreeMPCController(path, profile), KinematicPlant(accel_bias=-0.8)
+    m = plant.reset()
+    ctl.reset()
+    for _ in range(400):  # 40 s: about 28 time constants of the estimate (0.71 1/s)
+        pedal = min(1.0, ctl.act(m).pedal + 0.1)
+        if told:
+            ctl.applied(pedal)
+        m = plant.step(pedal, 0.0)
+    expected = -0.8 if told else -0.8 + ACCEL_GAIN * 0.1
+    assert ctl.disturbances[-1] == pytest.approx(expected, abs=1e-4)
+    if told:  # the MPC's plan assumes no correction: a steady one moves the speed, as a
+        # steady resistance moves the plain MPC's (the compensator learns what to add)
+        assert m.speed - 3.0 > 0.1
+    else:  # cancelled, as any disturbance: no offset
+        assert m.speed == pytest.approx(3.0, abs=1e-3)
+
 def test_rti_of_the_augmented_problem_matches_a_converged_solve():
     # the RTI solves the augmented problem in the shifted input a' = a + d/5; the converged
     # reference has the disturbance literally in its dynamics and cost (mpc.ConvergedReference)

@@ -84,6 +84,26 @@ def policy_base(meta: dict[str, Any]) -> str | None:
     return meta.get("base", DEFAULT_BASE)
 
 
+BASE_INPUT = "applied"
+"""What an AC2MPC policy's base controller is told of the throttle: the composed one, its
+own plus the correction (``applied``; :mod:`ac2mpc.control.offset_free`). A policy without
+the field was trained before 2026-12-18, when the offset-free MPC's observer predicted with
+its own command: on that base it learned against another controller."""
+
+
+def check_base_input(meta: dict[str, Any], path: str | Path) -> None:
+    """Refuse an AC2MPC policy (or checkpoint) trained on the offset-free MPC when its
+    observer was not told the composed throttle (:data:`BASE_INPUT`); on the other bases
+    the field changes nothing."""
+    if (policy_base(meta) == "offset-free-mpc"
+            and meta.get("base_input") != BASE_INPUT):
+        raise ParameterError(
+            f"policy {str(path)!r} was trained on the offset-free MPC of an earlier version, "
+            "whose disturbance observer predicted with the MPC's own command and cancelled "
+            "the compensator's correction; this version tells it the composed command, so "
+            "the policy would run on another controller than it learned on: train it again")
+
+
 def policy_compensate(meta: dict[str, Any]) -> str:
     """What a policy corrects; policies from before lateral compensation: the throttle."""
     return meta.get("compensate", "throttle")
@@ -111,6 +131,8 @@ def load_policy(path: str | Path, agent: str, base: str | None = None,
                              f"{policy_base(meta)!r}, not {base!r}: a compensator corrects "
                              "the controller it learned on (train one with --base "
                              f"{base})")
+    if agent == "ac2mpc":
+        check_base_input(meta, path)
     mode = policy_compensate(meta)
     if compensate is not None and mode != compensate:
         raise ParameterError(f"policy {str(path)!r} compensates {mode!r}, not {compensate!r}: "

@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from ac2mpc.agents.policy import read_metadata, save_policy
+from ac2mpc.agents.policy import BASE_INPUT, check_base_input, read_metadata, save_policy
 from ac2mpc.agents.recipes import LR_SCHEDULES, RECIPE_FIELDS, RECIPES
 from ac2mpc.agents.smoothness import attach_temporal_smoothness
 from ac2mpc.control.bases import DEFAULT_BASE, check_base
@@ -754,7 +754,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
     vec = DummyVecEnv([_make_env(cfg, k) for k in range(cfg.envs)])
     meta = {"agent": cfg.agent, **ObservationBuilder(cfg.agent, cfg.compensate).metadata(),
             "terrain": cfg.terrain, "seed": cfg.seed, "recipe": cfg.recipe,
-            **({"base": cfg.base} if cfg.agent == "ac2mpc" else {}),
+            **({"base": cfg.base, "base_input": BASE_INPUT} if cfg.agent == "ac2mpc" else {}),
             **{name: getattr(cfg, name) for name in RECIPE_FIELDS},
             "net_arch": list(cfg.net_arch), "activation": cfg.activation,
             "reward_weights": cfg.reward_weights.to_dict()}
@@ -775,6 +775,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
         resumed_from = int(model.num_timesteps)
         rows = [r for r in rows if r[1] <= resumed_from]  # episodes after it are replayed
         listed = read_metadata(checkpoint)  # written with the checkpoint, so they agree
+        check_base_input(listed, checkpoint)
         validation = [v for v in listed.get("validation", state.get("validation", []))
                       if v[0] <= resumed_from]
         rollbacks = [k for k in listed.get("rollbacks", state.get("rollbacks", []))

@@ -8,7 +8,9 @@ the AC2MPC agent corrects and which also steers.
   (:class:`~ac2mpc.control.pid.PIDController`).
 
 Each is a :class:`~ac2mpc.signals.Controller` with ``set_profile`` (the training environments
-draw a reference per episode) and ``stats`` (the MPC's statistics, None for the PID).
+draw a reference per episode), ``stats`` (the MPC's statistics, None for the PID) and
+``applied(pedal)``, told the throttle the plant got after a compensator's correction (the
+offset-free MPC's observer predicts with it).
 """
 
 from __future__ import annotations

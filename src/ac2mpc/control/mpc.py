@@ -635,6 +635,11 @@ class MPCController:
         self.references = ReferenceGenerator(path, self.references.profile, cfg.stages,
                                              cfg.stage_dt, cfg.wheelbase, cfg.rear_axle)
 
+    def applied(self, pedal: float) -> None:
+        """The throttle the plant got this step: this controller's command plus whatever a
+        compensator added (AC2MPC calls it after composing). The plain MPC does not use it;
+        the offset-free MPC's disturbance observer predicts with it."""
+
     # Hooks of the offset-free MPC (:mod:`ac2mpc.control.offset_free`): the plain MPC's model
     # has no disturbance.
     def _model_correction(self, measurement) -> tuple[float, float]:

@@ -23,9 +23,15 @@ the PID's). At the start of a run the vehicle sits in its settling hole under fu
 without this the estimate would wind down to "the throttle does nothing" and the launch
 overshoot. The estimate is also limited to ``max_disturbance``.
 
-The MPC is unaware of anything added to its command (the AC2MPC compensator included): the
-filter predicts with the command the MPC itself sent, so a steady correction added by
-someone else is estimated as part of the disturbance and, in steady state, cancelled.
+The filter predicts with the command the plant got: the MPC's own, or, under an AC2MPC
+compensator, the MPC's plus the correction (:meth:`OffsetFreeMPCController.applied`, called
+by the compensator after composing; the command a vehicle's actuator received is known).
+The MPC's plan still knows nothing of future corrections (the paper's "the MPC is unaware
+of the agent"). Until 2026-12-18 the filter predicted with the MPC's own command, so a
+steady correction was estimated as part of the disturbance and, in steady state,
+cancelled; measured with the compensator trained and run each way (``ac2mpc reproduce``,
+README, the offset-free section), the correction then added nothing to the offset-free
+MPC.
 """
 
 from __future__ import annotations
@@ -293,6 +299,11 @@ class OffsetFreeMPCController(MPCController):
 
     def _sent(self, accel: float) -> None:
         self.observer.sent(accel)
+
+    def applied(self, pedal: float) -> None:
+        """The throttle the plant got this step (module docstring): the observer predicts
+        the coming step with it instead of the MPC's own command."""
+        self.observer.sent(pedal)
 
 
 __all__ = ["DisturbanceObserver", "ObserverConfig", "OffsetFreeMPCController",

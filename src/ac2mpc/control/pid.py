@@ -114,3 +114,7 @@ class PIDController:
         rate = self.steering(m)
         v_ref = self.profile(self.steering.s)
         return Command(self.speed(v_ref, m.speed), rate)
+
+    def applied(self, pedal: float) -> None:
+        """The throttle the plant got this step (the base's own plus a compensator's): the
+        PID's anti-windup acts on its own output, so it does not use it."""

@@ -179,12 +179,14 @@ class CompensatedController:
             obs = self.compensation.observe(m.speed, v_ref, base.pedal, base.steer_rate)
             _, _, pedal, rate = self.compensation.compose_both(self._policy(obs), base.pedal,
                                                                base.steer_rate)
+            self.base.applied(pedal)
             return Command(pedal, rate)
         v_ref, _ = self.tracker(m)
         self.compensation.record(m.speed, v_ref)
         base = self.base.act(m)
         obs = self.compensation.observe(m.speed, v_ref, base.pedal)
         _, pedal = self.compensation.compose(self._policy(obs), base.pedal)
+        self.base.applied(pedal)
         return Command(pedal, base.steer_rate)
 
 

@@ -176,6 +176,8 @@ class SpeedTrackingEnv(gym.Env):
                 steer_rate = self._u_mpc[1]
             else:
                 steer_rate = self.steering(self._m)
+        if self.base is not None:
+            self.base.applied(pedal)
         terminated = False
         diverged = False
         why = ""
