@@ -38,6 +38,13 @@ def test_observer_does_not_wind_up_against_a_saturated_command():
         obs.sent(1.0)
         d = obs.update(0.0)
     assert d == 0.0
+    # nor when a compensator takes the plant's command just off the bound: the MPC's own
+    # command is still there (the prediction uses the plant's)
+    for _ in range(50):
+        obs.sent(1.0)
+        obs.applied(0.998)
+        d = obs.update(0.0)
+    assert d == 0.0
     # below the bound the same innovation does move it
     obs.sent(0.5)
     assert obs.update(0.0) < 0.0

@@ -17,11 +17,15 @@ held constant) and its input target becomes ``mu - d / 5``
 (:meth:`~ac2mpc.control.mpc.BicycleMPC.solve`'s ``accel_offset``): the same solver, QP and
 constraints as the MPC, and no knowledge of the soil beyond the measured speed.
 
-Anti-windup: while the sent command sits at a bound, the disturbance estimate does not move
+Anti-windup: while the MPC's command sits at a bound, the disturbance estimate does not move
 in the direction that would push the command further into it (conditional integration, as
-the PID's). At the start of a run the vehicle sits in its settling hole under full throttle;
-without this the estimate would wind down to "the throttle does nothing" and the launch
-overshoot. The estimate is also limited to ``max_disturbance``.
+the PID's; a compensator's correction that takes the plant's command off the bound does not
+free it: measured without that, a policy whose corrections were -0.001 to -0.002 let the
+estimate wind in the launch and changed the offset-free MPC's launch, which alone moved its
+error by -0.003 m/s in 1A and +0.005 in 3A, a difference no training had made). At the
+start of a run the vehicle sits in its settling hole under full throttle; without this the
+estimate would wind down to "the throttle does nothing" and the launch overshoot. The
+estimate is also limited to ``max_disturbance``.
 
 The filter predicts with the command the plant got: the MPC's own, or, under an AC2MPC
 compensator, the MPC's plus the correction (:meth:`OffsetFreeMPCController.applied`, called
@@ -181,6 +185,7 @@ class DisturbanceObserver:
         self.speed: float | None = None
         self.disturbance = 0.0
         self._command = 0.0
+        self._own = 0.0
 
     def update(self, speed: float) -> float:
         """Correct with the speed measured at the end of a control step; returns the
@@ -196,16 +201,24 @@ class DisturbanceObserver:
         self.speed = predicted + self.gain[0] * innovation
         step = self.gain[1] * innovation
         # conditional integration: no winding further into a saturated command (a lower d
-        # asks for more throttle)
-        at_top = self._command >= self.max_command - 1e-9
-        at_bottom = self._command <= -self.max_command + 1e-9
+        # asks for more throttle); the MPC's own command, which the estimate moves: a
+        # compensator's correction that takes the plant's off the bound does not free it
+        at_top = self._own >= self.max_command - 1e-9
+        at_bottom = self._own <= -self.max_command + 1e-9
         if not ((at_top and step < 0.0) or (at_bottom and step > 0.0)):
             bound = self.config.max_disturbance
             self.disturbance = min(bound, max(-bound, self.disturbance + step))
         return self.disturbance
 
     def sent(self, command: float) -> None:
-        """The normalised acceleration command sent for the coming control step."""
+        """The normalised acceleration command the MPC sent for the coming control step (the
+        plant's too, unless :meth:`applied` says otherwise)."""
+        self._command = self._own = float(command)
+
+    def applied(self, command: float) -> None:
+        """The command the plant got for the coming control step, the MPC's plus a
+        compensator's correction: the prediction uses it; the anti-windup still reads the
+        MPC's own (:meth:`sent`)."""
         self._command = float(command)
 
     def bandwidth(self) -> float:
@@ -303,7 +316,7 @@ class OffsetFreeMPCController(MPCController):
     def applied(self, pedal: float) -> None:
         """The throttle the plant got this step (module docstring): the observer predicts
         the coming step with it instead of the MPC's own command."""
-        self.observer.sent(pedal)
+        self.observer.applied(pedal)
 
 
 __all__ = ["DisturbanceObserver", "ObserverConfig", "OffsetFreeMPCController",
