@@ -33,9 +33,11 @@ by the compensator after composing; the command a vehicle's actuator received is
 The MPC's plan still knows nothing of future corrections (the paper's "the MPC is unaware
 of the agent"). Until 2026-12-18 the filter predicted with the MPC's own command, so a
 steady correction was estimated as part of the disturbance and, in steady state,
-cancelled; measured with the compensator trained and run each way (``ac2mpc reproduce``,
-README, the offset-free section), the correction then added nothing to the offset-free
-MPC.
+cancelled. Measured with the compensator trained and run each way (``ac2mpc reproduce``,
+seeds 0-9, 100-109 and 200-209; README, the offset-free section), it adds nothing either
+way: P(AC2MPC/OF < OF-MPC) = 0.33, 0.25 and 0.18 now, 0.30, 0.13 and 0.37 before, the
+compensator's steady correction being the offset this filter already removes; none of the
+30 trainings collapsed now, 1 before.
 """
 
 from __future__ import annotations
