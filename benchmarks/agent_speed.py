@@ -55,7 +55,11 @@ def env_rate(mode: str, steps: int = 2000, repeats: int = 3) -> float:
 
 class Breakdown:
     """Wall time spent inside SB3's PPO update, its rollouts, the vectorised environments'
-    step and the training's validations (the methods wrapped while it lives)."""
+    step and the training's validations (inside the rollouts, where the callback runs them,
+    and outside: before and after ``learn``). The methods stay wrapped for the rest of the
+    process. The gradient steps are counted as SB3 takes them without a ``target_kl`` stop
+    (neither recipe has one) and with the rollout a multiple of the batch (checked by
+    ``TrainConfig``)."""
 
     def __init__(self) -> None:
         from stable_baselines3 import PPO
@@ -64,9 +68,10 @@ class Breakdown:
 
         from ac2mpc.agents import training
 
-        self.seconds = dict.fromkeys(("update", "rollouts", "env", "validation", "env_val"), 0.0)
+        self.seconds = dict.fromkeys(("update", "rollouts", "env", "validation_in",
+                                      "validation_out", "env_val"), 0.0)
         self.steps = 0
-        self._in_validation = False
+        self._in_validation = self._in_rollouts = False
         self._wrap(PPO, "train", "update")
         self._wrap(OnPolicyAlgorithm, "collect_rollouts", "rollouts")
         self._wrap(DummyVecEnv, "step_wait", "env")
@@ -86,6 +91,8 @@ class Breakdown:
         def timed(*args, **kwargs):
             if key == "validation":
                 self._in_validation = True
+            elif key == "rollouts":
+                self._in_rollouts = True
             t0 = time.perf_counter()
             try:
                 return original(*args, **kwargs)
@@ -93,25 +100,31 @@ class Breakdown:
                 spent = time.perf_counter() - t0
                 if key == "env" and self._in_validation:
                     self.seconds["env_val"] += spent
+                elif key == "validation":
+                    where = "validation_in" if self._in_rollouts else "validation_out"
+                    self.seconds[where] += spent
+                    self._in_validation = False
                 else:
                     self.seconds[key] += spent
-                if key == "validation":
-                    self._in_validation = False
+                    if key == "rollouts":
+                        self._in_rollouts = False
 
         setattr(owner, name, timed)
 
     def parts(self, wall: float) -> dict[str, float]:
         s = self.seconds
-        validation_in_rollouts = s["validation"]  # the callback validates inside rollouts
         return {"PPO updates": s["update"], "environment steps": s["env"],
-                "rest of the rollouts": s["rollouts"] - s["env"] - validation_in_rollouts,
-                "validations": s["validation"],
-                "setup and files": wall - s["update"] - s["rollouts"]}
+                "rest of the rollouts (policy, buffer, callbacks, checkpoints)":
+                    s["rollouts"] - s["env"] - s["validation_in"],
+                "validations": s["validation_in"] + s["validation_out"],
+                "setup and final files": wall - s["update"] - s["rollouts"]
+                - s["validation_out"]}
 
 
 def bare_gradient_step_ms(cfg, repeats: int = 2000) -> tuple[float, float]:
-    """(ms per PPO gradient step in bare PyTorch, ms with the smoothness loss's gradient too)
-    for the networks and batch of ``cfg`` (module docstring)."""
+    """(ms per PPO gradient step in bare PyTorch, ms with the smoothness loss's gradient too),
+    the mean over ``repeats`` steps after 200 to warm up, for the networks and batch of
+    ``cfg`` (module docstring)."""
     import torch
 
     from ac2mpc.agents.training import ACTIVATIONS
@@ -216,7 +229,7 @@ def main() -> None:
     bare, smooth = bare_gradient_step_ms(cfg)
     print(f"PPO gradient step: {update / statistics.median(steps) * 1e3:.2f} ms in SB3 "
           f"({statistics.median(steps)} steps); in bare PyTorch {bare:.2f} ms, "
-          f"{smooth:.2f} ms with the smoothness loss's gradient (median of 2000)")
+          f"{smooth:.2f} ms with the smoothness loss's gradient (mean of 2000)")
 
 
 if __name__ == "__main__":

@@ -155,6 +155,24 @@ def test_corrupt_or_mismatched_controller_json_is_a_clear_error(exported, tmp_pa
         (model / "controller.json").write_text(json.dumps(rec))
         with pytest.raises(ParameterError, match=message):
             read_controller(model)
+    # a compensator of the offset-free MPC exported before its observer was told the
+    # composed throttle is refused (it learned against a controller that cancelled its
+    # corrections); on the MPC the field changes nothing (older exports lack it)
+    for base, base_input, refused in (("offset-free-mpc", None, True),
+                                      ("offset-free-mpc", "applied", False),
+                                      ("mpc", None, False)):
+        rec = json.loads(good)
+        assert rec["base"] == "mpc" and rec["base_input"] == "applied"
+        rec["base"] = base
+        if base_input is None:
+            del rec["base_input"]
+        rec["record_sha256"] = record_digest(rec)
+        (model / "controller.json").write_text(json.dumps(rec))
+        if refused:
+            with pytest.raises(ParameterError, match="offset-free MPC of an earlier version"):
+                read_controller(model)
+        else:
+            assert read_controller(model)["base"] == base
     (model / "controller.json").write_text(good)
     (model / "policy.onnx").write_bytes(b"not the exported network")
     with pytest.raises(ParameterError, match=r"does not match .*\(hash differs\)"):

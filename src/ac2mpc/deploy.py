@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ac2mpc.control.bases import BASES, DEFAULT_BASE
+from ac2mpc.control.bases import BASES, DEFAULT_BASE, check_base_input
 from ac2mpc.control.mpc import MPCConfig
 from ac2mpc.control.reference import ReferencePath, SpeedProfile
 from ac2mpc.envs.compensation import CompensatedController
@@ -84,6 +84,7 @@ def read_controller(folder: str | Path) -> dict[str, Any]:
         base = rec.setdefault("base", DEFAULT_BASE)  # exports from before --base: the MPC
         if base not in BASES:
             raise ParameterError(f"{f}: base = {base!r}; choose one of {', '.join(BASES)}")
+        check_base_input(base, rec.get("base_input"), f"exported controller {str(f)!r}")
         mpc = rec.get("mpc") or {}
         if not isinstance(mpc, dict):
             raise ParameterError(f"{f}: mpc = {mpc!r} must be a table of MPC settings")

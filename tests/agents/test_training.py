@@ -872,6 +872,7 @@ def test_rollback_needs_the_best_policy_kept():
 
 def test_base_controller_round_trips_and_a_policy_refuses_another_base(tmp_path, capsys):
     from ac2mpc.cli import main
+    from ac2mpc.control.mpc import MPCController
     from ac2mpc.control.offset_free import OffsetFreeMPCController
     from ac2mpc.control.pid import PIDController
 
@@ -905,6 +906,20 @@ def test_base_controller_round_trips_and_a_policy_refuses_another_base(tmp_path,
             dst.writestr(item, data)
     with pytest.raises(ParameterError, match="offset-free MPC of an earlier version"):
         AC2MPCController(old, ReferencePath.straight(), SpeedProfile.constant(3.0))
+    # the same policy said to be the plain MPC's loads: the field matters on that base only
+    meta["base"] = "mpc"
+    with zipfile.ZipFile(policy) as src, zipfile.ZipFile(tmp_path / "mpc.zip", "w") as dst:
+        for item in src.namelist():
+            dst.writestr(item, json.dumps(meta) if item == META_NAME else src.read(item))
+    assert isinstance(AC2MPCController(tmp_path / "mpc.zip", ReferencePath.straight(),
+                                       SpeedProfile.constant(3.0)).base, MPCController)
+    # a finished old run is not reported as done: re-running its command refuses it
+    os.replace(policy, tmp_path / "new.zip")
+    os.replace(old, policy)
+    assert main(["train", "--controller", "ac2mpc", "--base", "offset-free-mpc", "--steps",
+                 "300", "--seed", "2", "--out", str(tmp_path / "of"), "--no-progress"]) == 2
+    assert "offset-free MPC of an earlier version" in capsys.readouterr().err
+    os.replace(tmp_path / "new.zip", policy)
     # the training environment runs the base inside step
     env = SpeedTrackingEnv("ac2mpc", base="pid")
     assert isinstance(env.base, PIDController)

@@ -119,6 +119,7 @@ def export_policy(policy: str | Path, out: str | Path) -> dict[str, Any]:
         "format": FORMAT, "agent": agent, "compensate": compensate,
         "observation": ObservationBuilder(agent, compensate).metadata(),
         "base": policy_base(meta),
+        "base_input": meta.get("base_input") if agent == "ac2mpc" else None,
         "mpc": asdict(MPCConfig()) if agent == "ac2mpc" else None,
         "recipe": meta.get("recipe"),
         "training": {k: meta.get(k) for k in ("seed", "steps", "terrain", "recipe",

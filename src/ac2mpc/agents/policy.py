@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from ac2mpc.control.bases import DEFAULT_BASE, check_base
+from ac2mpc.control.bases import check_base_input as _check_base_input
 from ac2mpc.envs.observations import ObservationBuilder, check_agent, obs_size
 from ac2mpc.errors import ParameterError
 from ac2mpc.files import write_atomic
@@ -84,24 +85,10 @@ def policy_base(meta: dict[str, Any]) -> str | None:
     return meta.get("base", DEFAULT_BASE)
 
 
-BASE_INPUT = "applied"
-"""What an AC2MPC policy's base controller is told of the throttle: the composed one, its
-own plus the correction (``applied``; :mod:`ac2mpc.control.offset_free`). A policy without
-the field was trained before 2026-12-18, when the offset-free MPC's observer predicted with
-its own command: on that base it learned against another controller."""
-
-
 def check_base_input(meta: dict[str, Any], path: str | Path) -> None:
-    """Refuse an AC2MPC policy (or checkpoint) trained on the offset-free MPC when its
-    observer was not told the composed throttle (:data:`BASE_INPUT`); on the other bases
-    the field changes nothing."""
-    if (policy_base(meta) == "offset-free-mpc"
-            and meta.get("base_input") != BASE_INPUT):
-        raise ParameterError(
-            f"policy {str(path)!r} was trained on the offset-free MPC of an earlier version, "
-            "whose disturbance observer predicted with the MPC's own command and cancelled "
-            "the compensator's correction; this version tells it the composed command, so "
-            "the policy would run on another controller than it learned on: train it again")
+    """Refuse an AC2MPC policy (or checkpoint) of the offset-free MPC from before its observer
+    was told the composed throttle (:func:`ac2mpc.control.bases.check_base_input`)."""
+    _check_base_input(policy_base(meta), meta.get("base_input"), f"policy {str(path)!r}")
 
 
 def policy_compensate(meta: dict[str, Any]) -> str:

@@ -38,10 +38,10 @@ from typing import Any
 
 import numpy as np
 
-from ac2mpc.agents.policy import BASE_INPUT, check_base_input, read_metadata, save_policy
+from ac2mpc.agents.policy import check_base_input, read_metadata, save_policy
 from ac2mpc.agents.recipes import LR_SCHEDULES, RECIPE_FIELDS, RECIPES
 from ac2mpc.agents.smoothness import attach_temporal_smoothness
-from ac2mpc.control.bases import DEFAULT_BASE, check_base
+from ac2mpc.control.bases import BASE_INPUT, DEFAULT_BASE, check_base
 from ac2mpc.control.reference import SpeedProfile
 from ac2mpc.envs.observations import ObservationBuilder, check_agent, check_compensate
 from ac2mpc.envs.rewards import RewardWeights
@@ -745,6 +745,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
             raise ParameterError(f"{out} holds a training run with other settings "
                                  f"({', '.join(diff)}); use a new --out or remove it")
         if state.get("finished") and final.exists() and state["steps"] >= cfg.steps:
+            check_base_input(read_metadata(final), final)
             rows = _read_curve(curve_file)
             return TrainResult(out, state["steps"], len(rows), state["steps"], 0.0, rows,
                                curve_health(rows), state.get("validation", []), already=True)

@@ -27,6 +27,26 @@ DEFAULT_BASE = "mpc"
 """The paper's."""
 
 
+BASE_INPUT = "applied"
+"""What a compensator's base controller is told of the throttle: the composed one, its own
+plus the correction (``applied``; :mod:`ac2mpc.control.offset_free`). Policies and exports
+record it; one without it was trained before 2026-12-18, when the offset-free MPC's
+observer predicted with its own command: on that base it learned against another
+controller."""
+
+
+def check_base_input(base: str | None, base_input: str | None, what: str) -> None:
+    """Refuse ``what`` (a policy, a checkpoint, an export) of a compensator trained on the
+    offset-free MPC whose observer was not told the composed throttle (:data:`BASE_INPUT`);
+    on the other bases it changes nothing."""
+    if base == "offset-free-mpc" and base_input != BASE_INPUT:
+        raise ParameterError(
+            f"{what} was trained on the offset-free MPC of an earlier version, whose "
+            "disturbance observer predicted with the MPC's own command and cancelled the "
+            "compensator's correction; this version tells it the composed command, so the "
+            "policy would run on another controller than it learned on: train it again")
+
+
 def check_base(base: str) -> str:
     if base not in BASES:
         raise ParameterError(f"base = {base!r}; choose one of {', '.join(BASES)}")
@@ -43,4 +63,5 @@ def make_base(base: str, path: ReferencePath, profile: SpeedProfile,
     return PIDController(path, profile, PIDSpeed(dt=control_period))
 
 
-__all__ = ["BASES", "DEFAULT_BASE", "check_base", "make_base"]
+__all__ = ["BASES", "BASE_INPUT", "DEFAULT_BASE", "check_base", "check_base_input",
+           "make_base"]

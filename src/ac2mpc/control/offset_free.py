@@ -7,7 +7,7 @@ augments the prediction model with a disturbance state and estimates it online:
 
     v_{k+1} = v_k + T (5 a_k + d_k)        d_{k+1} = d_k + w_k        y_k = v_k + e_k
 
-with ``T`` the control period, ``a`` the normalised acceleration command the MPC sent, ``d``
+with ``T`` the control period, ``a`` the normalised acceleration command the plant got, ``d``
 [m/s^2] everything the model misses along the speed (soil, slope, drivetrain) as one slowly
 varying acceleration, ``w`` its random walk (standard deviation ``disturbance_walk`` per
 control step) and ``e`` the speed measurement's noise (``speed_noise``). The estimate comes
