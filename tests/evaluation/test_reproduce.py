@@ -228,6 +228,18 @@ def test_late_collapse_of_a_training_run_is_reported(tmp_path):
     assert health_counts(eff, "ac2mpc") == (
         "collapsed 1 of 2 (seed 0; last policy's validation 95% of the best), "
         "degraded 1 of 2 (seed 0; last policy's validation 95% of the best)")
+    # a compensator whose best validation was the one before training delivers that
+    # (untrained) policy: counted, the run without the record is not
+    from ac2mpc.evaluation.reproduce import untrained_counts
+
+    assert untrained_counts(eff, "ac2mpc") == "0 of 0"
+    (tmp_path / "ac2mpc_seed0" / "training_summary.json").write_text(
+        json.dumps({"validation_best": 120.0, "validation_last": 114.0,
+                    "final_policy_steps": 0}))
+    (tmp_path / "ac2mpc_seed1" / "training_summary.json").write_text(
+        json.dumps({"final_policy_steps": 8080}))
+    eff = training_efficiency(tmp_path, mpc_error=0.5)
+    assert untrained_counts(eff, "ac2mpc") == "1 of 2 (seed 0)"
 
 
 def test_the_summary_names_the_collapse_windows_the_runs_were_judged_on(tmp_path):

@@ -267,6 +267,7 @@ def training_efficiency(train_dir: Path, mpc_error: float) -> list[dict]:
                     "final_reward_20pct": final, "steps_to_mpc": steps_below(curve, mpc_error),
                     "resumed_from": stored.get("resumed_from", 0), **curve_health(curve),
                     "last_validation_over_best": last_validation_ratio(stored),
+                    "delivered_steps": stored.get("final_policy_steps"),
                     "lateral_worse_speeds": stored.get("lateral_worse_speeds"),
                     "lateral_speeds": stored.get("lateral_speeds")})
     return out
@@ -285,6 +286,16 @@ def lateral_counts(eff: list[dict], agent: str = "ac2mpc-both") -> str:
                       for e in worse)
     return (f"{len(worse)} of {len(known)}" + (f" (seeds {seeds})" if worse else "")
             + ("" if len(known) == len(runs) else f"; {len(runs) - len(known)} not recorded"))
+
+
+def untrained_counts(eff: list[dict], agent: str) -> str:
+    """'k of n (seeds ...)': how many of a compensator's runs deliver the policy validated
+    before training (step 0, the base controller with a correction near 0) because no
+    trained policy validated better; runs without the record (no kept best) not counted."""
+    runs = [e for e in eff if e["agent"] == agent and e.get("delivered_steps") is not None]
+    kept = [e["seed"] for e in runs if e["delivered_steps"] == 0]
+    return f"{len(kept)} of {len(runs)}" + (
+        f" (seed{'s' if len(kept) > 1 else ''} {', '.join(map(str, kept))})" if kept else "")
 
 
 def health_counts(eff: list[dict], agent: str) -> str:
@@ -513,6 +524,11 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
         f"AC²MPC: {health_counts(eff, 'ac2mpc')}. AC: {health_counts(eff, 'ac')}. "
         f"AC²MPC/OF: {health_counts(eff, 'ac2mpc-of')}. "
         f"AC²MPC (both): {health_counts(eff, 'ac2mpc-both')}.",
+        "",
+        "Compensators delivering their untrained policy (the one validated before "
+        "training, a correction near 0: no trained policy validated better): AC²MPC "
+        f"{untrained_counts(eff, 'ac2mpc')}, AC²MPC/OF {untrained_counts(eff, 'ac2mpc-of')}, "
+        f"AC²MPC (both) {untrained_counts(eff, 'ac2mpc-both')}.",
         "",
         "AC²MPC (both) policies whose lateral RMS on a validation episode is above the "
         "untrained compensator's (the MPC alone) at some of the validation speeds: "
