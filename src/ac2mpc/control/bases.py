@@ -44,7 +44,8 @@ def check_base_input(base: str | None, base_input: str | None, what: str) -> Non
             f"{what} was trained on the offset-free MPC of an earlier version, whose "
             "disturbance observer predicted with the MPC's own command and cancelled the "
             "compensator's correction; this version tells it the composed command, so the "
-            "policy would run on another controller than it learned on: train it again")
+            "policy would run on another controller than it learned on: train it again "
+            "(into a new folder, or remove the old run's)")
 
 
 def check_base(base: str) -> str:
