@@ -76,14 +76,6 @@ class Breakdown:
         self._wrap(OnPolicyAlgorithm, "collect_rollouts", "rollouts")
         self._wrap(DummyVecEnv, "step_wait", "env")
         self._wrap(training, "validate", "validation")
-        original = PPO.train
-
-        def counting(model):
-            self.steps += model.n_epochs * (model.rollout_buffer.buffer_size
-                                            * model.n_envs // model.batch_size)
-            return original(model)
-
-        PPO.train = counting
 
     def _wrap(self, owner, name: str, key: str) -> None:
         original = getattr(owner, name)
@@ -93,6 +85,10 @@ class Breakdown:
                 self._in_validation = True
             elif key == "rollouts":
                 self._in_rollouts = True
+            elif key == "update":  # the gradient steps this update takes
+                model = args[0]
+                self.steps += model.n_epochs * (model.rollout_buffer.buffer_size
+                                                * model.n_envs // model.batch_size)
             t0 = time.perf_counter()
             try:
                 return original(*args, **kwargs)
@@ -128,8 +124,9 @@ def bare_gradient_step_ms(cfg, repeats: int = 2000) -> tuple[float, float]:
     import torch
 
     from ac2mpc.agents.training import ACTIVATIONS
+    from ac2mpc.envs.observations import obs_size
 
-    obs, n, pairs = cfg_obs_size(cfg), cfg.batch_size, cfg.batch_size
+    obs, n, pairs = obs_size(cfg.agent, cfg.compensate), cfg.batch_size, cfg.batch_size
     activation = getattr(torch.nn, ACTIVATIONS[cfg.activation])
 
     def mlp(out: int):
@@ -174,12 +171,6 @@ def bare_gradient_step_ms(cfg, repeats: int = 2000) -> tuple[float, float]:
             step(smooth)
         out.append((time.perf_counter() - t0) / repeats * 1e3)
     return out[0], out[1]
-
-
-def cfg_obs_size(cfg) -> int:
-    from ac2mpc.envs.observations import obs_size
-
-    return obs_size(cfg.agent, cfg.compensate)
 
 
 def main() -> None:

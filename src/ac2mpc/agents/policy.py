@@ -10,8 +10,7 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
-from ac2mpc.control.bases import DEFAULT_BASE, check_base
-from ac2mpc.control.bases import check_base_input as _check_base_input
+from ac2mpc.control.bases import DEFAULT_BASE, check_base, check_base_input
 from ac2mpc.envs.observations import ObservationBuilder, check_agent, obs_size
 from ac2mpc.errors import ParameterError
 from ac2mpc.files import write_atomic
@@ -85,10 +84,11 @@ def policy_base(meta: dict[str, Any]) -> str | None:
     return meta.get("base", DEFAULT_BASE)
 
 
-def check_base_input(meta: dict[str, Any], path: str | Path) -> None:
+def check_policy_base_input(meta: dict[str, Any], path: str | Path) -> None:
     """Refuse an AC2MPC policy (or checkpoint) of the offset-free MPC from before its observer
-    was told the composed throttle (:func:`ac2mpc.control.bases.check_base_input`)."""
-    _check_base_input(policy_base(meta), meta.get("base_input"), f"policy {str(path)!r}")
+    was told the composed throttle (:func:`ac2mpc.control.bases.check_base_input`); AC
+    policies have no base and pass."""
+    check_base_input(policy_base(meta), meta.get("base_input"), f"policy {str(path)!r}")
 
 
 def policy_compensate(meta: dict[str, Any]) -> str:
@@ -118,8 +118,7 @@ def load_policy(path: str | Path, agent: str, base: str | None = None,
                              f"{policy_base(meta)!r}, not {base!r}: a compensator corrects "
                              "the controller it learned on (train one with --base "
                              f"{base})")
-    if agent == "ac2mpc":
-        check_base_input(meta, path)
+    check_policy_base_input(meta, path)
     mode = policy_compensate(meta)
     if compensate is not None and mode != compensate:
         raise ParameterError(f"policy {str(path)!r} compensates {mode!r}, not {compensate!r}: "

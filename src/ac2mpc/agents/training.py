@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from ac2mpc.agents.policy import check_base_input, read_metadata, save_policy
+from ac2mpc.agents.policy import check_policy_base_input, read_metadata, save_policy
 from ac2mpc.agents.recipes import LR_SCHEDULES, RECIPE_FIELDS, RECIPES
 from ac2mpc.agents.smoothness import attach_temporal_smoothness
 from ac2mpc.control.bases import BASE_INPUT, DEFAULT_BASE, check_base
@@ -745,7 +745,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
             raise ParameterError(f"{out} holds a training run with other settings "
                                  f"({', '.join(diff)}); use a new --out or remove it")
         if state.get("finished") and final.exists() and state["steps"] >= cfg.steps:
-            check_base_input(read_metadata(final), final)
+            check_policy_base_input(read_metadata(final), final)
             rows = _read_curve(curve_file)
             return TrainResult(out, state["steps"], len(rows), state["steps"], 0.0, rows,
                                curve_health(rows), state.get("validation", []), already=True)
@@ -776,7 +776,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
         resumed_from = int(model.num_timesteps)
         rows = [r for r in rows if r[1] <= resumed_from]  # episodes after it are replayed
         listed = read_metadata(checkpoint)  # written with the checkpoint, so they agree
-        check_base_input(listed, checkpoint)
+        check_policy_base_input(listed, checkpoint)
         validation = [v for v in listed.get("validation", state.get("validation", []))
                       if v[0] <= resumed_from]
         rollbacks = [k for k in listed.get("rollbacks", state.get("rollbacks", []))

@@ -17,7 +17,12 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from ac2mpc.agents.policy import check_base_input, policy_base, policy_compensate, read_metadata
+from ac2mpc.agents.policy import (
+    check_policy_base_input,
+    policy_base,
+    policy_compensate,
+    read_metadata,
+)
 from ac2mpc.agents.recipes import RECIPES
 from ac2mpc.agents.training import (
     COLLAPSE_FRACTION,
@@ -563,7 +568,7 @@ def find_policies(folder: Path) -> dict[str, dict[int, Path]]:
     found: dict[str, dict[int, Path]] = {}
     for final in sorted(Path(folder).rglob(FINAL_POLICY)):
         meta = read_metadata(final)
-        check_base_input(meta, final)  # a run file made with it would be reused
+        check_policy_base_input(meta, final)  # a run file made with it would be reused
         run = run_name(meta["agent"], policy_base(meta), policy_compensate(meta))
         files = [(run, FINAL_POLICY)]
         if run in ("ac", "ac2mpc"):
