@@ -189,6 +189,7 @@ def test_simulate_with_the_deployed_controller(exported, tmp_path):
     summary = json.loads(res.stdout)
     assert summary["controller"] == "deployed" and summary["distance_m"] > 0.5
     assert summary["base"] == "mpc"  # from the export: the command line names none
+    assert summary["model"] == str(d / "model")  # which export ran (once only "policy": null)
     missing = subprocess.run([sys.executable, "-m", "ac2mpc.cli", "simulate", "--controller",
                               "deployed", "--terrain", "terrain-1", "--duration", "3",
                               "--out", str(tmp_path / "p")], capture_output=True, text=True,

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import re
 import signal
 import sys
@@ -37,11 +38,15 @@ from ac2mpc.evaluation.runs import BASELINES, EVALUATED
 from ac2mpc.evaluation.simulation import (
     CONTROLLERS,
     PLANTS,
+    SHORTFALL_SPEED,
+    SHORTFALL_WARNING,
     SimulationSetup,
     check_controller_inputs,
     check_path_start,
     end_warning,
     fallback_warning,
+    short_of_reference,
+    shortfall_warning,
     simulate,
     start_warnings,
 )
@@ -178,7 +183,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             print(f"ac2mpc: {warning}", file=sys.stderr)
     summary = simulate(setup, args.out)
     out = Path(args.out)
-    for warning in (fallback_warning(summary), end_warning(summary)):
+    for warning in (fallback_warning(summary), end_warning(summary),
+                    shortfall_warning(summary) if args.controller != "open-loop" else None):
         if warning:
             print(f"ac2mpc: {warning}", file=sys.stderr)
     if args.json:
@@ -239,8 +245,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     whole = (f" (whole rollouts of {cfg.rollout_steps})" if r.steps != cfg.steps and not done
              else "")
     print(f"{args.controller}{on} (recipe {cfg.recipe}): {what} to {r.steps} steps{whole}, "
-          f"{r.episodes} episodes in {r.wall_seconds:.1f} s; 90% of the final reward at step "
-          f"{s90:.0f}")
+          f"{r.episodes} episodes in {r.wall_seconds:.1f} s; 90% of the final reward "
+          + (f"at step {s90:.0f}" if math.isfinite(s90) else
+             "not judged (too few episodes)" if r.episodes < 5 else "never reached"))
     print(f"{'holds' if done else 'wrote'} {out / UNDERTRAINED_POLICY}, {out / FINAL_POLICY}, "
           f"{out / CURVE_FILE}, {out / SUMMARY_FILE}, {out / 'training_curve.png'}")
     print(f"training {health_text(r.health)}")
@@ -278,6 +285,15 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         print(f"ac2mpc: {warning}", file=sys.stderr)
     rows = evaluate(args.policies, args.terrain, args.profile, args.path, controllers,
                     args.duration, args.out, workers=args.workers)
+    short = [f"{r['controller']} (seed {r['seed']})" for r in rows
+             if short_of_reference(r.get("full_throttle_short_s"), args.duration)]
+    if short:
+        print(f"ac2mpc: warning: {len(short)} of {len(rows)} runs spent more than "
+              f"{100 * SHORTFALL_WARNING:.0f}% of the time at full throttle "
+              f"{SHORTFALL_SPEED:g} m/s or more below the reference ({', '.join(short[:4])}"
+              f"{', ...' if len(short) > 4 else ''}): the vehicle cannot go that fast there, "
+              "so their speed errors measure the vehicle, not the controllers",
+              file=sys.stderr)
     out = Path(args.out)
     print(f"{len(rows)} runs: {out / 'results.csv'}, {out / 'summary.md'}, "
           f"{out / 'figures' / 'custom.png'}")

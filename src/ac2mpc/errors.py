@@ -60,6 +60,9 @@ def check_range(
     if high is not None and (x > high or (high_open and x == high)):
         bad = True
     if bad:
+        shown = f"{x:g}"
+        if shown in (lo, hi) and float(shown) != x:  # outside by less than %g shows
+            shown = repr(x)
         raise ParameterError(
-            f"{name} = {x:g}{suffix} is outside the allowed range {interval}{suffix}")
+            f"{name} = {shown}{suffix} is outside the allowed range {interval}{suffix}")
     return x

@@ -361,6 +361,8 @@ def test_recipe_round_trips_into_policy_metadata(tmp_path, recipe, capsys):
                  "--recipe", recipe, "--out", str(tmp_path), "--no-progress"]) == 0
     closing = capsys.readouterr().out.splitlines()
     assert f"recipe {recipe}" in closing[0] and closing[-1].startswith("training ")
+    # 300 steps hold too few episodes for a final reward (it once read "at step nan")
+    assert closing[0].endswith("90% of the final reward not judged (too few episodes)")
     # run again: nothing to train, and it says so instead of "resumed" and "wrote"
     assert main(["train", "--controller", "ac2mpc", "--steps", "300", "--seed", "2",
                  "--recipe", recipe, "--out", str(tmp_path), "--no-progress"]) == 0
@@ -1032,6 +1034,31 @@ def test_a_terrain_the_vehicle_sinks_through_is_refused_before_training(tmp_path
     with pytest.raises(DivergenceError, match=r"cannot drive on it at 1.5 m/s .*sinkage"):
         train(TrainConfig("ac2mpc", 600, terrain=str(snow)), tmp_path / "snow")
     assert not (tmp_path / "snow").exists()
+
+
+def test_a_terrain_the_vehicle_cannot_move_on_is_refused_before_training(tmp_path):
+    """A soil without shear strength (no cohesion, friction 0.01 deg) and a course that
+    climbs 60% from 5 m on, where the MPC alone at full throttle goes nowhere: training
+    once ran on both and exited 0 (its episodes sat still). Refused, with where and how
+    fast the vehicle got; the same soil's flat neighbour with friction trains."""
+    from ac2mpc.agents import training
+
+    slick = tmp_path / "slick.toml"
+    soil = ("bekker_kphi = 1.5e6\nbekker_kc = 0\nbekker_n = 1.1\nmohr_cohesion = 0\n"
+            "mohr_friction_deg = {}\njanosi_shear = 0.025\nelastic_stiffness = 1e8\n"
+            "damping = 3e4\n")
+    slick.write_text(soil.format(0.01))
+    climb = tmp_path / "climb.toml"
+    climb.write_text('[[segment]]\nx_m = 0.0\nsoil = "terrain-3"\n[[segment]]\nx_m = 5.0\n'
+                     'soil = "terrain-3"\ngrade_percent = 60.0\n')
+    for terrain, agent in ((slick, "ac2mpc"), (slick, "ac"), (climb, "ac2mpc")):
+        with pytest.raises(ParameterError, match=r"gets stuck on it at 4 m/s: .* came "
+                                                 r"-?\d+\.\d+ m, at a mean throttle"):
+            train(TrainConfig(agent, 600, terrain=str(terrain)), tmp_path / "out")
+        assert not (tmp_path / "out").exists()  # refused before any output
+    grippy = tmp_path / "grippy.toml"
+    grippy.write_text(soil.format(30.0))
+    training.check_drivable(TrainConfig("ac2mpc", 600, terrain=str(grippy)))
 
 
 def test_a_terrain_file_is_one_setting_by_its_contents(tmp_path, monkeypatch):

@@ -2,9 +2,11 @@
 
 import csv
 import json
+import math
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from ac2mpc.cli import main
@@ -371,6 +373,43 @@ def test_a_run_that_would_measure_nothing_is_warned_of(tmp_path):
     res = run_cli("simulate", "--controller", "mpc", "--plant", "kinematic", "--duration",
                   "1", "--out", str(tmp_path / "b"))
     assert res.returncode == 0 and res.stderr.strip() == "", res.stderr[-500:]
+
+
+def test_a_run_that_cannot_do_what_it_is_asked_is_warned_of(tmp_path, capsys):
+    """Allowed, but not what the user asked for, and once silent: a profile that comes to
+    0 m/s after its start (a speed against distance stops the vehicle there for good), a
+    path that turns tighter than the steering can (a 3 m U-turn; the bicycle's tightest is
+    4.29 m), and a run whose vehicle cannot go as fast as asked (a soil without shear
+    strength: 10 s at full throttle at 0.02 m/s, its 'speed error' 2.99 m/s). A usual run on
+    soil has none (the MPC's launch: 0.3 s at full throttle short of 3 m/s on terrain-1)."""
+    stop = tmp_path / "stop.csv"
+    stop.write_text("s_m,v_mps\n0,3\n15,3\n20,0\n25,0\n30,3\n200,3\n")
+    a = np.linspace(0.0, math.pi, 30)
+    turn = tmp_path / "uturn.csv"
+    turn.write_text("x_m,y_m\n0,0\n" + "".join(
+        f"{10 + 3 * math.sin(t):.6f},{3 - 3 * math.cos(t):.6f}\n" for t in a) + "0,6\n")
+    res = run_cli("simulate", "--controller", "mpc", "--plant", "kinematic", "--path",
+                  str(turn), "--profile", str(stop), "--duration", "1", "--out",
+                  str(tmp_path / "a"))
+    assert res.returncode == 0, res.stderr[-500:]
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 2, lines
+    assert "asks 0 m/s at s = 20 m" in lines[0] and "never driven" in lines[0]
+    assert "radius of 3 m" in lines[1] and "tighter than the vehicle can turn" in lines[1]
+    slick = tmp_path / "slick.toml"
+    slick.write_text("bekker_kphi = 1.5e6\nbekker_kc = 0\nbekker_n = 1.1\nmohr_cohesion = 0\n"
+                     "mohr_friction_deg = 0.01\njanosi_shear = 0.025\n"
+                     "elastic_stiffness = 1e8\ndamping = 3e4\n")
+    assert main(["simulate", "--controller", "mpc", "--terrain", str(slick), "--duration",
+                 "10", "--out", str(tmp_path / "s"), "--json"]) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["full_throttle_short_s"] > 9.0
+    assert "the throttle was at its top for 10.0 s of 10.0 s" in captured.err
+    assert main(["simulate", "--controller", "mpc", "--terrain", "terrain-1", "--duration",
+                 "30", "--out", str(tmp_path / "t"), "--json"]) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["full_throttle_short_s"] < 1.0
+    assert "warning" not in captured.err
 
 
 def test_a_run_past_its_paths_end_says_so(tmp_path, capsys):

@@ -27,6 +27,25 @@ def test_projection_gives_arc_length_and_signed_lateral_error():
     assert s == pytest.approx(30.0 + 0.6, abs=1.0) and e == pytest.approx(0.7, abs=0.05)
 
 
+def test_the_lateral_error_is_the_distance_to_the_path_near_a_vertex():
+    """On a path of few, long segments the heading blends from each segment's middle into
+    the next one's; the lateral error is still the distance to the closest point (it once
+    read the offset across the blended heading: 4.62 m for a point 5 m from a 90 deg
+    corner's segment, 2.63 m for one 10.3 m off). Exact up to rounding: these are
+    distances to straight segments."""
+    corner = ReferencePath(np.array([[0.0, 0.0], [40.0, 0.0], [40.0, 40.0]]))
+    assert corner.project(30.0, 5.0, s_hint=30.0) == pytest.approx((30.0, 5.0), abs=1e-12)
+    assert corner.project(35.0, 3.0, s_hint=30.0) == pytest.approx((35.0, 3.0), abs=1e-12)
+    # beyond the vertex on the outside of the left turn: right of the path, at the vertex
+    s, e = corner.project(45.0, -5.0, s_hint=40.0)
+    assert s == pytest.approx(40.0) and e == pytest.approx(-math.hypot(5.0, 5.0), abs=1e-12)
+    # on the second segment, inside the turn (left of the path, which heads +y there)
+    assert corner.project(37.0, 45.0, s_hint=85.0) == pytest.approx((85.0, 3.0), abs=1e-12)
+    back = ReferencePath(np.array([[0.0, 0.0], [30.0, 0.0], [0.0, 0.0]]))
+    assert back.project(27.54, 10.32, s_hint=30.0) == pytest.approx((27.54, 10.32),
+                                                                     abs=1e-12)
+
+
 @pytest.mark.parametrize("shape", ["circle", "figure-8"])
 def test_a_closed_path_starts_at_its_start_not_its_end(shape):
     """A closed path ends where it starts, and its end continues straight past the start:

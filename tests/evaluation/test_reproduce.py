@@ -88,6 +88,20 @@ def test_policies_are_found_under_their_own_rows(tiny_run):
     assert all(set(seeds) == {0} for seeds in found.values())
 
 
+def test_a_run_no_longer_than_its_undertrained_policy_has_no_undertrained_row(tmp_path):
+    """Its policy_undertrained.zip is its last policy: evaluate listed ac2mpc and u-ac2mpc
+    with the same numbers. Found only as ac2mpc, and asked for by name, refused saying why."""
+    from ac2mpc.agents.training import TrainConfig, train
+    from ac2mpc.errors import ParameterError
+    from ac2mpc.evaluation.reproduce import find_policies
+
+    train(TrainConfig("ac2mpc", 600, seed=3), tmp_path / "short")
+    assert set(find_policies(tmp_path)) == {"ac2mpc"}
+    with pytest.raises(ParameterError, match=r"no u-ac2mpc policies .*none beside its final"):
+        evaluate(tmp_path, "terrain-1", "constant:3", "straight", ["u-ac2mpc"], 3.0,
+                 tmp_path / "eval")
+
+
 def test_every_base_and_mode_train_accepts_has_a_row_and_clashes_are_refused(tiny_run,
                                                                              tmp_path):
     """``train`` takes any --base with any --compensate; ``evaluate`` once failed with a bare

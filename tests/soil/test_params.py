@@ -70,6 +70,15 @@ def test_bad_values_name_field_value_and_range(key, value, shown):
         SoilParams(**{**GOOD, key: value})
 
 
+def test_a_value_just_outside_its_range_is_shown_with_its_digits():
+    """1.0000001e8 was refused as '1e+08 ... outside the allowed range [0, 1e+08]'."""
+    with pytest.raises(ParameterError, match=r"bekker_kphi = 100000001\.0 Pa/m\^n is outside "
+                                             r"the allowed range \[0, 1e\+08\]"):
+        SoilParams(**{**GOOD, "bekker_kphi": 1.00000001e8})
+    with pytest.raises(ParameterError, match=r"bekker_kphi = 2e\+08 Pa/m\^n is outside"):
+        SoilParams(**{**GOOD, "bekker_kphi": 2e8})  # plainly outside: the short form
+
+
 def test_a_value_out_of_range_in_a_file_names_the_file(tmp_path):
     f = write_toml(tmp_path, {**GOOD, "elastic_stiffness": -5e7})
     with pytest.raises(ParameterError, match=r"^soil file '.*soil\.toml': elastic_stiffness = "

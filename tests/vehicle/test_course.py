@@ -73,13 +73,18 @@ damping = 5e4
      "segment 2: x_m = -3 must be greater"),
     ('[[segment]]\nx_m = 0.0\nsoil = "mud"\n', "segment 1: soil = 'mud' is unknown"),
     ('[[segment]]\nx_m = 0.0\nsoil = "rigid"\ngrade_percent = 120.0\n',
-     "segment 1 grade_percent = 120"),
+     "segment 1: grade_percent = 120"),
+    # beyond 1e15 m the arc lengths lost the vehicle's metres (it read x = 0 at 3 m/s)
+    ('[[segment]]\nx_m = -1e300\nsoil = "rigid"\n[[segment]]\nx_m = 1e300\nsoil = "rigid"\n',
+     "segment 1: x_m = -1e+300 m is outside the allowed range [-1e+07, 1e+07] m"),
     ('[[segment]]\nx_m = 0.0\nsoil = "rigid"\nslope = 3\n', "segment 1: unknown key(s) slope"),
     ('[[segment]]\nsoil = "rigid"\n', "segment 1: missing key x_m"),
     ('[[segment]]\nx_m = 0.0\nsoil = { bekker_kphi = 1.0 }\n', "segment 1: soil table"),
 ])
 def test_bad_courses_are_clear_errors(tmp_path, body, message):
-    with pytest.raises(ParameterError, match=message.replace("(", r"\(").replace(")", r"\)")):
+    escaped = (message.replace("(", r"\(").replace(")", r"\)").replace("[", r"\[")
+               .replace("]", r"\]").replace("+", r"\+"))
+    with pytest.raises(ParameterError, match=escaped):
         resolve_terrain(write(tmp_path, body))
 
 
@@ -90,7 +95,19 @@ def test_a_bad_course_exits_2_naming_segment_and_field(tmp_path, capsys):
     assert main(["simulate", "--throttle", "0.5", "--terrain", f, "--duration", "1", "--out",
                  str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "segment 1 grade_percent = -150" in err[0]
+    # the file, the segment and the field (the file was once left out of this one, of an
+    # unknown soil's and of an inline soil's bad value)
+    assert len(err) == 1 and f"course file {f!r}, segment 1: grade_percent = -150" in err[0]
+    for body, field in (('soil = "mud"', "soil = 'mud' is unknown"),
+                        ("soil = { bekker_kphi = 1e6, bekker_kc = 0, bekker_n = 1.1, "
+                         "mohr_cohesion = 0, mohr_friction_deg = 61, janosi_shear = 0.02, "
+                         "elastic_stiffness = 1e8, damping = 3e4 }",
+                         "soil: mohr_friction_deg = 61 deg is outside")):
+        f = write(tmp_path, f'[[segment]]\nx_m = 0.0\n{body}\n')
+        assert main(["simulate", "--throttle", "0.5", "--terrain", f, "--duration", "1",
+                     "--out", str(tmp_path / "o")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and f"course file {f!r}, segment 1: {field}" in err[0], err
 
 
 def test_one_segment_course_is_bit_identical_to_the_uniform_soil(tmp_path):

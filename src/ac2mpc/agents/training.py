@@ -585,7 +585,16 @@ def last_validation_ratio(health: dict[str, Any]) -> float | None:
 
 
 DRIVABLE_SECONDS = 5.0
-"""[s] How long the base controller must drive on the training terrain before training."""
+"""[s] How long the base controller must drive on the training terrain before training
+without diverging (:func:`check_drivable`)."""
+STUCK_SECONDS = 5.0
+"""[s] A vehicle that ends the drivability check (a training episode's length from rest)
+having come less than STUCK_FRACTION of the reference's distance in its last STUCK_SECONDS,
+its throttle mostly at the top (a mean of STUCK_THROTTLE or more), is stuck
+(:func:`check_drivable`). Mostly, not always: at a 60% grade's foot the MPC's mean was 0.86
+over the last 5 s, full throttle as the vehicle slid back and less as it rolled forward."""
+STUCK_FRACTION = 0.1
+STUCK_THROTTLE = 0.75
 
 
 def check_drivable(cfg: TrainConfig) -> None:
@@ -594,23 +603,47 @@ def check_drivable(cfg: TrainConfig) -> None:
     path, for DRIVABLE_SECONDS from rest each, must not make the plant diverge (a soil the
     wheels sink through, say: a slow wheel sinks deeper, so a soft snow let the vehicle run
     at 4.0 m/s and sank it at 1.5). Otherwise every episode there ends early and the agent
-    learns nothing (seen: 448 episodes of 0.6 s each, reported only as a collapse)."""
+    learns nothing (seen: 448 episodes of 0.6 s each, reported only as a collapse). Nor may
+    it end a training episode's length from rest stuck at either speed (STUCK_SECONDS): a
+    soil without shear strength, a course with a slope too steep for the traction (seen:
+    the vehicle rocking at a 60% grade's foot, 1.1 m back in 5 s). The base alone need not
+    be at full throttle at the slower speed (the MPC asked 0.62 of a vehicle stuck at 1.5
+    m/s), but at the faster one it is, and no correction adds to full throttle: every
+    episode would go nowhere."""
     base = cfg.base if cfg.agent == "ac2mpc" else DEFAULT_BASE
     for speed in dict.fromkeys(cfg.speed_range):
         env = SpeedTrackingEnv("ac2mpc", cfg.terrain, SpeedProfile.constant(speed),
-                               episode_seconds=DRIVABLE_SECONDS, base=base)
+                               episode_seconds=max(DRIVABLE_SECONDS, cfg.episode_seconds),
+                               base=base)
         env.reset(seed=0)
         zero = np.zeros(env.action_space.shape, np.float32)
+        window = max(1, round(STUCK_SECONDS / env.plant.control_period))
+        recent: list[tuple[float, float]] = []  # (arc length, command) of the last steps
         while True:
             _, _, terminated, truncated, info = env.step(zero)
             if info["diverged"]:
+                if info["t"] > DRIVABLE_SECONDS + 1e-9:  # beyond the divergence check
+                    break
                 raise DivergenceError(
                     f"training terrain {cfg.terrain!r}: the {base} alone cannot drive on it "
                     f"at {speed:g} m/s ({info['divergence']}); every episode there would end "
                     "early", float(info["t"]))
+            recent = [*recent[-window:], (float(env.tracker.s or 0.0), info["command"])]
             if terminated or truncated:
                 break
         env.close()
+        if len(recent) <= window:
+            continue
+        progress = recent[-1][0] - recent[0][0]
+        throttle = float(np.mean([c for _, c in recent[1:]]))
+        if progress < STUCK_FRACTION * speed * STUCK_SECONDS and throttle >= STUCK_THROTTLE:
+            raise ParameterError(
+                f"training terrain {cfg.terrain!r}: the {base} alone gets stuck on it at "
+                f"{speed:g} m/s: in the last {STUCK_SECONDS:g} s of {info['t']:.0f} s from "
+                f"rest on a straight path it came {progress:.2f} m, at a mean throttle of "
+                f"{throttle:.2f} (a soil its wheels cannot push on, or a slope too steep "
+                f"at {float(env.tracker.s or 0.0):.1f} m); no correction adds to full "
+                "throttle, so every episode there would go nowhere")
 
 
 def train(cfg: TrainConfig, out: str | Path) -> TrainResult:

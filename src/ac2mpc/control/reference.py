@@ -130,7 +130,13 @@ def _project(pts, s_nodes, seg_len, seg_dir, seg_heading, vcurv, x, y, s_hint, w
         best_s = first_s
     px, py, heading, _ = _point(pts, s_nodes, seg_len, seg_dir, seg_heading, vcurv, best_s)
     out[0] = best_s
-    out[1] = -math.sin(heading) * (x - px) + math.cos(heading) * (y - py)
+    # the distance to the closest point, on the side the path's heading there gives: not the
+    # offset across that heading, which near a vertex turns from the segment's (it blends
+    # into the next segment's) and would shorten the distance by the cosine of the turn
+    dx = x - px
+    dy = y - py
+    across = -math.sin(heading) * dx + math.cos(heading) * dy
+    out[1] = math.copysign(math.sqrt(dx * dx + dy * dy), across)
 
 
 @kernel

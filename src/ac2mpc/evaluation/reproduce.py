@@ -571,7 +571,11 @@ def find_policies(folder: Path) -> dict[str, dict[int, Path]]:
         check_policy_base_input(meta, final)  # a run file made with it would be reused
         run = run_name(meta["agent"], policy_base(meta), policy_compensate(meta))
         files = [(run, FINAL_POLICY)]
-        if run in ("ac", "ac2mpc"):
+        under = final.parent / UNDERTRAINED_POLICY
+        # a run no longer than the under-trained policy's steps has none of its own: that
+        # file is the run's last policy (its rows would repeat the run's)
+        if run in ("ac", "ac2mpc") and under.exists() and read_metadata(under).get(
+                "steps", 0) < meta.get("trained_steps", meta.get("steps", 0)):
             files.append((f"u-{run}", UNDERTRAINED_POLICY))
         for name, file in files:
             p = final.parent / file
@@ -650,7 +654,9 @@ def evaluate(policies: str | Path, terrain: str, profile: str, path: str,
         found = find_policies(Path(policies)) if any(c in LEARNED for c in controllers) else {}
     missing = [c for c in controllers if c in LEARNED and c not in found]
     if missing:
-        raise ParameterError(f"no {missing[0]} policies under {str(policies)!r}")
+        why = (" (a run of at most its under-trained policy's steps has none beside its final "
+               "one)" if missing[0].startswith("u-") else "")
+        raise ParameterError(f"no {missing[0]} policies under {str(policies)!r}{why}")
     check_workers(workers)
     out = claim_output(out)  # after every check of the input
     jobs = []

@@ -24,7 +24,13 @@ from ac2mpc.control.mpc import MPCController
 from ac2mpc.control.reference import ReferencePath
 from ac2mpc.envs.rewards import RewardWeights
 from ac2mpc.errors import DivergenceError, ParameterError
-from ac2mpc.evaluation.simulation import SimulationSetup, make_controller, make_plant, run_tracking
+from ac2mpc.evaluation.simulation import (
+    SimulationSetup,
+    make_controller,
+    make_plant,
+    run_tracking,
+    shortfall_seconds,
+)
 from ac2mpc.files import write_json
 from ac2mpc.scenarios import constant_profile, resolve_path, resolve_profile
 from ac2mpc.soil.params import PRESETS, RigidGround, resolve_terrain
@@ -137,6 +143,7 @@ def eval_job(scenario: str, controller: str, seed: int, terrain: str, profile: s
               "max_lateral_error_m": metrics["max_lateral_error_m"],
               **lateral_metrics(result.trace),
               "mpc_fallbacks": int(metrics.get("mpc_fallbacks") or 0),
+              "full_throttle_short_s": shortfall_seconds(result.trace),
               "wall_seconds": result.wall_seconds}
     record = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
               for k, v in record.items()}

@@ -12,6 +12,7 @@ import numpy as np
 
 from ac2mpc.agents.controllers import AC2MPCController, ACController
 from ac2mpc.agents.policy import policy_metadata
+from ac2mpc.bicycle import WHEELBASE
 from ac2mpc.control.mpc import MPCConfig, MPCController
 from ac2mpc.control.offset_free import OffsetFreeMPCController
 from ac2mpc.control.open_loop import OpenLoop
@@ -26,6 +27,7 @@ from ac2mpc.evaluation.trace import plant_summary
 from ac2mpc.files import write_json
 from ac2mpc.soil.params import Terrain
 from ac2mpc.vehicle.kinematic import KinematicPlant
+from ac2mpc.vehicle.params import STEERING
 from ac2mpc.vehicle.plant import Plant
 
 CONTROLLERS = ("open-loop", "mpc", "offset-free-mpc", "pid", "ac", "ac2mpc", "deployed")
@@ -51,10 +53,14 @@ def check_path_start(path: ReferencePath) -> None:
 
 
 def start_warnings(path: ReferencePath, profile: SpeedProfile) -> list[str]:
-    """What makes a tracking run measure nothing, though it is allowed: a path that heads
-    away from the vehicle at its start (the vehicle starts at (0, 0) facing +x), a profile
-    whose speed at the start is 0 (a position-based profile then never moves a vehicle at
-    rest, and its error reads near 0)."""
+    """What makes a tracking run measure nothing, or something else than asked, though it is
+    allowed: a path that heads away from the vehicle at its start (the vehicle starts at
+    (0, 0) facing +x), a profile whose speed at the start is 0 (a position-based profile
+    then never moves a vehicle at rest, and its error reads near 0), a profile that comes
+    to 0 m/s further on (the vehicle stops there for good: the profile beyond is never
+    driven), a path that turns tighter than the steering can (its curvature at a vertex,
+    the heading change over the adjacent half segments, above tan(max angle) / wheelbase:
+    the bicycle's tightest turn, which the vehicle on soil does not even reach)."""
     s0, _ = path.project(0.0, 0.0)
     _, _, heading, _ = path.point(s0)
     out = []
@@ -66,7 +72,29 @@ def start_warnings(path: ReferencePath, profile: SpeedProfile) -> list[str]:
         out.append(f"warning: profile {profile.name!r} asks 0 m/s at the start: a speed "
                    "against distance never moves a vehicle that starts at rest (its error "
                    "reads near 0)")
+    else:
+        stops = np.flatnonzero((profile.s > s0) & (profile.v <= 0.0))
+        if len(stops):
+            at = float(profile.s[stops[0]])
+            out.append(f"warning: profile {profile.name!r} asks 0 m/s at s = {at:g} m: a "
+                       "speed against distance stops the vehicle there for good, and the "
+                       "profile beyond it is never driven")
+    tightest = 1.0 / min_turn_radius()
+    curvature = np.abs(path.vertex_curvature)
+    if len(curvature) and curvature.max() > tightest:
+        k = int(np.argmax(curvature))
+        out.append(f"warning: path {path.name!r} turns with a radius of "
+                   f"{1.0 / curvature[k]:.3g} m at s = {path.s[k]:.4g} m, tighter than the "
+                   f"vehicle can turn (the bicycle model's {min_turn_radius():.2f} m at the "
+                   f"steering limit of {STEERING.max_angle:g} rad; on soil it turns wider): no "
+                   "controller can follow it there")
     return out
+
+
+def min_turn_radius() -> float:
+    """[m] The kinematic bicycle's (the MPC's model's) tightest turn at the vehicle's steering
+    limit, at the rear axle: wheelbase / tan(max angle)."""
+    return WHEELBASE / math.tan(STEERING.max_angle)
 
 
 def path_end_time(path: ReferencePath, trace) -> float | None:
@@ -92,6 +120,47 @@ def end_warning(summary: dict[str, Any]) -> str | None:
             f"{t:.1f} s of {summary.get('sim_seconds', math.nan):.1f} s; from there on it is "
             "measured against the path's straight continuation (a longer path, or a shorter "
             "--duration)")
+
+
+SHORTFALL_SPEED = 0.5
+"""[m/s] A step whose speed is this far below the reference at full throttle counts toward
+:func:`shortfall_seconds`."""
+SHORTFALL_WARNING = 0.2
+"""A run that spent more than this share of its time (and over 3 s) at full throttle and
+SHORTFALL_SPEED below the reference is reported with a warning."""
+
+
+def shortfall_seconds(trace) -> float:
+    """[s] Time the throttle was at its top while the speed stayed SHORTFALL_SPEED or more
+    below the reference: where the vehicle, not the controller, sets the speed (besides a
+    launch from rest, under a second)."""
+    command = np.asarray(trace.column("command"), dtype=float)
+    short = np.asarray(trace.column("v_ref_mps"), dtype=float) - np.asarray(
+        trace.column("speed_mps"), dtype=float)
+    t = np.asarray(trace.column("t_s"), dtype=float)
+    period = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    return float(np.count_nonzero((command >= 0.999) & (short >= SHORTFALL_SPEED)) * period)
+
+
+def short_of_reference(spent: float | None, total: float | None) -> bool:
+    """Whether ``spent`` seconds at full throttle short of the reference
+    (:func:`shortfall_seconds`) of a run of ``total`` seconds deserve a warning."""
+    return bool(total) and (spent or 0.0) > max(3.0, SHORTFALL_WARNING * total)
+
+
+def shortfall_warning(summary: dict[str, Any]) -> str | None:
+    """A one-line warning if the vehicle could not go as fast as the reference asked for
+    much of the run (SHORTFALL_WARNING)."""
+    spent = summary.get("full_throttle_short_s") or 0.0
+    total = summary.get("sim_seconds") or 0.0
+    if not short_of_reference(spent, total):
+        return None
+    return (f"warning: the throttle was at its top for {spent:.1f} s of {total:.1f} s while "
+            f"the speed stayed {SHORTFALL_SPEED:g} m/s or more below the reference (final "
+            f"speed {summary.get('final_speed_mps', math.nan):.2f} m/s): the vehicle cannot "
+            "go faster here (a soil its wheels cannot push on, a slope too steep, or first "
+            "gear's top speed on loose soil), so the speed error measures the vehicle, not "
+            "the controller")
 
 
 def fallback_warning(summary: dict[str, Any]) -> str | None:
@@ -204,6 +273,7 @@ def simulate(setup: SimulationSetup, out: str | Path) -> dict[str, Any]:
         "profile": setup.profile.name, "path": setup.path.name, "seed": setup.seed,
         "control_steps": len(result.trace.rows),
         "policy": setup.policy,
+        **({"model": setup.model} if setup.controller == "deployed" else {}),
         # a compensator's base comes from its policy (or export), so it is named here
         **({"base": controller.base_name} if getattr(controller, "base", None) is not None
            else {}),
@@ -211,6 +281,7 @@ def simulate(setup: SimulationSetup, out: str | Path) -> dict[str, Any]:
                         result.wall_seconds),
         **metrics,
         "path_end_s": path_end_time(setup.path, result.trace),
+        "full_throttle_short_s": shortfall_seconds(result.trace),
     }
     summary = {k: (float(v) if isinstance(v, np.floating) else v) for k, v in summary.items()}
     write_json(out / "summary.json", summary)

@@ -45,6 +45,10 @@ import numpy as np
 from ac2mpc.errors import ParameterError, check_range
 from ac2mpc.soil.params import PRESETS, SOIL_KEYS, RigidGround, SoilParams
 
+MAX_X_M = 1e7
+"""[m] Bound on a segment's start: the course's arc lengths are differences of the starts,
+and beyond about 1e15 m they lose the vehicle's metres (a course at +-1e300 read a vehicle
+driving at 3 m/s as standing at x = 0)."""
 MAX_GRADE_PERCENT = 100.0
 SEGMENT_KEYS = ("x_m", "soil", "grade_percent")
 
@@ -85,6 +89,7 @@ class Course:
             where = f"course {self.name!r}, segment {k + 1}"
             if not math.isfinite(seg.x_m):
                 raise ParameterError(f"{where}: x_m = {seg.x_m!r} must be a finite number")
+            check_range(f"{where}: x_m", seg.x_m, -MAX_X_M, MAX_X_M, unit="m")
             if not -MAX_GRADE_PERCENT <= seg.grade_percent <= MAX_GRADE_PERCENT:
                 raise ParameterError(
                     f"{where}: grade_percent = {seg.grade_percent!r} is outside the allowed "
@@ -266,10 +271,9 @@ def parse_course(data: dict, path: Path) -> Course:
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ParameterError(f"{where}: {key} = {v!r} is not a number")
             numbers[key] = float(v)
-        check_range(f"segment {k + 1} grade_percent", numbers["grade_percent"],
+        check_range(f"{where}: grade_percent", numbers["grade_percent"],
                     -MAX_GRADE_PERCENT, MAX_GRADE_PERCENT, unit="%")
-        segments.append(Segment(numbers["x_m"], _segment_soil(f"segment {k + 1}", seg["soil"],
-                                                              path),
+        segments.append(Segment(numbers["x_m"], _segment_soil(where, seg["soil"], path),
                                 numbers["grade_percent"]))
     return Course(tuple(segments), name=path.stem)
 
