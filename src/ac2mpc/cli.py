@@ -285,7 +285,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         print(f"ac2mpc: {warning}", file=sys.stderr)
     rows = evaluate(args.policies, args.terrain, args.profile, args.path, controllers,
                     args.duration, args.out, workers=args.workers)
-    short = [f"{r['controller']} (seed {r['seed']})" for r in rows
+    short = [f"{r['controller']} (seed {r['seed']})"
+             for r in sorted(rows, key=lambda r: (r["controller"], r["seed"]))
              if short_of_reference(r.get("full_throttle_short_s"), args.duration)]
     if short:
         print(f"ac2mpc: warning: {len(short)} of {len(rows)} runs spent more than "

@@ -410,6 +410,13 @@ def test_a_run_that_cannot_do_what_it_is_asked_is_warned_of(tmp_path, capsys):
     captured = capsys.readouterr()
     assert json.loads(captured.out)["full_throttle_short_s"] < 1.0
     assert "warning" not in captured.err
+    # evaluate names such runs (its rows record the time)
+    assert main(["evaluate", "--policies", str(tmp_path), "--controllers", "mpc,pid",
+                 "--terrain", str(slick), "--duration", "10", "--out",
+                 str(tmp_path / "e")]) == 0
+    err = capsys.readouterr().err
+    assert "warning: 2 of 2 runs spent more than 20% of the time at full throttle" in err
+    assert "mpc (seed 0)" in err and "pid (seed 0)" in err
 
 
 def test_a_run_past_its_paths_end_says_so(tmp_path, capsys):

@@ -89,6 +89,9 @@ def read_trace_csv(path: str | Path) -> dict[str, np.ndarray]:
 
 
 def path_length(x: np.ndarray, y: np.ndarray) -> float:
+    """[m] Length of the (x, y) track: an odometer of the travel in the plane, back and
+    forth both counted (a vehicle rocking at a slope's foot adds up), the surface's rise on
+    a course's grades not (x is horizontal there)."""
     return float(np.sum(np.hypot(np.diff(x), np.diff(y)))) if len(x) > 1 else 0.0
 
 
