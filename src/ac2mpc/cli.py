@@ -505,5 +505,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
 
 
+def entry() -> None:
+    """The ``ac2mpc`` command: :func:`main`, then the process's exit with its status. Once
+    ``main`` has returned its work is done and written, so an interrupt that comes while
+    the interpreter shuts down (torch's and numba's exit handlers take a moment) is
+    ignored: it once turned a finished training's status into 130 (SIGINT) or -15
+    (SIGTERM), as if it had been cut short."""
+    code = main()
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -435,3 +435,30 @@ def test_a_run_past_its_paths_end_says_so(tmp_path, capsys):
                  "--out", str(tmp_path / "p"), "--json"]) == 0
     captured = capsys.readouterr()
     assert json.loads(captured.out)["path_end_s"] is None and "warning" not in captured.err
+
+
+SHUTDOWN_SIGNALS = """
+import atexit, os, signal, sys
+from ac2mpc import cli
+
+def at_exit():  # while the interpreter shuts down, after the command's work
+    print(signal.getsignal(signal.SIGINT) is signal.SIG_IGN,
+          signal.getsignal(signal.SIGTERM) is signal.SIG_IGN, flush=True)
+    os.kill(os.getpid(), signal.SIGTERM)
+
+atexit.register(at_exit)
+sys.argv = ["ac2mpc", *sys.argv[1:]]
+cli.entry()
+"""
+
+
+def test_an_interrupt_after_the_work_is_done_leaves_the_status_alone(tmp_path):
+    """A SIGTERM or Ctrl-C that came while the interpreter shut down, after a training had
+    written everything and printed 'healthy', turned its status into -15 or 130. The
+    command ignores both once its work is done (a SIGTERM sent from the exit handlers is
+    ignored: status 0)."""
+    res = subprocess.run([sys.executable, "-c", SHUTDOWN_SIGNALS, "simulate", "--controller",
+                          "open-loop", "--plant", "kinematic", "--duration", "1", "--out",
+                          str(tmp_path / "o")], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-500:]
+    assert res.stdout.strip().splitlines()[-1] == "True True"

@@ -488,6 +488,47 @@ def test_a_killed_holders_workers_end_with_it_and_free_its_folder(tmp_path):
     release_output(folder)
 
 
+KILLED_PARENT_BUSY = """
+import sys, time
+from ac2mpc.evaluation.executors import ProcessExecutor, _call
+
+ex = ProcessExecutor(1)
+first = ex._pool.submit(_call, time.sleep, (60,))
+second = ex._pool.submit(_call, time.sleep, (60,))  # queued behind it
+while not first.running():
+    time.sleep(0.05)
+time.sleep(0.5)  # in the job
+print(next(iter(ex._pool._processes)), flush=True)  # the worker's pid
+time.sleep(60)
+"""
+
+
+def test_a_killed_holders_worker_in_a_job_does_not_take_the_next_one(tmp_path):
+    """The parent's death interrupts the running job; the pool's worker loop reported that
+    as the job's result and took the next queued one (a SIGKILLed `reproduce` left two
+    workers training into its folder, then waiting for ever on the dead parent's pipe)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-c", KILLED_PARENT_BUSY],
+                            stdout=subprocess.PIPE, text=True)
+    worker = int(proc.stdout.readline())
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(10)
+    deadline = time.monotonic() + 10  # generous for a loaded CI machine; it takes ~0.1 s
+    while time.monotonic() < deadline:
+        try:
+            os.kill(worker, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.05)
+    os.kill(worker, signal.SIGKILL)
+    raise AssertionError("the worker went on to the next job after its parent was killed")
+
+
 KILLED_REPRODUCTION = """
 import os, sys, time
 from ac2mpc.evaluation import reproduce as r

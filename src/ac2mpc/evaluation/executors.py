@@ -31,7 +31,15 @@ _IN_JOB = False
 writes clean up); an idle worker has nothing to clean up."""
 
 
+_STOPPING = False
+"""In a worker: whether an interrupt (or its parent's death) has come; the running job then
+unwinds, and the worker leaves instead of taking the next job (the pool's worker loop
+reports the interrupt as the job's result and goes on)."""
+
+
 def _worker_sigint(signum, frame) -> None:
+    global _STOPPING
+    _STOPPING = True
     if _IN_JOB:
         raise KeyboardInterrupt
     os._exit(130)  # idle, between jobs: leave quietly (no traceback on the terminal)
@@ -71,6 +79,12 @@ def _call(fn: Callable, args: tuple) -> Any:
         return fn(*args)
     finally:
         _IN_JOB = False
+        if _STOPPING:
+            # the job has unwound (its atomic writes removed their temporary files): leave.
+            # A worker of a SIGKILLed CLI (its death signal comes once) once took the next
+            # queued job, wrote into the folder without its lock, then waited for ever on
+            # the dead parent's pipe, holding the caller's terminal
+            os._exit(130)
 
 
 class ProcessExecutor:
