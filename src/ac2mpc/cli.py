@@ -242,6 +242,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         what = "already trained"
     else:
         what = f"resumed from step {r.resumed_from}" if r.resumed_from else "trained"
+        if r.resumed_from and r.resumed_from >= r.steps:  # stopped in its final writes
+            what = "finished the outputs of a run already trained"
     whole = (f" (whole rollouts of {cfg.rollout_steps})" if r.steps != cfg.steps and not done
              else "")
     print(f"{args.controller}{on} (recipe {cfg.recipe}): {what} to {r.steps} steps{whole}, "

@@ -223,6 +223,31 @@ def test_a_resumed_run_never_keeps_a_best_policy_from_training_it_replays(
     assert not (tmp_path / training.PENDING_BEST_POLICY).exists()
 
 
+def test_a_run_stopped_in_its_final_writes_says_so_when_finished(tmp_path, monkeypatch,
+                                                                  capsys):
+    """Ctrl-C after the last checkpoint, while the final files were written: the re-run
+    said 'resumed from step 300 to 300 steps'. It says that it finished the outputs."""
+    from ac2mpc.agents import training
+    from ac2mpc.cli import main
+
+    real_json = training.write_json
+
+    def write_json(path, obj):
+        if path.name == training.STATE_FILE and obj.get("finished"):
+            raise KeyboardInterrupt
+        return real_json(path, obj)
+
+    args = ["train", "--controller", "ac2mpc", "--steps", "300", "--seed", "4", "--out",
+            str(tmp_path), "--no-progress"]
+    monkeypatch.setattr(training, "write_json", write_json)
+    assert main(args) == 130
+    monkeypatch.setattr(training, "write_json", real_json)
+    capsys.readouterr()
+    assert main(args) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert "finished the outputs of a run already trained to 300 steps" in first, first
+
+
 def test_a_rollback_decided_just_before_an_interrupt_is_carried_out_on_resume(tmp_path,
                                                                              monkeypatch):
     """The validation at 600 (a rollout's end) falls below 80% of the best and decides a
