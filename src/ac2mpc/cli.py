@@ -48,6 +48,8 @@ from ac2mpc.evaluation.simulation import (
     short_of_reference,
     shortfall_warning,
     simulate,
+    slow_solve_warning,
+    stall_warning,
     start_warnings,
 )
 from ac2mpc.files import claim_output
@@ -55,6 +57,7 @@ from ac2mpc.scenarios import resolve_path, resolve_profile
 from ac2mpc.soil.params import RigidGround, SoilParams, resolve_terrain
 from ac2mpc.soil.rig import wheel_test
 from ac2mpc.vehicle.params import STEERING
+from ac2mpc.vehicle.plant import CONTROL_PERIOD
 
 
 def _terrain(spec: str):
@@ -183,8 +186,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             print(f"ac2mpc: {warning}", file=sys.stderr)
     summary = simulate(setup, args.out)
     out = Path(args.out)
-    for warning in (fallback_warning(summary), end_warning(summary),
-                    shortfall_warning(summary) if args.controller != "open-loop" else None):
+    tracking = args.controller != "open-loop"
+    short = shortfall_warning(summary) if tracking else None
+    for warning in (fallback_warning(summary), slow_solve_warning(summary, CONTROL_PERIOD),
+                    end_warning(summary), short,
+                    stall_warning(summary) if tracking and short is None else None):
         if warning:
             print(f"ac2mpc: {warning}", file=sys.stderr)
     if args.json:

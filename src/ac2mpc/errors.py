@@ -66,3 +66,16 @@ def check_range(
         raise ParameterError(
             f"{name} = {shown}{suffix} is outside the allowed range {interval}{suffix}")
     return x
+
+
+def check_seed(name: str, value: object) -> int:
+    """Return ``value`` if it is an integer in [0, 2^31) (a random generator's seed), else
+    raise naming ``name``: numpy refuses a negative seed with its own error and took 1.5 as
+    1."""
+    import numbers
+
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not (
+            0 <= int(value) < 2**31):
+        raise ParameterError(f"{name} = {value!r} must be an integer in [0, 2^31)")
+    return int(value)
+

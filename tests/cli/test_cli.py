@@ -405,11 +405,26 @@ def test_a_run_that_cannot_do_what_it_is_asked_is_warned_of(tmp_path, capsys):
     captured = capsys.readouterr()
     assert json.loads(captured.out)["full_throttle_short_s"] > 9.0
     assert "the throttle was at its top for 10.0 s of 10.0 s" in captured.err
+    assert "over those steps a mean 0.01 m/s against 3.00" in captured.err
+    assert "the vehicle came" not in captured.err  # the full-throttle warning says it all
     assert main(["simulate", "--controller", "mpc", "--terrain", "terrain-1", "--duration",
                  "30", "--out", str(tmp_path / "t"), "--json"]) == 0
     captured = capsys.readouterr()
     assert json.loads(captured.out)["full_throttle_short_s"] < 1.0
     assert "warning" not in captured.err
+    # a vehicle that never leaves its settling ruts without full throttle: the MPC at 0.3
+    # m/s on terrain-1 holds the pedal at 0.11-0.14 and comes 0.33 m in 30 s (9 m asked)
+    assert main(["simulate", "--controller", "mpc", "--terrain", "terrain-1", "--profile",
+                 "constant:0.3", "--duration", "30", "--out", str(tmp_path / "u"),
+                 "--json"]) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["reference_distance_m"] == pytest.approx(9.0, abs=0.1)
+    assert "the vehicle came 0.33 m of the 9.0 m its reference asked for" in captured.err
+    # a profile above the vehicle's top speed (the MPC then has almost no steering left)
+    res = run_cli("simulate", "--controller", "mpc", "--plant", "kinematic", "--profile",
+                  "constant:25", "--duration", "1", "--out", str(tmp_path / "v"))
+    assert res.returncode == 0 and "asks up to 25 m/s, above the vehicle's top speed" in \
+        res.stderr, res.stderr[-500:]
     # evaluate names such runs (its rows record the time)
     assert main(["evaluate", "--policies", str(tmp_path), "--controllers", "mpc,pid",
                  "--terrain", str(slick), "--duration", "10", "--out",
@@ -450,6 +465,18 @@ atexit.register(at_exit)
 sys.argv = ["ac2mpc", *sys.argv[1:]]
 cli.entry()
 """
+
+
+def test_a_solve_slower_than_half_the_control_period_is_warned_of():
+    """osqp and qrqp took up to 180 ms per solve on curved paths (the control period is
+    99 ms; daqp under 1 ms), silently: the simulation does not wait, a vehicle would."""
+    from ac2mpc.evaluation.simulation import slow_solve_warning
+
+    slow = {"mpc_solve_ms_max": 179.0, "mpc_solve_ms_p99": 1.02, "mpc_solve_ms_median": 0.4}
+    assert "slowest solve took 179 ms (99th percentile 1.0 ms" in slow_solve_warning(slow,
+                                                                                  0.099)
+    assert slow_solve_warning({**slow, "mpc_solve_ms_max": 0.9}, 0.099) is None
+    assert slow_solve_warning({"mpc_solve_ms_max": None}, 0.099) is None  # no MPC
 
 
 def test_an_interrupt_after_the_work_is_done_leaves_the_status_alone(tmp_path):

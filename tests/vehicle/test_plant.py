@@ -228,3 +228,15 @@ def test_an_implausible_speed_is_refused(monkeypatch):
     with pytest.raises(DivergenceError, match=r"speed 1\.\d+ m/s at t = .* exceeds 1 m/s"):
         for _ in range(100):
             plant.step(1.0, 0.0)
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, True, 2**31, "3"])
+def test_a_bad_seed_is_refused_naming_it(seed):
+    """numpy refused a negative seed with its own ValueError and took 1.5 as 1."""
+    from ac2mpc.vehicle.kinematic import KinematicPlant
+
+    for make in (lambda: Plant(PRESETS["terrain-1"], seed=seed),
+                 lambda: KinematicPlant(seed=seed)):
+        with pytest.raises(ParameterError, match=r"seed = .* must be an integer in \[0, 2\^31\)"):
+            make()
+    assert Plant(PRESETS["terrain-1"], seed=np.int64(7)).seed == 7  # numpy integers are ints

@@ -46,7 +46,7 @@ from ac2mpc.control.reference import SpeedProfile
 from ac2mpc.envs.observations import ObservationBuilder, check_agent, check_compensate
 from ac2mpc.envs.rewards import RewardWeights
 from ac2mpc.envs.speed_tracking import DEFAULT_MAX_LATERAL_ERROR, SpeedTrackingEnv
-from ac2mpc.errors import DivergenceError, ParameterError, check_range
+from ac2mpc.errors import DivergenceError, ParameterError, check_range, check_seed
 from ac2mpc.files import claim_output, release_output, write_atomic, write_json
 from ac2mpc.plotting import pyplot, save_figure
 from ac2mpc.scenarios import validation_path
@@ -298,9 +298,7 @@ class TrainConfig:
         if self.lr_schedule not in LR_SCHEDULES:
             raise ParameterError(f"lr_schedule = {self.lr_schedule!r}; choose one of "
                                  f"{', '.join(LR_SCHEDULES)}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not (
-                0 <= self.seed < 2**31):
-            raise ParameterError(f"seed = {self.seed!r} must be an integer in [0, 2^31)")
+        object.__setattr__(self, "seed", check_seed("seed", self.seed))
         for name in ("steps", "envs", "batch_size", "rollout_steps", "n_epochs",
                      "undertrained_steps", "checkpoint_every", "validate_every",
                      "validation_speeds"):

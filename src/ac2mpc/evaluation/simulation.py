@@ -28,7 +28,7 @@ from ac2mpc.files import write_json
 from ac2mpc.soil.params import Terrain
 from ac2mpc.vehicle.kinematic import KinematicPlant
 from ac2mpc.vehicle.params import STEERING
-from ac2mpc.vehicle.plant import Plant
+from ac2mpc.vehicle.plant import TOP_SPEED, Plant
 
 CONTROLLERS = ("open-loop", "mpc", "offset-free-mpc", "pid", "ac", "ac2mpc", "deployed")
 PLANTS = ("vehicle", "kinematic")
@@ -58,7 +58,8 @@ def start_warnings(path: ReferencePath, profile: SpeedProfile) -> list[str]:
     (0, 0) facing +x), a profile whose speed at the start is 0 (a position-based profile
     then never moves a vehicle at rest, and its error reads near 0), a profile that comes
     to 0 m/s further on (the vehicle stops there for good: the profile beyond is never
-    driven), a path that turns tighter than the steering can (its curvature at a vertex,
+    driven), a profile above the vehicle's top speed, a path that turns tighter than the
+    steering can (its curvature at a vertex,
     the heading change over the adjacent half segments, above tan(max angle) / wheelbase:
     the bicycle's tightest turn, which the vehicle on soil does not even reach)."""
     s0, _ = path.project(0.0, 0.0)
@@ -79,6 +80,11 @@ def start_warnings(path: ReferencePath, profile: SpeedProfile) -> list[str]:
             out.append(f"warning: profile {profile.name!r} asks 0 m/s at s = {at:g} m: a "
                        "speed against distance stops the vehicle there for good, and the "
                        "profile beyond it is never driven")
+    if float(np.max(profile.v)) > TOP_SPEED:
+        out.append(f"warning: profile {profile.name!r} asks up to {float(np.max(profile.v)):g} "
+                   f"m/s, above the vehicle's top speed ({TOP_SPEED:g} m/s on level rigid "
+                   "ground, less on soil): no controller reaches it, and the MPC's lateral-"
+                   "acceleration bound at the speed it plans for leaves it almost no steering")
     tightest = 1.0 / min_turn_radius()
     curvature = np.abs(path.vertex_curvature)
     if len(curvature) and curvature.max() > tightest:
@@ -130,16 +136,36 @@ SHORTFALL_WARNING = 0.2
 SHORTFALL_SPEED below the reference is reported with a warning."""
 
 
+def _shortfall(trace) -> tuple[float, float, float]:
+    """([s] time the throttle was at its top while the speed stayed SHORTFALL_SPEED or more
+    below the reference, the mean speed and the mean reference over those steps [m/s]; NaN
+    without such steps)."""
+    command = np.asarray(trace.column("command"), dtype=float)
+    ref = np.asarray(trace.column("v_ref_mps"), dtype=float)
+    speed = np.asarray(trace.column("speed_mps"), dtype=float)
+    t = np.asarray(trace.column("t_s"), dtype=float)
+    period = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    short = (command >= 0.999) & (ref - speed >= SHORTFALL_SPEED)
+    if not short.any():
+        return 0.0, math.nan, math.nan
+    return (float(np.count_nonzero(short) * period), float(speed[short].mean()),
+            float(ref[short].mean()))
+
+
 def shortfall_seconds(trace) -> float:
     """[s] Time the throttle was at its top while the speed stayed SHORTFALL_SPEED or more
     below the reference: where the vehicle, not the controller, sets the speed (besides a
     launch from rest, under a second)."""
-    command = np.asarray(trace.column("command"), dtype=float)
-    short = np.asarray(trace.column("v_ref_mps"), dtype=float) - np.asarray(
-        trace.column("speed_mps"), dtype=float)
-    t = np.asarray(trace.column("t_s"), dtype=float)
-    period = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
-    return float(np.count_nonzero((command >= 0.999) & (short >= SHORTFALL_SPEED)) * period)
+    return _shortfall(trace)[0]
+
+
+def shortfall_summary(trace) -> dict[str, float | None]:
+    """The summary's fields of :func:`shortfall_seconds`: the time and, over it, the mean
+    speed and reference."""
+    spent, speed, ref = _shortfall(trace)
+    return {"full_throttle_short_s": spent,
+            "full_throttle_short_speed_mps": speed if spent else None,
+            "full_throttle_short_ref_mps": ref if spent else None}
 
 
 def short_of_reference(spent: float | None, total: float | None) -> bool:
@@ -155,12 +181,63 @@ def shortfall_warning(summary: dict[str, Any]) -> str | None:
     total = summary.get("sim_seconds") or 0.0
     if not short_of_reference(spent, total):
         return None
+    speed = summary.get("full_throttle_short_speed_mps")
+    ref = summary.get("full_throttle_short_ref_mps")
+    over = (f" (over those steps a mean {speed:.2f} m/s against {ref:.2f})"
+            if speed is not None and ref is not None else "")
     return (f"warning: the throttle was at its top for {spent:.1f} s of {total:.1f} s while "
-            f"the speed stayed {SHORTFALL_SPEED:g} m/s or more below the reference (final "
-            f"speed {summary.get('final_speed_mps', math.nan):.2f} m/s): the vehicle cannot "
-            "go faster here (a soil its wheels cannot push on, a slope too steep, or first "
-            "gear's top speed on loose soil), so the speed error measures the vehicle, not "
-            "the controller")
+            f"the speed stayed {SHORTFALL_SPEED:g} m/s or more below the reference{over}: the "
+            "vehicle cannot go faster there (a soil its wheels cannot push on, a slope too "
+            "steep, first gear's top speed on loose soil, or its top speed), so the speed "
+            "error measures the vehicle, not the controller")
+
+
+STALL_FRACTION = 0.25
+"""A run whose vehicle covered less than this share of the distance its reference asked for
+(and over 1 m less) is reported with a warning (:func:`stall_warning`)."""
+
+
+def stall_warning(summary: dict[str, Any]) -> str | None:
+    """A one-line warning if the vehicle stayed (nearly) where it started although its
+    reference asked it to move: a controller that cannot break it out of its settling ruts
+    at a slow reference, say (the MPC at 0.3 m/s on terrain-1 held the pedal at 0.11-0.14
+    and came 0.33 m in 30 s), which the full-throttle warning does not catch."""
+    asked = summary.get("reference_distance_m") or 0.0
+    came = summary.get("distance_m") or 0.0
+    if asked - came <= 1.0 or came >= STALL_FRACTION * asked:
+        return None
+    return (f"warning: the vehicle came {came:.2f} m of the {asked:.1f} m its reference asked "
+            f"for: it barely left its start (the speed error then measures a standstill)")
+
+
+SLOW_SOLVE = 0.5
+"""A run whose slowest MPC solve took more than this share of the control period is
+reported with a warning (:func:`slow_solve_warning`)."""
+
+
+def slow_solve_warning(summary: dict[str, Any], period: float) -> str | None:
+    """A one-line warning if the MPC's slowest solve took more than SLOW_SOLVE of the
+    control period ``period`` [s]: a real vehicle would have waited for its command (the
+    simulation does not; osqp and qrqp took up to 180 ms and more on curved paths, daqp
+    under 1 ms)."""
+    slowest = summary.get("mpc_solve_ms_max")
+    if slowest is None or not math.isfinite(slowest) or slowest <= SLOW_SOLVE * period * 1e3:
+        return None
+    return (f"warning: the MPC's slowest solve took {slowest:.0f} ms (99th percentile "
+            f"{summary.get('mpc_solve_ms_p99', math.nan):.1f} ms, median "
+            f"{summary.get('mpc_solve_ms_median', math.nan):.2f} ms) of the "
+            f"{period * 1e3:.0f} ms control period: a real vehicle would have waited for "
+            "its command (the default QP solver, daqp, takes under 1 ms)")
+
+
+def reference_distance(trace) -> float:
+    """[m] The distance the reference speed would have covered over the run (its integral
+    over time, at the reference the vehicle was given at each step)."""
+    t = np.asarray(trace.column("t_s"), dtype=float)
+    if len(t) < 2:
+        return 0.0
+    ref = np.asarray(trace.column("v_ref_mps"), dtype=float)
+    return float(np.sum(ref[:-1] * np.diff(t)))
 
 
 def fallback_warning(summary: dict[str, Any]) -> str | None:
@@ -281,7 +358,8 @@ def simulate(setup: SimulationSetup, out: str | Path) -> dict[str, Any]:
                         result.wall_seconds),
         **metrics,
         "path_end_s": path_end_time(setup.path, result.trace),
-        "full_throttle_short_s": shortfall_seconds(result.trace),
+        **shortfall_summary(result.trace),
+        "reference_distance_m": reference_distance(result.trace),
     }
     summary = {k: (float(v) if isinstance(v, np.floating) else v) for k, v in summary.items()}
     write_json(out / "summary.json", summary)

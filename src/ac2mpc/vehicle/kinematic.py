@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from ac2mpc.bicycle import ACCEL_GAIN, REAR_AXLE, WHEELBASE, rhs_numpy
-from ac2mpc.errors import DivergenceError, check_range
+from ac2mpc.errors import DivergenceError, check_range, check_seed
 from ac2mpc.signals import Measurement
 from ac2mpc.vehicle.params import STEERING
 from ac2mpc.vehicle.plant import PLANT_DT, SUBSTEPS, Internals, check_pedals
@@ -31,7 +31,7 @@ class KinematicPlant:
                  max_steer: float = STEERING.max_angle,
                  max_steer_rate: float = STEERING.max_rate, accel_bias: float = 0.0,
                  steer_gain: float = 1.0) -> None:
-        self.seed = seed
+        self.seed = check_seed("seed", seed)
         self.accel_bias = check_range("accel_bias", accel_bias, -ACCEL_GAIN, ACCEL_GAIN,
                                       unit="m/s^2")
         self.steer_gain = check_range("steer_gain", steer_gain, 0.0, 10.0, low_open=True)

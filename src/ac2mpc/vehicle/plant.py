@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ac2mpc.errors import DivergenceError, ParameterError, check_range
+from ac2mpc.errors import DivergenceError, ParameterError, check_range, check_seed
 from ac2mpc.signals import Measurement
 from ac2mpc.soil.contact import SOIL, C, contact_buffers, pack_soil
 from ac2mpc.soil.course import Course, as_course
@@ -27,6 +27,9 @@ WHEELS = ("FL", "FR", "RL", "RR")
 PLANT_DT = 0.003
 SUBSTEPS = 33
 CONTROL_PERIOD = PLANT_DT * SUBSTEPS
+TOP_SPEED = 20.2
+"""[m/s] The vehicle's top speed on level rigid ground at full throttle (docs/plant.md):
+less on soil and uphill."""
 PLAUSIBLE = {"speed_mps": 40.0, "normal_force_weights": 5.0, "sinkage_radii": 1.0}
 """Bounds of a physically possible state, checked after every control step: speed twice the
 vehicle's top speed on level rigid ground (20.2 m/s at full throttle, docs/plant.md); a
@@ -141,7 +144,7 @@ class Plant:
         self.terrain = terrain
         self.course = course = as_course(terrain)
         self.vehicle = vehicle or VehicleParams()
-        self.seed = int(seed)
+        self.seed = check_seed("seed", seed)
         self.dt = check_range("dt", dt, 1e-4, 0.01, unit="s")
         if not isinstance(substeps, int) or substeps < 1:
             raise ParameterError(f"substeps = {substeps!r} must be an integer >= 1")
