@@ -78,6 +78,9 @@ def main() -> None:
     ap.add_argument("--scenarios", default="1A,3A")
     ap.add_argument("--seconds", type=float, default=30.0)
     args = ap.parse_args()
+    if args.seconds <= TURN_IN_S:  # the lateral metrics start there
+        ap.error(f"--seconds = {args.seconds:g} must exceed the {TURN_IN_S:g} s after which "
+                 "the lateral error is measured")
     gains = [tuple(float(x) for x in g.split(":")) for g in args.gains.split(",")]
     cases = [(p.name, "terrain-1", SpeedProfile.constant(3.0), p) for p in probe_paths()]
     for name in args.scenarios.split(","):

@@ -27,6 +27,7 @@ import numpy as np  # noqa: E402
 from ac2mpc.control.mpc import MPCController  # noqa: E402
 from ac2mpc.control.offset_free import OffsetFreeMPCController  # noqa: E402
 from ac2mpc.control.reference import ReferencePath, SpeedProfile  # noqa: E402
+from ac2mpc.evaluation.runs import TURN_IN_S  # noqa: E402
 from ac2mpc.evaluation.simulation import SimulationSetup, make_plant, run_tracking  # noqa: E402
 from ac2mpc.scenarios import s_curve_path  # noqa: E402
 from ac2mpc.soil.params import PRESETS  # noqa: E402
@@ -42,7 +43,7 @@ def run(cls, terrain: str, path: ReferencePath, seconds: float, speed: float = 3
     result, metrics = run_tracking(plant, cls(path, profile, control_period=plant.control_period),
                                    setup)
     tr = result.trace
-    late = tr.column("t_s") >= 10.0
+    late = tr.column("t_s") >= TURN_IN_S
     lateral = tr.column("lateral_error_m")[late]
     return {"offset": float(np.max(np.abs(tr.column("speed_mps")[late] - speed))),
             "lat_rms": float(np.sqrt(np.mean(lateral ** 2))),
@@ -55,6 +56,9 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
+    if args.seconds <= TURN_IN_S:  # the lateral metrics start there
+        ap.error(f"--seconds = {args.seconds:g} must exceed the {TURN_IN_S:g} s after which "
+                 "the lateral error is measured")
     print("| terrain | controller | max abs(v - 3) from 10 s, straight [m/s] | lateral RMS / max "
           "from 10 s, S-curve [m] | jerk, S-curve [m/s³] | solve median [ms] |")
     print("|---|---|---|---|---|---|")

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ac2mpc.agents.policy import load_policy
+from ac2mpc.agents.policy import load_policy, read_metadata
 
 
 def main() -> None:
@@ -27,17 +27,24 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=2000)
     args = ap.parse_args()
     for run in sorted(args.train_dir.glob("*_seed*")):
-        agent = run.name.rsplit("_seed", 1)[0]
-        model, _ = load_policy(run / "policy_final.zip", agent)
+        final = run / "policy_final.zip"
+        if not final.exists():
+            continue  # not trained yet
+        # the agent from the policy's own record: the folder's name also says its base and
+        # mode (ac2mpc-of, ac2mpc-both), which load_policy does not take for an agent
+        model, _ = load_policy(final, read_metadata(final)["agent"])
         size = model.observation_space.shape[0]
         # the same observations for every run of an agent
         draw = np.random.default_rng(0).uniform(-2.0, 2.0, (args.samples, size))
         obs = torch.as_tensor(draw, dtype=torch.float32)
         with torch.no_grad():
-            mean = model.policy.get_distribution(obs).distribution.mean.numpy().ravel()
-        std = float(np.exp(model.policy.log_std.item()))
-        print(f"{run.name:>14}: action mean {mean.mean():+9.3f} +- {mean.std():8.3f} over "
-              f"{args.samples} observations; exploration std {std:.3f}")
+            means = model.policy.get_distribution(obs).distribution.mean.numpy()
+        stds = np.exp(model.policy.log_std.detach().numpy())
+        for k in range(means.shape[1]):  # throttle, and steering in the lateral modes
+            what = "" if means.shape[1] == 1 else (" throttle", " steering")[k]
+            print(f"{run.name:>18}{what}: action mean {means[:, k].mean():+9.3f} +- "
+                  f"{means[:, k].std():8.3f} over {args.samples} observations; exploration "
+                  f"std {stds[k]:.3f}")
 
 
 if __name__ == "__main__":

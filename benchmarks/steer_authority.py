@@ -78,6 +78,9 @@ def main() -> None:
     ap.add_argument("--scenarios", default="1A,3A")
     ap.add_argument("--seconds", type=float, default=30.0)
     args = ap.parse_args()
+    if args.seconds <= TURN_IN_S:  # the lateral metrics start there
+        ap.error(f"--seconds = {args.seconds:g} must exceed the {TURN_IN_S:g} s after which "
+                 "the lateral error is measured")
     gains = [0.0] + [float(g) for g in args.gains.split(",")]
     print("Lateral RMS error after the turn-in [m], the MPC's steering rate scaled by 1 + gain\n")
     print("| scenario | MPC | " + " | ".join(f"gain {g:g}: aware / unaware" for g in gains[1:])

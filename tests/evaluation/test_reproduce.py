@@ -45,7 +45,7 @@ def test_results_summary_and_figures(tiny_run):
     for r in rows:
         assert float(r["v_rms_error_mps"]) > 0.0 and float(r["jerk_rms_mps3"]) > 0.0
     summary = (out / "summary.md").read_text()
-    for part in ("Recipe **robust**", "seeds 0-0", "Speed tracking error", "RMS jerk",
+    for part in ("Recipe **robust**", "; seed 0;", "Speed tracking error", "RMS jerk",
                  "IQM [95% CI]", "P(AC²MPC < MPC)", "all 6 (stratified)", "Significance",
                  "What the means show", "paper MPC / AC / AC²MPC", "Training runs",
                  "steps to MPC", "Motivating cases", "**", "P(AC²MPC/OF < OF-MPC)",
@@ -609,3 +609,18 @@ def test_a_partial_results_table_is_reported_not_a_crash():
     _, tests = significance(rows, sc)
     lines = findings_text(rows, sc, tests)
     assert len(lines) == 2 and "lowest mean tracking error AC²MPC (0.400)" in lines[1]
+
+
+def test_one_seed_gets_no_test_and_no_verdict():
+    """`reproduce --quick --seeds 1` printed 'p = nan, not significant at 5%' and 'nan' in
+    the significance table: one pair of runs allows a difference, no test."""
+    from ac2mpc.evaluation.report import findings_text, significance
+
+    sc = ["1A"]
+    rows = [{"scenario": "1A", "controller": c, "seed": 0, "v_rms_error_mps": v,
+             "jerk_rms_mps3": v} for c, v in (("mpc", 0.5), ("ac", 0.6), ("ac2mpc", 0.4))]
+    table, tests = significance(rows, sc)
+    assert "nan" not in table and "| 1A | -0.100 | — | -0.200 | — |" in table
+    line = findings_text(rows, sc, tests)[0]
+    assert "nan" not in line and "significant" not in line
+    assert "MPC -20% (no test with one seed); vs AC -0.200 m/s (no test with one seed)" in line

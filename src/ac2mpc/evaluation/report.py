@@ -178,7 +178,10 @@ def significance(rows: list[dict], scenarios: list[str]) -> tuple[str, list[dict
                       and theirs[s] is not None]
             d, p = paired_t_test([ours[s] for s in common], [theirs[s] for s in common])
             out[other] = (d, p)
-            parts.append(f"{d:+.3f} | {p:.3g}" if not math.isnan(d) else "— | —")
+            if math.isnan(d):
+                parts.append("— | —")
+            else:  # one pair: a difference, no test
+                parts.append(f"{d:+.3f} | " + ("—" if math.isnan(p) else f"{p:.3g}"))
         lines.append(f"| {sc} | " + " | ".join(parts) + " |")
         findings.append(out)
     return "\n".join(lines), findings
@@ -206,10 +209,14 @@ def findings_text(rows: list[dict], scenarios: list[str], tests: list[dict]) -> 
         d_mpc, p_mpc = t["mpc"]
         d_ac, p_ac = t["ac"]
         rel = 100.0 * d_mpc / means["mpc"] if "mpc" in means else math.nan
+        def test(p: float) -> str:
+            return "no test with one seed" if math.isnan(p) else f"p = {p:.2g}"
+
+        judged = ("" if math.isnan(p_mpc) else
+                  f", {'significant' if p_mpc < 0.05 else 'not significant'} at 5%")
         s = (f"{sc}: lowest mean tracking error {lowest_text(means)} m/s. AC²MPC vs "
-             f"MPC {rel:+.0f}% (p = {p_mpc:.2g}, "
-             f"{'significant' if p_mpc < 0.05 else 'not significant'} at 5%); vs AC "
-             f"{d_ac:+.3f} m/s (p = {p_ac:.2g}).")
+             f"MPC {rel:+.0f}% ({test(p_mpc)}{judged}); vs AC "
+             f"{d_ac:+.3f} m/s ({test(p_ac)}).")
         jerk = {c: _runs(cells_j, sc, c) for c in ("ac", "ac2mpc")}
         if jerk["ac"] and jerk["ac2mpc"]:
             ratio = np.mean(jerk["ac2mpc"]) / np.mean(jerk["ac"])

@@ -409,11 +409,12 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
                                             ["offset-free-mpc", "pid", "ac2mpc"], scenarios)
     imp_ofb, imp_ofb_data = improvement_table(rows, "v_rms_error_mps", "offset-free-mpc",
                                               ["mpc", "pid"], scenarios)
-    seeds = f"seeds {cfg.first_seed}-{cfg.first_seed + cfg.seeds - 1}"
+    seeds = (f"seed {cfg.first_seed}" if cfg.seeds == 1 else
+             f"seeds {cfg.first_seed}-{cfg.first_seed + cfg.seeds - 1}")
     lines = [
         "# AC²MPC reproduction",
         "",
-        f"Recipe **{cfg.recipe}**; {cfg.seeds} {seeds}; {cfg.train_steps} training steps per "
+        f"Recipe **{cfg.recipe}**; {seeds}; {cfg.train_steps} training steps per "
         f"agent ({cfg.train_steps * LATERAL_STEPS_FACTOR} for AC²MPC (both)) on terrain-1 with "
         f"constant references (curved paths for (both)); {cfg.eval_seconds:g} s evaluation runs "
         f"from rest on the {cfg.path} path; wall time {wall / 60:.1f} min with {cfg.workers} "
