@@ -590,13 +590,18 @@ def test_collapse_is_flagged_in_the_training_summary(tmp_path, monkeypatch):
     assert summary["collapsed"] and summary["degraded"]
     assert read_metadata(tmp_path / "policy_final.zip")["health"]["collapsed"]
     # one validation (at the end): the last policy is the best validated one
-    assert health_text(r.health) == ("COLLAPSED: final 5-episode mean reward 3.0, best 30.0 "
-                                     "(10%); the last policy validates at 100% of the best")
+    # (and a 300-step AC does not drive yet: its validation error is a standstill's)
+    assert health_text(r.health) == (
+        "COLLAPSED: final 5-episode mean reward 3.0, best 30.0 (10%); the last policy "
+        "validates at 100% of the best; STALLED: the delivered policy barely drives "
+        f"(validation speed error {r.health['validation_error_final']:.2f} m/s)")
+    assert r.health["stalled"] and r.health["validation_error_final"] > 2.0
     # the validation's verdict is told with a flag (training episodes differ, validation's
     # do not), never for a healthy run
-    assert health_text({**r.health, "validation_best": 50.0, "validation_last": 45.0}) \
+    driving = {**r.health, "stalled": False}  # the phrases below without the stall's
+    assert health_text({**driving, "validation_best": 50.0, "validation_last": 45.0}) \
         .endswith("; the last policy validates at 90% of the best")
-    healthy = {**r.health, "collapsed": False, "degraded": False}
+    healthy = {**driving, "collapsed": False, "degraded": False}
     assert health_text(healthy).startswith("healthy") and "validates" not in health_text(healthy)
     # rewards below 0 throughout (every episode ended early): no ratio to show, not "0%"
     negative = curve_health([[k + 1, 24 * (k + 1), -196.0, 1.0, 3.0] for k in range(50)])
@@ -1108,3 +1113,25 @@ def test_a_terrain_file_is_one_setting_by_its_contents(tmp_path, monkeypatch):
     (tmp_path / "terrain-1").write_text(text)
     assert terrain_key("terrain-1") == "terrain-1"
     assert terrain_key("./mysoil.toml").startswith("sha256:")
+
+
+def test_a_delivered_policy_that_barely_drives_is_flagged_stalled():
+    """An AC run of a 5,000-step quick reproduction never moved the vehicle and was
+    'healthy' (its final reward was its best): its delivered policy's validation speed
+    error, 2.40 m/s, is what standing still scores against references of 1.5-4.0 m/s (RMS
+    2.90 m/s). Flagged where it reaches 75% of that RMS; a policy that tracks is not."""
+    from ac2mpc.agents.training import health_text, stall_health
+
+    cfg = TrainConfig("ac", 5000)
+    rms = math.sqrt(np.mean(np.linspace(1.5, 4.0, 4) ** 2))  # 2.90 m/s
+    parked = [[2500, 64.0, 2.75, []], [5000, 64.4, 2.40, []]]  # the best, delivered, last
+    assert stall_health(parked, cfg) == {"stalled": True, "validation_error_final": 2.40}
+    driving = [[2500, 150.0, 0.60, []], [5000, 120.0, 2.6, []]]  # delivers the best
+    assert stall_health(driving, cfg)["stalled"] is False
+    edge = [[5000, 1.0, 0.75 * rms - 1e-9, []]]
+    assert stall_health(edge, cfg)["stalled"] is False
+    health = {**curve_health([[k + 1, 100 * k, 64.4, 2.9, 3.0] for k in range(20)]),
+              **stall_health(parked, cfg)}
+    text = health_text(health)
+    assert text.startswith("healthy") and "STALLED: the delivered policy barely drives " \
+        "(validation speed error 2.40 m/s)" in text

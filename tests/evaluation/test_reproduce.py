@@ -624,3 +624,16 @@ def test_one_seed_gets_no_test_and_no_verdict():
     line = findings_text(rows, sc, tests)[0]
     assert "nan" not in line and "significant" not in line
     assert "MPC -20% (no test with one seed); vs AC -0.200 m/s (no test with one seed)" in line
+
+
+def test_a_stalled_run_is_named_in_the_training_table_and_counts():
+    """The quick reproduction's AC seed 1 (it never moved the vehicle) read 'healthy'."""
+    from ac2mpc.evaluation.reproduce import health_counts, health_flag
+
+    runs = [{"agent": "ac", "seed": s, "best_reward": 64.4, "collapsed": False,
+             "degraded": False, "stalled": s == 1} for s in (0, 1)]
+    assert [health_flag(e) for e in runs] == ["healthy", "stalled"]
+    assert health_counts(runs, "ac") == ("collapsed 0 of 2, degraded 0 of 2, stalled 1 of 2 "
+                                         "(seed 1) (the delivered policy barely drives)")
+    old = [{k: v for k, v in e.items() if k != "stalled"} for e in runs]  # before the flag
+    assert health_counts(old, "ac") == "collapsed 0 of 2, degraded 0 of 2"

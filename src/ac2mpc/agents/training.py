@@ -504,6 +504,28 @@ def validation_health(validation: list[list], keep_best: bool,
     return out
 
 
+STALL_SHARE = 0.75
+"""A delivered policy whose validation speed error is this share of the validation
+references' RMS speed or more barely drives (:func:`stall_health`)."""
+
+
+def stall_health(validation: list[list], cfg: TrainConfig) -> dict[str, Any]:
+    """Whether the delivered policy barely drives (``stalled``): its validation speed error
+    (the mean over the validation episodes) is STALL_SHARE or more of the validation
+    references' RMS speed, which a vehicle standing still scores. The reward's collapse
+    flags compare a run with its own best and cannot see it: an AC run of a 5,000-step
+    quick reproduction never moved the vehicle, its final reward equal to its best
+    ('healthy'), its validation error 2.40-2.75 m/s against references of 1.5-4.0 m/s."""
+    if not validation:
+        return {"stalled": None, "validation_error_final": None}
+    scores = [v[1] for v in validation]
+    k = int(np.argmax(scores)) if cfg.keep_best else len(validation) - 1
+    error = float(validation[k][2])
+    speeds = np.linspace(*cfg.speed_range, cfg.validation_speeds)
+    return {"stalled": bool(error >= STALL_SHARE * float(np.sqrt(np.mean(speeds ** 2)))),
+            "validation_error_final": error}
+
+
 @dataclass
 class TrainResult:
     out: Path
@@ -564,6 +586,9 @@ def health_text(health: dict[str, Any]) -> str:
         if word != "healthy" and ratio is not None:
             # the training episodes differ (speeds, curved paths); the validation's do not
             text += f"; the last policy validates at {100 * ratio:.0f}% of the best"
+    if health.get("stalled"):
+        text += (f"; STALLED: the delivered policy barely drives (validation speed error "
+                 f"{health['validation_error_final']:.2f} m/s)")
     if health.get("lateral_speeds"):
         worse = health["lateral_worse_speeds"]
         text += (f"; lateral RMS on the validation {health['validation_lateral_final']:.3f} m "
@@ -948,7 +973,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
     save_checkpoint(steps)
     health = {**curve_health(rows),
               **validation_health(validation, cfg.keep_best, cfg.compensate != "throttle"),
-              "rollbacks": rollbacks}
+              **stall_health(validation, cfg), "rollbacks": rollbacks}
     if cfg.keep_best:
         # the best-validated policy is the result; the last one is kept beside it
         save_policy(model, last_file, {**meta, "steps": steps, "health": health})

@@ -324,6 +324,8 @@ def health_counts(eff: list[dict], agent: str) -> str:
         return f"{text} ({detail})"
 
     text = f"{count('collapsed')}, {count('degraded')}"
+    if any(e.get("stalled") for e in runs):
+        text += f", {count('stalled')} (the delivered policy barely drives)"
     if short:
         text += (f"; not judged: seed{'s' if len(short) > 1 else ''} "
                  f"{', '.join(map(str, short))} (fewer episodes than the window)")
@@ -348,7 +350,7 @@ def _num(x: float | None, digits: int = 0) -> str:
 
 
 def health_flag(e: dict) -> str:
-    """A run's health in the training table: 'healthy', 'degraded', 'collapsed' (with 'no
+    """A run's health in the training table: 'healthy', 'degraded', 'stalled', 'collapsed' (with 'no
     positive best' where its best moving-average reward is not positive, which the 80%
     rule cannot judge: it never tracked) or 'not judged' (fewer episodes than the
     window)."""
@@ -356,7 +358,10 @@ def health_flag(e: dict) -> str:
         return "not judged (too few episodes)"
     if e["collapsed"] and e.get("final_over_best") is None:
         return "collapsed (no positive best)"
-    return "collapsed" if e["collapsed"] else "degraded" if e["degraded"] else "healthy"
+    if e["collapsed"]:
+        return "collapsed"
+    # a delivered policy that barely drives, whatever its curve (a run that never moved)
+    return "stalled" if e.get("stalled") else "degraded" if e["degraded"] else "healthy"
 
 
 def _efficiency_row(e: dict) -> str:
