@@ -637,3 +637,22 @@ def test_a_stalled_run_is_named_in_the_training_table_and_counts():
                                          "(seed 1) (the delivered policy barely drives)")
     old = [{k: v for k, v in e.items() if k != "stalled"} for e in runs]  # before the flag
     assert health_counts(old, "ac") == "collapsed 0 of 2, degraded 0 of 2"
+
+
+def test_the_report_reads_the_stall_flag_from_the_training_summary(tiny_run, tmp_path):
+    """The flag was in training_summary.json but not in the rows the report's training
+    table is made of: `make run` still printed 'healthy' for a run that never moved."""
+    import shutil
+
+    from ac2mpc.evaluation.reproduce import health_flag, training_efficiency
+
+    out, _ = tiny_run
+    train_dir = tmp_path / "train"
+    shutil.copytree(out / "train" / "ac_seed0", train_dir / "ac_seed0")
+    summary = train_dir / "ac_seed0" / "training_summary.json"
+    for stalled in (True, False):
+        summary.write_text(json.dumps({**json.loads(summary.read_text()), "stalled": stalled}))
+        (e,) = training_efficiency(train_dir, 0.585)
+        assert e["stalled"] is stalled
+        if e["best_reward"] is not None and not e["collapsed"]:
+            assert (health_flag(e) == "stalled") is stalled

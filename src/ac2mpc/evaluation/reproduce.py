@@ -274,7 +274,8 @@ def training_efficiency(train_dir: Path, mpc_error: float) -> list[dict]:
                     "last_validation_over_best": last_validation_ratio(stored),
                     "delivered_steps": stored.get("final_policy_steps"),
                     "lateral_worse_speeds": stored.get("lateral_worse_speeds"),
-                    "lateral_speeds": stored.get("lateral_speeds")})
+                    "lateral_speeds": stored.get("lateral_speeds"),
+                    "stalled": stored.get("stalled")})
     return out
 
 
