@@ -1120,18 +1120,25 @@ def test_a_delivered_policy_that_barely_drives_is_flagged_stalled():
     'healthy' (its final reward was its best): its delivered policy's validation speed
     error, 2.40 m/s, is what standing still scores against references of 1.5-4.0 m/s (RMS
     2.90 m/s). Flagged where it reaches 75% of that RMS; a policy that tracks is not."""
-    from ac2mpc.agents.training import health_text, stall_health
+    from ac2mpc.agents.training import health_text, stall_health, validation_health
 
     cfg = TrainConfig("ac", 5000)
+
+    def stalled(validation):
+        health = validation_health(validation, cfg.keep_best)
+        return {**health, **stall_health(health, cfg)}
+
     rms = math.sqrt(np.mean(np.linspace(1.5, 4.0, 4) ** 2))  # 2.90 m/s
     parked = [[2500, 64.0, 2.75, []], [5000, 64.4, 2.40, []]]  # the best, delivered, last
-    assert stall_health(parked, cfg) == {"stalled": True, "validation_error_final": 2.40}
+    assert stalled(parked)["stalled"] is True
+    assert stalled(parked)["validation_error_final"] == 2.40
     driving = [[2500, 150.0, 0.60, []], [5000, 120.0, 2.6, []]]  # delivers the best
-    assert stall_health(driving, cfg)["stalled"] is False
+    assert stalled(driving)["stalled"] is False
     edge = [[5000, 1.0, 0.75 * rms - 1e-9, []]]
-    assert stall_health(edge, cfg)["stalled"] is False
+    assert stalled(edge)["stalled"] is False
+    assert stalled([])["stalled"] is None  # no validation: not judged
     health = {**curve_health([[k + 1, 100 * k, 64.4, 2.9, 3.0] for k in range(20)]),
-              **stall_health(parked, cfg)}
+              **stalled(parked)}
     text = health_text(health)
     assert text.startswith("healthy") and "STALLED: the delivered policy barely drives " \
         "(validation speed error 2.40 m/s)" in text

@@ -455,35 +455,42 @@ time.sleep(60)
 """
 
 
-def test_a_killed_holders_workers_end_with_it_and_free_its_folder(tmp_path):
-    """SIGKILL of `evaluate` or `reproduce` left their pool workers running for minutes
-    (children of init), and the flock they had inherited kept the folder 'in use by' the
-    dead process: a re-run was refused. The workers now get SIGTERM when their parent dies
-    and close their copies of its locks."""
+def _kill_parent_and_wait_for_worker(script: str, *args: str) -> bool:
+    """Run ``script`` (it prints its pool worker's pid), SIGKILL it, and say whether the
+    worker is gone within 10 s (generous for a loaded CI machine; it takes ~0.1 s); a worker
+    still there is killed."""
     import os
     import signal
     import subprocess
     import sys
     import time
 
-    from ac2mpc.files import claim_output, release_output
-
-    folder = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-c", KILLED_PARENT, str(folder)],
-                            stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, "-c", script, *args], stdout=subprocess.PIPE,
+                            text=True)
     worker = int(proc.stdout.readline())
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait(10)
-    deadline = time.monotonic() + 10  # generous for a loaded CI machine; it takes ~0.1 s
+    deadline = time.monotonic() + 10
     while time.monotonic() < deadline:
         try:
             os.kill(worker, 0)
         except ProcessLookupError:
-            break
+            return True
         time.sleep(0.05)
-    else:
-        os.kill(worker, signal.SIGKILL)
-        raise AssertionError("the worker outlived its killed parent")
+    os.kill(worker, signal.SIGKILL)
+    return False
+
+
+def test_a_killed_holders_workers_end_with_it_and_free_its_folder(tmp_path):
+    """SIGKILL of `evaluate` or `reproduce` left their pool workers running for minutes
+    (children of init), and the flock they had inherited kept the folder 'in use by' the
+    dead process: a re-run was refused. The workers now get SIGTERM when their parent dies
+    and close their copies of its locks."""
+    from ac2mpc.files import claim_output, release_output
+
+    folder = tmp_path / "out"
+    assert _kill_parent_and_wait_for_worker(KILLED_PARENT, str(folder)), \
+        "the worker outlived its killed parent"
     claim_output(folder)  # free: no ParameterError 'in use by process ...'
     release_output(folder)
 
@@ -503,30 +510,12 @@ time.sleep(60)
 """
 
 
-def test_a_killed_holders_worker_in_a_job_does_not_take_the_next_one(tmp_path):
+def test_a_killed_holders_worker_in_a_job_does_not_take_the_next_one():
     """The parent's death interrupts the running job; the pool's worker loop reported that
     as the job's result and took the next queued one (a SIGKILLed `reproduce` left two
     workers training into its folder, then waiting for ever on the dead parent's pipe)."""
-    import os
-    import signal
-    import subprocess
-    import sys
-    import time
-
-    proc = subprocess.Popen([sys.executable, "-c", KILLED_PARENT_BUSY],
-                            stdout=subprocess.PIPE, text=True)
-    worker = int(proc.stdout.readline())
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait(10)
-    deadline = time.monotonic() + 10  # generous for a loaded CI machine; it takes ~0.1 s
-    while time.monotonic() < deadline:
-        try:
-            os.kill(worker, 0)
-        except ProcessLookupError:
-            return
-        time.sleep(0.05)
-    os.kill(worker, signal.SIGKILL)
-    raise AssertionError("the worker went on to the next job after its parent was killed")
+    assert _kill_parent_and_wait_for_worker(KILLED_PARENT_BUSY), \
+        "the worker went on to the next job after its parent was killed"
 
 
 KILLED_REPRODUCTION = """

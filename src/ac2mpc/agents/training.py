@@ -32,6 +32,7 @@ import importlib.util
 import json
 import math
 import os
+from collections import deque
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -473,8 +474,8 @@ def validation_health(validation: list[list], keep_best: bool,
                       lateral: bool = False) -> dict[str, Any]:
     """From the validations ([steps, score, speed error, lateral errors] rows, the last the
     lateral RMS of each validation episode; runs from before it have three): the best and the
-    last score, and the score of the policy written as ``policy_final.zip`` (the best if
-    ``keep_best``, else the last).
+    last score, and the score and speed error of the policy written as ``policy_final.zip``
+    (the best if ``keep_best``, else the last).
 
     Compensating the steering (``lateral``), also that policy's lateral RMS on the
     validation episodes (their mean) against the untrained compensator's (the base
@@ -483,7 +484,8 @@ def validation_health(validation: list[list], keep_best: bool,
     validation is missing). The reward's collapse flags do not say this: the validation
     score of a compensator that leaves the path at one speed can still be the best."""
     out: dict[str, Any] = {"validation_best": None, "validation_last": None,
-                           "validation_final": None, "final_policy_steps": None}
+                           "validation_final": None, "validation_error_final": None,
+                           "final_policy_steps": None}
     if lateral:
         out.update(validation_lateral_final=None, validation_lateral_untrained=None,
                    lateral_worse_speeds=None, lateral_speeds=None)
@@ -492,7 +494,8 @@ def validation_health(validation: list[list], keep_best: bool,
     scores = [v[1] for v in validation]
     k = int(np.argmax(scores)) if keep_best else len(validation) - 1
     out.update(validation_best=max(scores), validation_last=scores[-1],
-               validation_final=scores[k], final_policy_steps=int(validation[k][0]))
+               validation_final=scores[k], validation_error_final=float(validation[k][2]),
+               final_policy_steps=int(validation[k][0]))
     base = (next((v[3] for v in validation if v[0] == 0 and len(v) > 3), None)
             if lateral else None)
     if base is not None and len(validation[k]) > 3:
@@ -509,21 +512,19 @@ STALL_SHARE = 0.75
 references' RMS speed or more barely drives (:func:`stall_health`)."""
 
 
-def stall_health(validation: list[list], cfg: TrainConfig) -> dict[str, Any]:
-    """Whether the delivered policy barely drives (``stalled``): its validation speed error
-    (the mean over the validation episodes) is STALL_SHARE or more of the validation
-    references' RMS speed, which a vehicle standing still scores. The reward's collapse
-    flags compare a run with its own best and cannot see it: an AC run of a 5,000-step
-    quick reproduction never moved the vehicle, its final reward equal to its best
-    ('healthy'), its validation error 2.40-2.75 m/s against references of 1.5-4.0 m/s."""
-    if not validation:
-        return {"stalled": None, "validation_error_final": None}
-    scores = [v[1] for v in validation]
-    k = int(np.argmax(scores)) if cfg.keep_best else len(validation) - 1
-    error = float(validation[k][2])
+def stall_health(health: dict[str, Any], cfg: TrainConfig) -> dict[str, Any]:
+    """Whether the delivered policy barely drives (``stalled``; None without a validation):
+    its validation speed error (``validation_error_final`` of :func:`validation_health`, the
+    mean over the validation episodes) is STALL_SHARE or more of the validation references'
+    RMS speed, which a vehicle standing still scores. The reward's collapse flags compare a
+    run with its own best and cannot see it: an AC run of a 5,000-step quick reproduction
+    never moved the vehicle, its final reward equal to its best ('healthy'), its validation
+    error 2.40-2.75 m/s against references of 1.5-4.0 m/s."""
+    error = health["validation_error_final"]
+    if error is None:
+        return {"stalled": None}
     speeds = np.linspace(*cfg.speed_range, cfg.validation_speeds)
-    return {"stalled": bool(error >= STALL_SHARE * float(np.sqrt(np.mean(speeds ** 2)))),
-            "validation_error_final": error}
+    return {"stalled": bool(error >= STALL_SHARE * float(np.sqrt(np.mean(speeds ** 2))))}
 
 
 @dataclass
@@ -641,7 +642,8 @@ def check_drivable(cfg: TrainConfig) -> None:
         env.reset(seed=0)
         zero = np.zeros(env.action_space.shape, np.float32)
         window = max(1, round(STUCK_SECONDS / env.plant.control_period))
-        recent: list[tuple[float, float]] = []  # (arc length, command) of the last steps
+        # (arc length, command) of the last window + 1 steps
+        recent: deque[tuple[float, float]] = deque(maxlen=window + 1)
         while True:
             _, _, terminated, truncated, info = env.step(zero)
             if info["diverged"]:
@@ -651,14 +653,14 @@ def check_drivable(cfg: TrainConfig) -> None:
                     f"training terrain {cfg.terrain!r}: the {base} alone cannot drive on it "
                     f"at {speed:g} m/s ({info['divergence']}); every episode there would end "
                     "early", float(info["t"]))
-            recent = [*recent[-window:], (float(env.tracker.s or 0.0), info["command"])]
+            recent.append((float(env.tracker.s or 0.0), info["command"]))
             if terminated or truncated:
                 break
         env.close()
         if len(recent) <= window:
             continue
         progress = recent[-1][0] - recent[0][0]
-        throttle = float(np.mean([c for _, c in recent[1:]]))
+        throttle = float(np.mean([c for _, c in list(recent)[1:]]))
         if progress < STUCK_FRACTION * speed * STUCK_SECONDS and throttle >= STUCK_THROTTLE:
             raise ParameterError(
                 f"training terrain {cfg.terrain!r}: the {base} alone gets stuck on it at "
@@ -973,7 +975,8 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
     save_checkpoint(steps)
     health = {**curve_health(rows),
               **validation_health(validation, cfg.keep_best, cfg.compensate != "throttle"),
-              **stall_health(validation, cfg), "rollbacks": rollbacks}
+              "rollbacks": rollbacks}
+    health.update(stall_health(health, cfg))
     if cfg.keep_best:
         # the best-validated policy is the result; the last one is kept beside it
         save_policy(model, last_file, {**meta, "steps": steps, "health": health})

@@ -197,6 +197,11 @@ def lowest_text(values: dict[str, float], digits: int = 3) -> str:
             else f"tied: {names} ({low:.{digits}f})")
 
 
+def _p_text(p: float) -> str:
+    """A paired test's p-value as the findings give it (none with one seed: NaN)."""
+    return "no test with one seed" if math.isnan(p) else f"p = {p:.2g}"
+
+
 def findings_text(rows: list[dict], scenarios: list[str], tests: list[dict]) -> list[str]:
     """Plain statements of what the table shows, whatever it shows."""
     cells_v = _by_cell(rows, "v_rms_error_mps")
@@ -209,14 +214,11 @@ def findings_text(rows: list[dict], scenarios: list[str], tests: list[dict]) -> 
         d_mpc, p_mpc = t["mpc"]
         d_ac, p_ac = t["ac"]
         rel = 100.0 * d_mpc / means["mpc"] if "mpc" in means else math.nan
-        def test(p: float) -> str:
-            return "no test with one seed" if math.isnan(p) else f"p = {p:.2g}"
-
         judged = ("" if math.isnan(p_mpc) else
                   f", {'significant' if p_mpc < 0.05 else 'not significant'} at 5%")
         s = (f"{sc}: lowest mean tracking error {lowest_text(means)} m/s. AC²MPC vs "
-             f"MPC {rel:+.0f}% ({test(p_mpc)}{judged}); vs AC "
-             f"{d_ac:+.3f} m/s ({test(p_ac)}).")
+             f"MPC {rel:+.0f}% ({_p_text(p_mpc)}{judged}); vs AC "
+             f"{d_ac:+.3f} m/s ({_p_text(p_ac)}).")
         jerk = {c: _runs(cells_j, sc, c) for c in ("ac", "ac2mpc")}
         if jerk["ac"] and jerk["ac2mpc"]:
             ratio = np.mean(jerk["ac2mpc"]) / np.mean(jerk["ac"])

@@ -29,7 +29,7 @@ from ac2mpc.evaluation.simulation import (
     make_controller,
     make_plant,
     run_tracking,
-    shortfall_seconds,
+    shortfall_summary,
 )
 from ac2mpc.files import write_json
 from ac2mpc.scenarios import constant_profile, resolve_path, resolve_profile
@@ -143,7 +143,8 @@ def eval_job(scenario: str, controller: str, seed: int, terrain: str, profile: s
               "max_lateral_error_m": metrics["max_lateral_error_m"],
               **lateral_metrics(result.trace),
               "mpc_fallbacks": int(metrics.get("mpc_fallbacks") or 0),
-              "full_throttle_short_s": shortfall_seconds(result.trace),
+              "full_throttle_short_s":
+                  shortfall_summary(result.trace)["full_throttle_short_s"],
               "wall_seconds": result.wall_seconds}
     record = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
               for k, v in record.items()}

@@ -59,9 +59,9 @@ def start_warnings(path: ReferencePath, profile: SpeedProfile) -> list[str]:
     then never moves a vehicle at rest, and its error reads near 0), a profile that comes
     to 0 m/s further on (the vehicle stops there for good: the profile beyond is never
     driven), a profile above the vehicle's top speed, a path that turns tighter than the
-    steering can (its curvature at a vertex,
-    the heading change over the adjacent half segments, above tan(max angle) / wheelbase:
-    the bicycle's tightest turn, which the vehicle on soil does not even reach)."""
+    steering can (its curvature at a vertex, the heading change over the adjacent half
+    segments, above tan(max angle) / wheelbase: the bicycle's tightest turn, which the
+    vehicle on soil does not even reach)."""
     s0, _ = path.project(0.0, 0.0)
     _, _, heading, _ = path.point(s0)
     out = []
@@ -85,13 +85,13 @@ def start_warnings(path: ReferencePath, profile: SpeedProfile) -> list[str]:
                    f"m/s, above the vehicle's top speed ({TOP_SPEED:g} m/s on level rigid "
                    "ground, less on soil): no controller reaches it, and the MPC's lateral-"
                    "acceleration bound at the speed it plans for leaves it almost no steering")
-    tightest = 1.0 / min_turn_radius()
+    radius = min_turn_radius()
     curvature = np.abs(path.vertex_curvature)
-    if len(curvature) and curvature.max() > tightest:
+    if len(curvature) and curvature.max() > 1.0 / radius:
         k = int(np.argmax(curvature))
         out.append(f"warning: path {path.name!r} turns with a radius of "
                    f"{1.0 / curvature[k]:.3g} m at s = {path.s[k]:.4g} m, tighter than the "
-                   f"vehicle can turn (the bicycle model's {min_turn_radius():.2f} m at the "
+                   f"vehicle can turn (the bicycle model's {radius:.2f} m at the "
                    f"steering limit of {STEERING.max_angle:g} rad; on soil it turns wider): no "
                    "controller can follow it there")
     return out
@@ -130,16 +130,17 @@ def end_warning(summary: dict[str, Any]) -> str | None:
 
 SHORTFALL_SPEED = 0.5
 """[m/s] A step whose speed is this far below the reference at full throttle counts toward
-:func:`shortfall_seconds`."""
+:func:`shortfall_summary`."""
 SHORTFALL_WARNING = 0.2
 """A run that spent more than this share of its time (and over 3 s) at full throttle and
 SHORTFALL_SPEED below the reference is reported with a warning."""
 
 
-def _shortfall(trace) -> tuple[float, float, float]:
-    """([s] time the throttle was at its top while the speed stayed SHORTFALL_SPEED or more
-    below the reference, the mean speed and the mean reference over those steps [m/s]; NaN
-    without such steps)."""
+def shortfall_summary(trace) -> dict[str, float | None]:
+    """The time [s] the throttle was at its top while the speed stayed SHORTFALL_SPEED or
+    more below the reference (``full_throttle_short_s``): where the vehicle, not the
+    controller, sets the speed (besides a launch from rest, under a second); and over those
+    steps the mean speed and reference [m/s] (None without such steps)."""
     command = np.asarray(trace.column("command"), dtype=float)
     ref = np.asarray(trace.column("v_ref_mps"), dtype=float)
     speed = np.asarray(trace.column("speed_mps"), dtype=float)
@@ -147,30 +148,16 @@ def _shortfall(trace) -> tuple[float, float, float]:
     period = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
     short = (command >= 0.999) & (ref - speed >= SHORTFALL_SPEED)
     if not short.any():
-        return 0.0, math.nan, math.nan
-    return (float(np.count_nonzero(short) * period), float(speed[short].mean()),
-            float(ref[short].mean()))
-
-
-def shortfall_seconds(trace) -> float:
-    """[s] Time the throttle was at its top while the speed stayed SHORTFALL_SPEED or more
-    below the reference: where the vehicle, not the controller, sets the speed (besides a
-    launch from rest, under a second)."""
-    return _shortfall(trace)[0]
-
-
-def shortfall_summary(trace) -> dict[str, float | None]:
-    """The summary's fields of :func:`shortfall_seconds`: the time and, over it, the mean
-    speed and reference."""
-    spent, speed, ref = _shortfall(trace)
-    return {"full_throttle_short_s": spent,
-            "full_throttle_short_speed_mps": speed if spent else None,
-            "full_throttle_short_ref_mps": ref if spent else None}
+        return {"full_throttle_short_s": 0.0, "full_throttle_short_speed_mps": None,
+                "full_throttle_short_ref_mps": None}
+    return {"full_throttle_short_s": float(np.count_nonzero(short) * period),
+            "full_throttle_short_speed_mps": float(speed[short].mean()),
+            "full_throttle_short_ref_mps": float(ref[short].mean())}
 
 
 def short_of_reference(spent: float | None, total: float | None) -> bool:
     """Whether ``spent`` seconds at full throttle short of the reference
-    (:func:`shortfall_seconds`) of a run of ``total`` seconds deserve a warning."""
+    (:func:`shortfall_summary`) of a run of ``total`` seconds deserve a warning."""
     return bool(total) and (spent or 0.0) > max(3.0, SHORTFALL_WARNING * total)
 
 
