@@ -172,7 +172,18 @@ def test_evaluate_on_a_users_soil_and_profile(tiny_run, tmp_path):
     assert {r["controller"] for r in rows} == {"mpc", "ac2mpc", "u-ac2mpc"}
     table = read_rows(res / "results.csv")
     assert list(table[0]) == RESULT_COLUMNS and {r["scenario"] for r in table} == {"custom"}
-    assert (res / "summary.md").exists() and (res / "figures" / "custom.png").exists()
+    assert (res / "figures" / "custom.png").exists()
+    # the summary's tables are the runs' numbers: the MPC's one run and the AC2MPC seed's
+    summary = (res / "summary.md").read_text()
+    by = {r["controller"]: r for r in table}
+    speed = summary.split("## δV_rms [m/s]")[1].split("## RMS jerk")[0]
+    assert (f"| custom | {float(by['mpc']['v_rms_error_mps']):.3f} |" in speed
+            and f"{float(by['ac2mpc']['v_rms_error_mps']):.3f}" in speed)
+    for part in ("IQM [95% bootstrap CI]", "## Peak lateral error over the run [m]",
+                 "No lateral RMS from 10 s on: the runs are 3 s", "## Steering-rate RMS",
+                 "### AC²MPC, δV_rms [m/s]", "| AC²MPC − MPC | P(AC²MPC < MPC) |",
+                 "### u-AC²MPC, RMS jerk [m/s³]", "AC²MPC: seed 0"):
+        assert part in summary, part
     # its runs are reused on a re-run, so the folder takes further controllers (a classical
     # one needs no policies) and refuses other settings: another soil, an edited profile
     # file, a retrained policy; the same settings spelled otherwise are the same
@@ -645,3 +656,30 @@ def test_the_report_reads_the_stall_flag_from_the_training_summary(tiny_run, tmp
         assert e["stalled"] is stalled
         if e["best_reward"] is not None and not e["collapsed"]:
             assert (health_flag(e) == "stalled") is stalled
+
+
+def test_evaluation_summary_compares_each_seed_with_the_deterministic_rows():
+    from ac2mpc.evaluation.report import evaluation_summary
+
+    def row(c, seed, v):
+        return {"scenario": "custom", "controller": c, "seed": seed, "v_rms_error_mps": v,
+                "jerk_rms_mps3": 2.0 + v, "max_lateral_error_m": 0.1,
+                "lateral_rms_after_m": 0.05, "steer_rate_rms_radps": 0.02,
+                "full_throttle_short_s": 12.0 if c == "pid" else 0.0}
+
+    rows = [row("mpc", 0, 0.5), row("pid", 0, 0.3)] + [row("ac2mpc", s, v) for s, v in
+                                                        enumerate((0.30, 0.31, 0.32, 0.33))]
+    text = evaluation_summary(rows, ["mpc", "pid", "ac2mpc"], "T", 30.0)
+    # the IQM of four runs is the mean of the middle two: 0.315; the MPC's one run is the
+    # same for every seed, so the difference's interval is the learned row's resampled IQMs
+    # less 0.5 (the bootstrap's IQMs lie within the runs' range, 0.30-0.33), and every run is
+    # below it: P = 1; against the PID's 0.3 each run is above or tied (0.30): P = 1/8
+    speed = text.split("### AC²MPC, δV_rms [m/s]")[1].split("###")[0]
+    cells = speed.strip().splitlines()[2].split(" | ")
+    assert cells[1].startswith("-0.185 [") and cells[2] == "1.00 [1.00, 1.00]"
+    low, high = (float(x) for x in cells[1][8:-1].split(", "))
+    assert -0.200 <= low <= -0.185 <= high <= -0.170
+    assert cells[4].startswith("0.12 [")
+    assert "AC²MPC: 4 seeds, 0-3" in text and "### AC²MPC, lateral RMS from 10 s on" in text
+    # a run whose vehicle could not keep up is named (12 s of 30 s at full throttle)
+    assert "1 of 6 runs spent more than 20%" in text and "PID (seed 0)" in text

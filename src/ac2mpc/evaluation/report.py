@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from ac2mpc.agents.training import _read_curve
-from ac2mpc.evaluation.runs import RUNS
+from ac2mpc.evaluation.runs import BASELINES, RUNS, TURN_IN_S
+from ac2mpc.evaluation.simulation import SHORTFALL_SPEED, SHORTFALL_WARNING, short_of_reference
 from ac2mpc.evaluation.statistics import (
     iqm_ci,
     iqm_difference_ci,
@@ -111,10 +112,10 @@ def _interval(point: float, lo: float, hi: float, digits: int = 3) -> str:
 
 
 def iqm_table(rows: list[dict], metric: str, controllers: list[str],
-              scenarios: list[str]) -> tuple[str, dict]:
+              scenarios: list[str], aggregate: bool = True) -> tuple[str, dict]:
     """IQM over seeds with its 95% bootstrap CI per scenario and over all scenarios
-    (stratified); **bold**: lowest IQM per row. Returns (markdown, {(scenario or 'all',
-    controller): (iqm, low, high)})."""
+    (stratified; ``aggregate`` False: no such row); **bold**: lowest IQM per row. Returns
+    (markdown, {(scenario or 'all', controller): (iqm, low, high)})."""
     cells = _by_cell(rows, metric)
     present = [c for c in controllers if all(_runs(cells, sc, c) for sc in scenarios)]
     data: dict[tuple[str, str], tuple[float, float, float]] = {}
@@ -122,7 +123,7 @@ def iqm_table(rows: list[dict], metric: str, controllers: list[str],
         return "(no runs with this metric)", data
     lines = ["| scenario | " + " | ".join(LABEL[c] for c in present) + " |",
              "|---|" + "---|" * len(present)]
-    for sc in [*scenarios, "all"]:
+    for sc in [*scenarios, "all"] if aggregate else scenarios:
         tasks = scenarios if sc == "all" else [sc]
         for c in present:
             data[(sc, c)] = iqm_ci([_runs(cells, t, c) for t in tasks])
@@ -135,9 +136,10 @@ def iqm_table(rows: list[dict], metric: str, controllers: list[str],
 
 
 def improvement_table(rows: list[dict], metric: str, ours: str, others: list[str],
-                      scenarios: list[str]) -> tuple[str, dict]:
+                      scenarios: list[str], aggregate: bool = True) -> tuple[str, dict]:
     """For each other controller X: IQM(ours) - IQM(X) with its 95% CI and the probability
-    of improvement P(ours < X) with its CI, per scenario and over all scenarios. Returns
+    of improvement P(ours < X) with its CI, per scenario and over all scenarios
+    (``aggregate`` False: per scenario only). Returns
     (markdown, {(scenario or 'all', X): {'difference': (d, lo, hi), 'probability': (p, lo,
     hi)}})."""
     cells = _by_cell(rows, metric)
@@ -146,7 +148,7 @@ def improvement_table(rows: list[dict], metric: str, ours: str, others: list[str
                       for x in others)
     lines = [f"| scenario | {head} |", "|---|" + "---|---|" * len(others)]
     data: dict[tuple[str, str], dict] = {}
-    for sc in [*scenarios, "all"]:
+    for sc in [*scenarios, "all"] if aggregate else scenarios:
         tasks = scenarios if sc == "all" else [sc]
         mine = [_runs(cells, t, ours) for t in tasks]
         parts = []
@@ -394,6 +396,75 @@ def lateral_section(rows: list[dict], scenarios: list[str], harder: list[str]) -
                 "environments end an episode at 10 m):", "", hp, "", "δV_rms [m/s]:", "", hv,
                 ""]
     return out
+
+
+def evaluation_summary(rows: list[dict], controllers: list[str], title: str,
+                       seconds: float) -> str:
+    """The ``summary.md`` of ``ac2mpc evaluate`` (scenario ``custom``): per controller the
+    mean ± 95% t-interval and the IQM [95% bootstrap CI] over its seeds of the speed error,
+    the jerk and the lateral tracking; each learned row against each classical one present
+    (IQM difference and probability of improvement, as in the reproduction's report); and
+    the runs whose speed error measures the vehicle rather than the controller."""
+    sc = ["custom"]
+    seeds = {c: sorted(r["seed"] for r in rows if r["controller"] == c) for c in controllers}
+    learned = [c for c in controllers if c not in BASELINES]
+    lines = [f"# {title}", "", f"{seconds:g} s from rest. Classical rows are deterministic "
+             "(one run); learned rows are one run per training seed (" + "; ".join(
+                 f"{LABEL[c]}: {_seed_text(seeds[c])}" for c in learned) + ")."
+             if learned else f"{seconds:g} s from rest; every row is deterministic (one run).",
+             ""]
+
+    def section(heading: str, metric: str) -> list[str]:
+        iqm, _ = iqm_table(rows, metric, controllers, sc, aggregate=False)
+        return [f"## {heading}", "", "Mean ± 95% t-interval over seeds:", "",
+                metric_table(rows, metric, controllers, sc, None), "",
+                "IQM [95% bootstrap CI] over seeds:", "", iqm, ""]
+
+    lines += section("δV_rms [m/s]", "v_rms_error_mps")
+    lines += section("RMS jerk [m/s³]", "jerk_rms_mps3")
+    lines += section("Peak lateral error over the run [m]", "max_lateral_error_m")
+    if seconds > TURN_IN_S:
+        lines += section(f"Lateral RMS error from {TURN_IN_S:g} s on [m]",
+                         "lateral_rms_after_m")
+    else:
+        lines += [f"(No lateral RMS from {TURN_IN_S:g} s on: the runs are {seconds:g} s.)", ""]
+    lines += section("Steering-rate RMS [rad/s]", "steer_rate_rms_radps")
+    classical = [c for c in controllers if c in BASELINES]
+    if learned and classical:
+        lines += ["## Learned rows against the classical ones", "",
+                  "IQM difference [95% CI] (below 0: the learned row is lower) and the "
+                  "probability of improvement P(X < Y) [95% CI] over runs.", ""]
+        compared = [("v_rms_error_mps", "δV_rms [m/s]"), ("jerk_rms_mps3", "RMS jerk [m/s³]")]
+        if seconds > TURN_IN_S:
+            compared.append(("lateral_rms_after_m", f"lateral RMS from {TURN_IN_S:g} s on [m]"))
+        for metric, name in compared:
+            for c in learned:
+                # a deterministic row's one run stands for each seed (as in the
+                # reproduction), so that the bootstrap resamples the learned row's runs
+                mine = [r for r in rows if r["controller"] == c]
+                paired = mine + [{**r, "seed": s} for r in rows if r["controller"] in classical
+                                 for s in seeds[c]]
+                table, _ = improvement_table(paired, metric, c, classical, sc,
+                                             aggregate=False)
+                lines += [f"### {LABEL[c]}, {name}", "", table, ""]
+    short = [f"{LABEL[r['controller']]} (seed {r['seed']})"
+             for r in sorted(rows, key=lambda r: (r["controller"], r["seed"]))
+             if short_of_reference(r.get("full_throttle_short_s"), seconds)]
+    if short:
+        lines += ["## Warning", "", f"{len(short)} of {len(rows)} runs spent more than "
+                  f"{100 * SHORTFALL_WARNING:.0f}% of the time at full throttle "
+                  f"{SHORTFALL_SPEED:g} m/s or more below the reference: {', '.join(short)}. "
+                  "The vehicle cannot go that fast there, so their speed errors measure the "
+                  "vehicle, not the controllers.", ""]
+    return "\n".join(lines)
+
+
+def _seed_text(seeds: list[int]) -> str:
+    if len(seeds) == 1:
+        return f"seed {seeds[0]}"
+    if seeds == list(range(seeds[0], seeds[-1] + 1)):
+        return f"{len(seeds)} seeds, {seeds[0]}-{seeds[-1]}"
+    return f"{len(seeds)} seeds, " + ", ".join(map(str, seeds))
 
 
 def _run_seed(path: Path) -> int:

@@ -45,6 +45,7 @@ from ac2mpc.evaluation.report import (
     LABEL,
     base_claims_text,
     claims_text,
+    evaluation_summary,
     findings_text,
     improvement_table,
     iqm_table,
@@ -687,11 +688,9 @@ def evaluate(policies: str | Path, terrain: str, profile: str, path: str,
     write_results(rows, out / "results.csv")
     plot_scenarios(out / "runs", ["custom"], [c for c in controllers], out / "figures",
                    "custom", f"{terrain}, {profile}")
-    table = metric_table(rows, "v_rms_error_mps", controllers, ["custom"], None)
-    jerk = metric_table(rows, "jerk_rms_mps3", controllers, ["custom"], None)
-    write_atomic(out / "summary.md", lambda fh: fh.write(
-        f"# Evaluation on {terrain}, profile {profile}, path {path}\n\n## δV_rms [m/s]\n\n"
-        f"{table}\n\n## RMS jerk [m/s³]\n\n{jerk}\n"))
+    text = evaluation_summary(rows, controllers,
+                              f"Evaluation on {terrain}, profile {profile}, path {path}", seconds)
+    write_atomic(out / "summary.md", lambda fh: fh.write(text))
     return rows
 
 
