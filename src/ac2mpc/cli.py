@@ -455,8 +455,9 @@ def build_parser() -> argparse.ArgumentParser:
     wt.add_argument("--terrain", required=True, help="terrain-1|terrain-2|terrain-3|FILE.toml")
     wt.add_argument("--load", type=_finite("--load", 0.0, 1e6, low_open=True, unit="N"),
                     required=True, help="vertical load [N]")
-    wt.add_argument("--slip", type=_finite("--slip", -0.9, 1.0), required=True,
-                    help="slip: 1 - v/(omega r) when driving, omega r/v - 1 when braking")
+    wt.add_argument("--slip", type=_finite("--slip", -1.0, 1.0), required=True,
+                    help="slip: 1 - v/(omega r) when driving, omega r/v - 1 when braking "
+                         "(-1: a locked wheel)")
     wt.add_argument("--speed", type=_finite("--speed", 0.0, 30.0, low_open=True, unit="m/s"),
                     default=1.0, help="peripheral speed of the wheel when driving [m/s]")
     wt.add_argument("--distance", type=_finite("--distance", 1.0, 1000.0, unit="m"),

@@ -136,6 +136,20 @@ def test_mismatched_missing_and_corrupt_policies_are_clear_errors(trained, tmp_p
                                     "format": 1, "mode": m["agent"]})
     with pytest.raises(ParameterError, match="metadata format 1; .* reads format 2"):
         load_policy(old, "ac")
+    # damaged weights: one line that says so (torch's own message advised loading the file
+    # with weights_only=False, which runs whatever code it holds)
+    import zipfile
+
+    damaged = tmp_path / "damaged.zip"
+    with zipfile.ZipFile(ac_policy) as src, zipfile.ZipFile(damaged, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            dst.writestr(item, b"\0" * 200 + data[200:] if item.filename == "policy.pth"
+                         else data)
+    with pytest.raises(ParameterError) as err:
+        load_policy(damaged, "ac")
+    assert "its weights are damaged" in str(err.value) and "weights_only" not in str(err.value)
+    assert "\n" not in str(err.value)
 
 
 def _without_terrain_check(monkeypatch) -> None:
@@ -1142,3 +1156,32 @@ def test_a_delivered_policy_that_barely_drives_is_flagged_stalled():
     text = health_text(health)
     assert text.startswith("healthy") and "STALLED: the delivered policy barely drives " \
         "(validation speed error 2.40 m/s)" in text
+
+
+def test_a_finished_runs_lost_outputs_are_made_again(tmp_path):
+    """A deleted training_summary.json was never written again (the report then dropped the
+    seed from its counts), and a deleted under-trained policy stopped the reproduction."""
+    cfg = TrainConfig("ac2mpc", 600, seed=4, **SMALL)
+    train(cfg, tmp_path)
+    summary = tmp_path / "training_summary.json"
+    before = json.loads(summary.read_text())
+    weights = {n: load_policy(tmp_path / n, "ac2mpc")[0].policy.state_dict()
+               for n in ("policy_final.zip", "policy_undertrained.zip")}
+    summary.unlink()
+    again = train(cfg, tmp_path)
+    # written again from the run's record, the wall time of its training included
+    assert again.already and json.loads(summary.read_text()) == before
+    (tmp_path / "policy_undertrained.zip").unlink()
+    train(cfg, tmp_path)
+    # only training from step 0 makes the policy at step 300 again: an uninterrupted run
+    # is deterministic, so both policies come back bit for bit
+    for name, state in weights.items():
+        remade = load_policy(tmp_path / name, "ac2mpc")[0].policy.state_dict()
+        assert all(torch_equal(state[k], remade[k]) for k in state), name
+    assert read_metadata(tmp_path / "policy_undertrained.zip")["steps"] == 300
+
+
+def torch_equal(a, b) -> bool:
+    import torch
+
+    return bool(torch.equal(a, b))

@@ -73,7 +73,7 @@ def test_wheel_test_json(capsys):
         (["train", "--controller", "ac", "--steps", "10", "--log-std-init", "-9e0"],
          "--log-std-init = -9 is outside the allowed range [-5, 2]"),
         (["wheel-test", "--terrain", "terrain-1", "--load", "5", "--slip", "-inf"],
-         "--slip = -inf is outside the allowed range [-0.9, 1]"),
+         "--slip = -inf is outside the allowed range [-1, 1]"),
         (["wheel-test", "--terrain", "terrain-1", "--load", "5", "--slip", "0.2", "--speed",
           "1e-9"], "s of rig time; at most 1000 s"),
         (["wheel-test", "--terrain", "terrain-1", "--load", "1e6", "--slip", "0.2"],

@@ -108,6 +108,13 @@ def test_a_bad_course_exits_2_naming_segment_and_field(tmp_path, capsys):
                      "--out", str(tmp_path / "o")]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and f"course file {f!r}, segment 1: {field}" in err[0], err
+    # the checks of the whole course (order, start) name the file too, not its stem
+    f = write(tmp_path, '[[segment]]\nx_m = 0.0\nsoil = "rigid"\n'
+                        '[[segment]]\nx_m = -5.0\nsoil = "terrain-1"\n')
+    assert main(["simulate", "--throttle", "0.5", "--terrain", f, "--duration", "1", "--out",
+                 str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"course file {f!r}, segment 2: x_m = -5 must be greater" in err[0]
 
 
 def test_one_segment_course_is_bit_identical_to_the_uniform_soil(tmp_path):

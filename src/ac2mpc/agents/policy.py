@@ -107,6 +107,16 @@ def policy_metadata(path: str | Path, agent: str) -> dict[str, Any]:
     return meta
 
 
+def archive_error(exc: Exception) -> str:
+    """One line on why a policy or checkpoint archive did not load. torch's own message for
+    damaged weights advises loading them again with ``weights_only=False`` (running
+    whatever code the file holds): not advice to give about a damaged file."""
+    text = str(exc).strip()
+    if "weights_only" in text or "Weights only load failed" in text:
+        return "its weights are damaged (the archive's policy.pth cannot be read)"
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
 def load_policy(path: str | Path, agent: str, base: str | None = None,
                 compensate: str | None = None):
     """Load a PPO policy for ``agent`` ('ac' or 'ac2mpc'), refusing a mismatched one; for
@@ -138,7 +148,8 @@ def load_policy(path: str | Path, agent: str, base: str | None = None,
                          custom_objects={"learning_rate": 0.0, "lr_schedule": _zero,
                                          "clip_range": _zero})
     except Exception as exc:  # SB3 raises many kinds on a damaged archive
-        raise ParameterError(f"policy {str(path)!r} could not be loaded: {exc}") from None
+        raise ParameterError(f"policy {str(path)!r} could not be loaded: "
+                             f"{archive_error(exc)}") from None
     shape = tuple(model.observation_space.shape)
     size = obs_size(agent, mode)
     if shape != (size,):

@@ -39,7 +39,12 @@ from typing import Any
 
 import numpy as np
 
-from ac2mpc.agents.policy import check_policy_base_input, read_metadata, save_policy
+from ac2mpc.agents.policy import (
+    archive_error,
+    check_policy_base_input,
+    read_metadata,
+    save_policy,
+)
 from ac2mpc.agents.recipes import LR_SCHEDULES, RECIPE_FIELDS, RECIPES
 from ac2mpc.agents.smoothness import attach_temporal_smoothness
 from ac2mpc.control.bases import BASE_INPUT, DEFAULT_BASE, check_base
@@ -802,9 +807,25 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
             diff = sorted(k for k in fixed if stored.get(k) != fixed[k])
             raise ParameterError(f"{out} holds a training run with other settings "
                                  f"({', '.join(diff)}); use a new --out or remove it")
+        if (state.get("finished") and final.exists() and state["steps"] >= cfg.steps
+                and not undertrained.exists()):
+            # the under-trained policy was lost: only training again from step 0 makes it
+            # (deterministic: an uninterrupted run gives the same policies again)
+            for f in (checkpoint, final, undertrained, out / LAST_POLICY, out / BEST_POLICY,
+                      out / PENDING_BEST_POLICY, curve_file, summary_file, state_file):
+                f.unlink(missing_ok=True)
+            state = {}
         if state.get("finished") and final.exists() and state["steps"] >= cfg.steps:
-            check_policy_base_input(read_metadata(final), final)
+            listed = read_metadata(final)
+            check_policy_base_input(listed, final)
             rows = _read_curve(curve_file)
+            if not summary_file.exists():  # lost after the run: written again from its record
+                write_json(summary_file, {
+                    "agent": cfg.agent, "seed": cfg.seed, "recipe": cfg.recipe,
+                    "steps": state["steps"], "episodes": len(rows),
+                    "resumed_from": state.get("resumed_from"),
+                    "wall_seconds": state.get("wall_seconds"), **listed.get("health", {}),
+                    "validation": state.get("validation", [])})
             return TrainResult(out, state["steps"], len(rows), state["steps"], 0.0, rows,
                                curve_health(rows), state.get("validation", []), already=True)
     t_start = time.perf_counter()
@@ -829,8 +850,8 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
             model = PPO.load(str(checkpoint), env=vec, device="cpu",
                              custom_objects={"learning_rate": schedule})
         except Exception as exc:  # SB3 raises many kinds on a damaged archive
-            raise ParameterError(f"{checkpoint} could not be loaded ({exc}); remove {out} "
-                                 "to start again") from None
+            raise ParameterError(f"{checkpoint} could not be loaded ({archive_error(exc)}); "
+                                 f"remove {out} to start again") from None
         resumed_from = int(model.num_timesteps)
         rows = [r for r in rows if r[1] <= resumed_from]  # episodes after it are replayed
         listed = read_metadata(checkpoint)  # written with the checkpoint, so they agree
@@ -888,10 +909,12 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
         if cfg.rollback and not last and 0.0 < best and score < COLLAPSE_FRACTION * best:
             rollbacks.append(steps)  # carried out when the next rollout starts
 
-    def save_state(steps: int, finished: bool) -> None:
+    def save_state(steps: int, finished: bool, wall: float | None = None) -> None:
         write_json(state_file, {"config": config_dict, "terrain_key": terrain_id,
                                 "steps": steps, "finished": finished,
-                                "validation": validation, "rollbacks": rollbacks})
+                                "validation": validation, "rollbacks": rollbacks,
+                                **({"resumed_from": resumed_from, "wall_seconds": wall}
+                                   if finished else {})})
 
     def save_checkpoint(steps: int) -> None:
         """The curve, then the checkpoint with the validations and rollbacks so far in its
@@ -993,7 +1016,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
     plot_curve(rows, out / "training_curve.png",
                f"{cfg.agent.upper()} on {cfg.terrain}, seed {cfg.seed}, "
                f"recipe {cfg.recipe}")
-    save_state(steps, True)  # last: a run interrupted before it resumes and writes it all
+    save_state(steps, True, wall)  # last: a run interrupted before it resumes and writes it all
     vec.close()
     val_env.close()
     return TrainResult(out, steps, len(rows), resumed_from, time.perf_counter() - t_start, rows,

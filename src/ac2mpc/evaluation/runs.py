@@ -121,9 +121,10 @@ def lateral_metrics(trace) -> dict[str, float]:
 
 def eval_job(scenario: str, controller: str, seed: int, terrain: str, profile: str,
              path: str, seconds: float, policy: str | None, out_json: str) -> dict[str, Any]:
-    """Run one controller on one scenario; write ``out_json`` (metrics) and a trace CSV."""
+    """Run one controller on one scenario; write ``out_json`` (metrics) and a trace CSV.
+    A run with both files is not run again (the figures read the trace)."""
     out = Path(out_json)
-    if out.exists():
+    if out.exists() and out.with_suffix(".csv").exists():
         return json.loads(out.read_text())
 
     setup = SimulationSetup(base_controller(controller), "vehicle", resolve_terrain(terrain),
@@ -154,9 +155,9 @@ def eval_job(scenario: str, controller: str, seed: int, terrain: str, profile: s
 
 def motivating_job(case: str, seconds: float, out_json: str) -> dict[str, Any]:
     """C1 (MPC on its own model), C2 (vehicle, rigid ground), C3 (vehicle, terrain-1), all at
-    the A scenarios' constant speed on the straight path."""
+    the A scenarios' constant speed on the straight path (done: both files written)."""
     out = Path(out_json)
-    if out.exists():
+    if out.exists() and out.with_suffix(".csv").exists():
         return json.loads(out.read_text())
 
     plant_kind, terrain = {"C1": ("kinematic", RigidGround()), "C2": ("vehicle", RigidGround()),

@@ -275,7 +275,11 @@ def parse_course(data: dict, path: Path) -> Course:
                     -MAX_GRADE_PERCENT, MAX_GRADE_PERCENT, unit="%")
         segments.append(Segment(numbers["x_m"], _segment_soil(where, seg["soil"], path),
                                 numbers["grade_percent"]))
-    return Course(tuple(segments), name=path.stem)
+    try:
+        return Course(tuple(segments), name=path.stem)
+    except ParameterError as exc:  # name the file, as the errors above do
+        rest = str(exc).removeprefix(f"course {path.stem!r}")
+        raise ParameterError(f"course file {str(path)!r}{rest}") from None
 
 
 __all__ = ["Course", "Segment", "as_course", "parse_course"]

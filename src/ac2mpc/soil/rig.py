@@ -129,7 +129,7 @@ def wheel_test(
     if not isinstance(soil, SoilParams):
         raise ParameterError(f"the wheel rig needs a deformable soil, not {soil!r}")
     load = check_range("load", load, 0.0, 1e6, low_open=True, unit="N")
-    slip = check_range("slip", slip, -0.9, 1.0)
+    slip = check_range("slip", slip, -1.0, 1.0)
     speed = check_range("speed", speed, 0.0, 30.0, low_open=True, unit="m/s")
     distance = check_range("distance", distance, 1.0, 1000.0, unit="m")
     check_range("steady_fraction", steady_fraction, 0.05, 0.9)
@@ -168,9 +168,9 @@ def wheel_test(
     sinkage = float(tail[:, R_SINK].mean())
     deepest = float(np.max(rec[:, R_SINK]))
     if not deepest < radius:  # NaN too
-        raise ParameterError(f"load = {load:g} N buries the wheel in {soil.name} (sinkage "
-                             f"{deepest:.3g} m, radius {radius:g} m): the contact model holds "
-                             "only above the axle; a lower load")
+        raise ParameterError(f"load = {load:g} N buries the wheel in {soil.name}: it sank past "
+                             f"its axle (radius {radius:g} m), below which the contact model "
+                             "does not hold; a lower load")
     return WheelTestResult(
         terrain=soil.name, load_n=load, slip=slip, carriage_speed_mps=v_carriage,
         wheel_speed_radps=omega, sinkage_m=sinkage,
