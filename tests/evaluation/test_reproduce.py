@@ -683,3 +683,19 @@ def test_evaluation_summary_compares_each_seed_with_the_deterministic_rows():
     assert "AC²MPC: 4 seeds, 0-3" in text and "### AC²MPC, lateral RMS from 10 s on" in text
     # a run whose vehicle could not keep up is named (12 s of 30 s at full throttle)
     assert "1 of 6 runs spent more than 20%" in text and "PID (seed 0)" in text
+
+
+def test_a_deleted_trace_or_training_summary_is_made_again(tiny_run, tmp_path):
+    """A run whose JSON was kept but whose trace was deleted was not run again, and the
+    figures drew the seeds left; a deleted training summary dropped its seed from the
+    report's counts."""
+    out, _ = tiny_run
+    copy = tmp_path / "repro"
+    shutil.copytree(out, copy, ignore=shutil.ignore_patterns("*.lock"))
+    trace = copy / "runs" / "1A" / "ac2mpc_seed0.csv"
+    summary = copy / "train" / "ac2mpc-of_seed0" / "training_summary.json"
+    before = trace.read_text(), summary.read_text(), (copy / "results.csv").read_text()
+    trace.unlink()
+    summary.unlink()
+    reproduce(TINY, copy)
+    assert (trace.read_text(), summary.read_text(), (copy / "results.csv").read_text()) == before
