@@ -23,6 +23,7 @@ from ac2mpc.agents.training import (
     SUMMARY_FILE,
     UNDERTRAINED_POLICY,
     TrainConfig,
+    delivered_text,
     health_text,
     steps_to_fraction,
     train,
@@ -259,6 +260,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     print(f"{'holds' if done else 'wrote'} {out / UNDERTRAINED_POLICY}, {out / FINAL_POLICY}, "
           f"{out / CURVE_FILE}, {out / SUMMARY_FILE}, {out / 'training_curve.png'}")
     print(f"training {health_text(r.health)}")
+    delivered = delivered_text(r.health, r.steps, cfg.agent, cfg.undertrained_steps)
+    if delivered:
+        print(delivered)
     return 0
 
 

@@ -399,7 +399,9 @@ def test_recipe_round_trips_into_policy_metadata(tmp_path, recipe, capsys):
     assert main(["train", "--controller", "ac2mpc", "--steps", "300", "--seed", "2",
                  "--recipe", recipe, "--out", str(tmp_path), "--no-progress"]) == 0
     closing = capsys.readouterr().out.splitlines()
-    assert f"recipe {recipe}" in closing[0] and closing[-1].startswith("training ")
+    assert f"recipe {recipe}" in closing[0] and closing[2].startswith("training ")
+    # keeping the best, a 300-step compensator delivers its untrained self and says so
+    assert (closing[3:] == [] if recipe == "paper" else "UNTRAINED compensator" in closing[3])
     # 300 steps hold too few episodes for a final reward (it once read "at step nan")
     assert closing[0].endswith("90% of the final reward not judged (too few episodes)")
     # run again: nothing to train, and it says so instead of "resumed" and "wrote"
@@ -1185,3 +1187,25 @@ def torch_equal(a, b) -> bool:
     import torch
 
     return bool(torch.equal(a, b))
+
+
+def test_the_closing_line_names_the_delivered_policy():
+    """A compensator whose best validation was the untrained one read 'healthy' and nothing
+    said that policy_final.zip runs its base controller alone."""
+    from ac2mpc.agents.training import delivered_text, validation_health
+
+    # [steps, score, speed error, lateral]: the untrained compensator validated best
+    untrained = validation_health([[0, 80.0, 0.3, 0.0], [2500, 70.0, 0.4, 0.0],
+                                   [3000, 75.0, 0.35, 0.0]], keep_best=True)
+    text = delivered_text(untrained, 3000, "ac2mpc", 2000)
+    assert text.startswith("policy_final.zip is the UNTRAINED compensator (step 0, "
+                           "validation score 80.0)") and "after 2000 steps" in text
+    best = validation_health([[0, 60.0, 0.5, 0.0], [2500, 90.0, 0.3, 0.0],
+                              [3000, 85.0, 0.32, 0.0]], keep_best=True)
+    assert delivered_text(best, 3000, "ac2mpc", 2000) == (
+        "policy_final.zip is the best-validated policy, from step 2500 of 3000 (validation "
+        "score 90.0; policy_last.zip is the last)")
+    # the last policy delivered (the paper's recipe, or the best at the end): nothing to say
+    last = validation_health([[2500, 90.0, 0.3, 0.0], [3000, 85.0, 0.32, 0.0]],
+                             keep_best=False)
+    assert delivered_text(last, 3000, "ac", 2000) is None

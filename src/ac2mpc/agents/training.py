@@ -604,6 +604,25 @@ def health_text(health: dict[str, Any]) -> str:
     return text
 
 
+def delivered_text(health: dict[str, Any], steps: int, agent: str,
+                   undertrained_steps: int) -> str | None:
+    """Which policy ``policy_final.zip`` is, for a closing line, where a recipe keeps the
+    best-validated one (None otherwise, or without validations): its step and score, and a
+    warning where a compensator's best was the untrained one, its base controller alone."""
+    at = health.get("final_policy_steps")
+    if at is None or health.get("validation_final") is None or at == steps:
+        return None
+    score = health["validation_final"]
+    if at == 0 and agent == "ac2mpc":
+        return (f"{FINAL_POLICY} is the UNTRAINED compensator (step 0, validation score "
+                f"{score:.1f}): no trained policy validated better than the base controller "
+                f"alone, so it runs the base with a correction near 0 ({LAST_POLICY} is the "
+                f"last policy, {UNDERTRAINED_POLICY} the one after "
+                f"{min(undertrained_steps, steps)} steps)")
+    return (f"{FINAL_POLICY} is the best-validated policy, from step {at} of {steps} "
+            f"(validation score {score:.1f}; {LAST_POLICY} is the last)")
+
+
 def last_validation_ratio(health: dict[str, Any]) -> float | None:
     """The last policy's validation score over the best one's, from a run's health (or its
     ``training_summary.json``); None without a positive best validation."""
@@ -827,7 +846,8 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
                     "wall_seconds": state.get("wall_seconds"), **listed.get("health", {}),
                     "validation": state.get("validation", [])})
             return TrainResult(out, state["steps"], len(rows), state["steps"], 0.0, rows,
-                               curve_health(rows), state.get("validation", []), already=True)
+                               listed.get("health") or curve_health(rows),
+                               state.get("validation", []), already=True)
     t_start = time.perf_counter()
     # In-process environments: one policy call per step for all of them (subprocesses cost
     # more in pickling than they gain on two cores).
@@ -1075,6 +1095,6 @@ def _moving_average(r: np.ndarray, window: int) -> np.ndarray:
     return np.convolve(r, np.ones(window) / window, mode="valid")
 
 
-__all__ = ["TrainConfig", "TrainResult", "curve_health", "health_text", "health_window",
-           "last_validation_ratio", "mpc_reference_error", "steps_below", "steps_to_fraction",
-           "train"]
+__all__ = ["TrainConfig", "TrainResult", "curve_health", "delivered_text", "health_text",
+           "health_window", "last_validation_ratio", "mpc_reference_error", "steps_below",
+           "steps_to_fraction", "train"]
