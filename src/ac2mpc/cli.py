@@ -38,6 +38,7 @@ from ac2mpc.evaluation.reproduce import ReproduceConfig, evaluate, reproduce
 from ac2mpc.evaluation.runs import BASELINES, EVALUATED
 from ac2mpc.evaluation.simulation import (
     CONTROLLERS,
+    OFF_PATH_M,
     PLANTS,
     SHORTFALL_SPEED,
     SHORTFALL_WARNING,
@@ -46,6 +47,8 @@ from ac2mpc.evaluation.simulation import (
     check_path_start,
     end_warning,
     fallback_warning,
+    left_path,
+    off_path_warning,
     short_of_reference,
     shortfall_warning,
     simulate,
@@ -190,7 +193,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     tracking = args.controller != "open-loop"
     short = shortfall_warning(summary) if tracking else None
     for warning in (fallback_warning(summary), slow_solve_warning(summary, CONTROL_PERIOD),
-                    end_warning(summary), short,
+                    end_warning(summary), off_path_warning(summary) if tracking else None,
+                    short,
                     stall_warning(summary) if tracking and short is None else None):
         if warning:
             print(f"ac2mpc: {warning}", file=sys.stderr)
@@ -307,6 +311,14 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
               f"{', ...' if len(short) > 4 else ''}): the vehicle cannot go that fast there, "
               "so their speed errors measure the vehicle, not the controllers",
               file=sys.stderr)
+    off = [f"{r['controller']} (seed {r['seed']}, {r['max_lateral_error_m']:.1f} m)"
+           for r in sorted(rows, key=lambda r: (r["controller"], r["seed"]))
+           if left_path(r.get("max_lateral_error_m"))]
+    if off:
+        more = ", ..." if len(off) > 4 else ""
+        print(f"ac2mpc: warning: {len(off)} of {len(rows)} runs left the path (largest lateral "
+              f"error above {OFF_PATH_M:g} m: {', '.join(off[:4])}{more}): their speed errors "
+              "are not those of following it", file=sys.stderr)
     out = Path(args.out)
     print(f"{len(rows)} runs: {out / 'results.csv'}, {out / 'summary.md'}, "
           f"{out / 'figures' / 'custom.png'}")

@@ -434,6 +434,33 @@ def test_a_run_that_cannot_do_what_it_is_asked_is_warned_of(tmp_path, capsys):
     assert "mpc (seed 0)" in err and "pid (seed 0)" in err
 
 
+def test_a_run_that_leaves_the_path_is_warned_of(tmp_path, capsys):
+    """A PID at 4.5 m/s on a tight S-curve ended 14.5 m off its path with the lowest speed
+    error of its rows, and nothing said so. Here a 20 m straight into a half circle of 8 m:
+    the PID, which does not slow for it, runs wide; the MPC, which slows to its
+    lateral-acceleration bound, stays within 5 m."""
+    a = np.linspace(0.0, math.pi, 100)[1:]
+    bend = tmp_path / "bend.csv"
+    bend.write_text("x_m,y_m\n0,0\n20,0\n" + "".join(
+        f"{20 + 8 * math.sin(t):.6f},{8 - 8 * math.cos(t):.6f}\n" for t in a))
+    for controller, warned in (("pid", True), ("mpc", False)):
+        assert main(["simulate", "--controller", controller, "--terrain", "rigid", "--path",
+                     str(bend), "--profile", "constant:4.5", "--duration", "11", "--out",
+                     str(tmp_path / controller), "--json"]) == 0
+        captured = capsys.readouterr()
+        worst = json.loads(captured.out)["max_lateral_error_m"]
+        assert (worst > 10.0) is warned, worst
+        assert ("the vehicle left the path: its largest lateral error was "
+                f"{worst:.1f} m" in captured.err) is warned
+    assert main(["evaluate", "--policies", str(tmp_path), "--controllers", "mpc,pid",
+                 "--terrain", "rigid", "--path", str(bend), "--profile", "constant:4.5",
+                 "--duration", "11", "--out", str(tmp_path / "e")]) == 0
+    err = capsys.readouterr().err
+    assert "warning: 1 of 2 runs left the path (largest lateral error above 10 m: pid " \
+           "(seed 0, " in err
+    assert "runs left the path" in (tmp_path / "e" / "summary.md").read_text()
+
+
 def test_a_run_past_its_paths_end_says_so(tmp_path, capsys):
     """After the end the path continues straight: a 30 m path driven for 20 s at 3 m/s (or a
     lap of a closed path driven longer) was measured against a line nobody drew, silently."""

@@ -669,6 +669,7 @@ def test_evaluation_summary_compares_each_seed_with_the_deterministic_rows():
 
     rows = [row("mpc", 0, 0.5), row("pid", 0, 0.3)] + [row("ac2mpc", s, v) for s, v in
                                                         enumerate((0.30, 0.31, 0.32, 0.33))]
+    rows[-1]["max_lateral_error_m"] = 12.5  # this run left the path
     text = evaluation_summary(rows, ["mpc", "pid", "ac2mpc"], "T", 30.0)
     # the IQM of four runs is the mean of the middle two: 0.315; the MPC's one run is the
     # same for every seed, so the difference's interval is the learned row's resampled IQMs
@@ -683,6 +684,9 @@ def test_evaluation_summary_compares_each_seed_with_the_deterministic_rows():
     assert "AC²MPC: 4 seeds, 0-3" in text and "### AC²MPC, lateral RMS from 10 s on" in text
     # a run whose vehicle could not keep up is named (12 s of 30 s at full throttle)
     assert "1 of 6 runs spent more than 20%" in text and "PID (seed 0)" in text
+    # and one that left the path (its lateral error above the 10 m that ends an episode)
+    assert "1 of 6 runs left the path (largest lateral error above 10 m): AC²MPC (seed 3, " \
+           "12.5 m)" in text
 
 
 def test_a_deleted_trace_or_training_summary_is_made_again(tiny_run, tmp_path):

@@ -11,7 +11,13 @@ import numpy as np
 
 from ac2mpc.agents.training import _read_curve
 from ac2mpc.evaluation.runs import BASELINES, RUNS, TURN_IN_S
-from ac2mpc.evaluation.simulation import SHORTFALL_SPEED, SHORTFALL_WARNING, short_of_reference
+from ac2mpc.evaluation.simulation import (
+    OFF_PATH_M,
+    SHORTFALL_SPEED,
+    SHORTFALL_WARNING,
+    left_path,
+    short_of_reference,
+)
 from ac2mpc.evaluation.statistics import (
     iqm_ci,
     iqm_difference_ci,
@@ -450,13 +456,22 @@ def evaluation_summary(rows: list[dict], controllers: list[str], title: str,
     short = [f"{LABEL[r['controller']]} (seed {r['seed']})"
              for r in sorted(rows, key=lambda r: (r["controller"], r["seed"]))
              if short_of_reference(r.get("full_throttle_short_s"), seconds)]
+    off = [f"{LABEL[r['controller']]} (seed {r['seed']}, {r['max_lateral_error_m']:.1f} m)"
+           for r in sorted(rows, key=lambda r: (r["controller"], r["seed"]))
+           if left_path(r.get("max_lateral_error_m"))]
+    if short or off:
+        lines += ["## Warnings", ""]
     if short:
-        lines += ["## Warning", "", f"{len(short)} of {len(rows)} runs spent more than "
+        lines += [f"- {len(short)} of {len(rows)} runs spent more than "
                   f"{100 * SHORTFALL_WARNING:.0f}% of the time at full throttle "
                   f"{SHORTFALL_SPEED:g} m/s or more below the reference: {', '.join(short)}. "
                   "The vehicle cannot go that fast there, so their speed errors measure the "
-                  "vehicle, not the controllers.", ""]
-    return "\n".join(lines)
+                  "vehicle, not the controllers."]
+    if off:
+        lines += [f"- {len(off)} of {len(rows)} runs left the path (largest lateral error "
+                  f"above {OFF_PATH_M:g} m): {', '.join(off)}. Their speed errors are not "
+                  "those of following it, whatever the tables above rank."]
+    return "\n".join(lines) + "\n"
 
 
 def _seed_text(seeds: list[int]) -> str:

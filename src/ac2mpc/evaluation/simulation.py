@@ -19,6 +19,7 @@ from ac2mpc.control.open_loop import OpenLoop
 from ac2mpc.control.pid import PIDController, PIDSpeed
 from ac2mpc.control.reference import PathTracker, ReferencePath, SpeedProfile
 from ac2mpc.deploy import DeployedController, read_controller
+from ac2mpc.envs.speed_tracking import DEFAULT_MAX_LATERAL_ERROR
 from ac2mpc.errors import ParameterError
 from ac2mpc.evaluation.figures import plot_simulation
 from ac2mpc.evaluation.metrics import tracking_metrics
@@ -225,6 +226,28 @@ def reference_distance(trace) -> float:
         return 0.0
     ref = np.asarray(trace.column("v_ref_mps"), dtype=float)
     return float(np.sum(ref[:-1] * np.diff(t)))
+
+
+OFF_PATH_M = DEFAULT_MAX_LATERAL_ERROR
+"""[m] A run whose largest lateral error exceeds this left the path (a training episode
+ends there): reported with a warning (:func:`off_path_warning`)."""
+
+
+def left_path(worst: float | None) -> bool:
+    """Whether a run whose largest lateral error was ``worst`` [m] left the path."""
+    return worst is not None and math.isfinite(worst) and worst > OFF_PATH_M
+
+
+def off_path_warning(summary: dict[str, Any]) -> str | None:
+    """A one-line warning if the vehicle left the path: its speed error then measures a
+    vehicle driving somewhere else (the PID at 4.5 m/s on the tight S-curve: 14.5 m off,
+    and the lowest speed error of the rows)."""
+    worst = summary.get("max_lateral_error_m")
+    if not left_path(worst):
+        return None
+    return (f"warning: the vehicle left the path: its largest lateral error was {worst:.1f} m "
+            f"(a training episode ends at {OFF_PATH_M:g} m), so its speed error is not that "
+            "of following this path")
 
 
 def fallback_warning(summary: dict[str, Any]) -> str | None:
