@@ -213,3 +213,29 @@ def test_a_lateral_policy_exports_and_deploys_with_both_actions(tmp_path):
     deployed = DeployedController(tmp_path / "model", path, profile)
     # float32 rounding of the network, as for the throttle compensator
     assert shadow_difference(torch_ctl, deployed, Plant(PRESETS["terrain-1"]), 60) <= 1e-6
+
+
+def test_a_model_from_another_export_is_refused_before_it_runs(exported, tmp_path):
+    """An AC model put beside a compensator's record, its hashes made again by hand, ran
+    into onnxruntime's own error (a traceback) at the first step."""
+    import hashlib
+    import shutil
+
+    from ac2mpc.control.reference import ReferencePath, SpeedProfile
+    from ac2mpc.deploy import DeployedController, record_digest
+
+    d, _ = exported["ac2mpc"]
+    ac_dir, _ = exported["ac"]
+    forged = tmp_path / "forged"
+    shutil.copytree(d / "model", forged)
+    shutil.copy(ac_dir / "model" / "policy.onnx", forged / "policy.onnx")
+    rec = json.loads((forged / "controller.json").read_text())
+    rec["policy_sha256"] = hashlib.sha256((forged / "policy.onnx").read_bytes()).hexdigest()
+    rec["record_sha256"] = record_digest(rec)
+    (forged / "controller.json").write_text(json.dumps(rec))
+    with pytest.raises(ParameterError, match=r"the ONNX policy takes \d+ observations and "
+                                             r"gives 1 actions, but the record's ac2mpc "
+                                             r"compensating throttle needs 32 and 1"):
+        DeployedController(forged, ReferencePath.straight(), SpeedProfile.constant(3.0))
+    # the export itself loads
+    DeployedController(d / "model", ReferencePath.straight(), SpeedProfile.constant(3.0))

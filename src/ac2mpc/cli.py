@@ -33,7 +33,7 @@ from ac2mpc.control.mpc import MODES as MPC_MODES
 from ac2mpc.control.mpc import QP_SOLVERS
 from ac2mpc.envs.observations import AGENTS, COMPENSATE
 from ac2mpc.errors import DivergenceError, ParameterError, check_range
-from ac2mpc.evaluation.executors import EXECUTORS, MAX_WORKERS
+from ac2mpc.evaluation.executors import EXECUTORS, MAX_WORKERS, WorkerLost
 from ac2mpc.evaluation.reproduce import ReproduceConfig, evaluate, reproduce
 from ac2mpc.evaluation.runs import BASELINES, EVALUATED
 from ac2mpc.evaluation.simulation import (
@@ -521,6 +521,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except DivergenceError as exc:  # physics, not usage: its own exit status
         print(f"ac2mpc: error: {exc}", file=sys.stderr)
         return 3
+    except WorkerLost as exc:
+        print(f"ac2mpc: error: {exc}", file=sys.stderr)
+        return 1
     except OSError as exc:
         if exc.filename is None:  # not about a file the user named
             raise

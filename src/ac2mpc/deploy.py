@@ -120,6 +120,16 @@ class DeployedController(CompensatedController):
         compensate = self.record["compensate"]
         self._obs = np.zeros((1, ObservationBuilder(agent, compensate).size), np.float32)
         self._actions = ACTION_SIZE[compensate]
+        # the record and the model must agree on what goes in and out (a model from another
+        # export beside this record ran into onnxruntime's own error mid-run)
+        inputs, outputs = self._session.get_inputs(), self._session.get_outputs()
+        width = [i.shape[-1] for i in inputs if i.name == "obs"]
+        if width != [self._obs.shape[1]] or outputs[0].shape[-1] != self._actions:
+            raise ParameterError(
+                f"{folder}: the ONNX policy takes {width[0] if width else 'no obs'} "
+                f"observations and gives {outputs[0].shape[-1]} actions, but the record's "
+                f"{agent} compensating {compensate} needs {self._obs.shape[1]} and "
+                f"{self._actions}: the model is not this export's")
         super().__init__(agent, self._run, path, profile, self.record.get("mpc_config"),
                          control_period, base=self.record.get("base") or DEFAULT_BASE,
                          compensate=compensate)

@@ -88,6 +88,20 @@ def test_policies_are_found_under_their_own_rows(tiny_run):
     assert all(set(seeds) == {0} for seeds in found.values())
 
 
+def test_an_undertrained_policy_of_another_training_is_refused(tiny_run, tmp_path):
+    """A final policy copied over another run's folder was listed with the seed of the final
+    one and the other run's under-trained policy: one row of two trainings."""
+    from ac2mpc.evaluation.reproduce import find_policies
+
+    out, _ = tiny_run
+    mixed = tmp_path / "mixed"
+    shutil.copytree(out / "train" / "ac2mpc_seed0", mixed)
+    shutil.copy(out / "train" / "ac_seed0" / "policy_undertrained.zip", mixed)
+    with pytest.raises(ParameterError, match="is not from the training of .* \\(agent 'ac' "
+                                             "against 'ac2mpc'\\)"):
+        find_policies(mixed)
+
+
 def test_a_run_no_longer_than_its_undertrained_policy_has_no_undertrained_row(tmp_path):
     """Its policy_undertrained.zip is its last policy: evaluate listed ac2mpc and u-ac2mpc
     with the same numbers. Found only as ac2mpc, and asked for by name, refused saying why."""
@@ -703,3 +717,46 @@ def test_a_deleted_trace_or_training_summary_is_made_again(tiny_run, tmp_path):
     summary.unlink()
     reproduce(TINY, copy)
     assert (trace.read_text(), summary.read_text(), (copy / "results.csv").read_text()) == before
+
+
+def test_the_last_seed_may_be_the_largest_a_seed_can_be():
+    """The help allows --first-seed up to 2^31 - 1, the check refused it (off by one)."""
+    top = 2**31 - 1
+    assert ReproduceConfig(seeds=1, first_seed=top).seed_list == [top]
+    assert ReproduceConfig(seeds=10, first_seed=top - 9).seed_list[-1] == top
+    with pytest.raises(ParameterError, match=r"first_seed = 2147483639 is outside the "
+                                             r"allowed range \[0, 2147483638\]"):
+        ReproduceConfig(seeds=10, first_seed=top - 8)
+
+
+def test_a_worker_that_dies_in_a_job_is_one_clear_error(monkeypatch, capsys):
+    """A worker killed by a signal (a Ctrl-C that reached the workers of a command started
+    in the background, which ignores it) ended the command with BrokenProcessPool's
+    traceback, exit 1."""
+    import os
+
+    from ac2mpc import cli
+    from ac2mpc.evaluation.executors import WorkerLost
+
+    executor = make_executor("process", 1)
+    try:
+        with pytest.raises(WorkerLost, match="a worker process died in a job"):
+            list(executor.run([(os._exit, (9,))]))
+    finally:
+        executor.close()
+
+    def lose(args):
+        raise WorkerLost("a worker process died in a job")
+
+    parser = cli.build_parser
+    monkeypatch.setattr(cli, "build_parser", lambda: _with_func(parser(), lose))
+    assert cli.main(["reproduce", "--quick", "--out", "unused"]) == 1
+    assert capsys.readouterr().err.strip() == "ac2mpc: error: a worker process died in a job"
+
+
+def _with_func(parser, func):
+    parser.set_defaults(func=func)
+    for action in parser._subparsers._group_actions:
+        for sub in action.choices.values():
+            sub.set_defaults(func=func)
+    return parser

@@ -9,6 +9,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from ac2mpc.errors import ParameterError
@@ -87,6 +88,11 @@ def _call(fn: Callable, args: tuple) -> Any:
             os._exit(130)
 
 
+class WorkerLost(RuntimeError):
+    """A worker process died in a job (a signal, the system out of memory): the command
+    stops with this one-line reason, the runs finished so far kept."""
+
+
 class ProcessExecutor:
     def __init__(self, workers: int) -> None:
         self._pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init)
@@ -99,6 +105,13 @@ class ProcessExecutor:
         try:
             for f in as_completed(futures):
                 yield f.result()
+        except BrokenProcessPool:
+            self.stop()
+            raise WorkerLost(
+                "a worker process died in a job (killed by a signal or by the system, out "
+                "of memory say; a Ctrl-C sent to a command started in the background, which "
+                "ignores it, reaches only its workers): the runs finished so far are kept; "
+                "re-run the same command to resume") from None
         except BaseException:
             self.stop()
             raise

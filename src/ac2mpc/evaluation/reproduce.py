@@ -112,9 +112,10 @@ class ReproduceConfig:
             raise ParameterError(f"seeds = {self.seeds} >= 1, train_steps = "
                                  f"{self.train_steps} >= 2000")
         check_workers(self.workers)
-        if not 0 <= self.first_seed < 2**31 - self.seeds:
+        if not 0 <= self.first_seed <= 2**31 - self.seeds:
             raise ParameterError(f"first_seed = {self.first_seed} is outside the allowed "
-                                 f"range [0, {2**31 - self.seeds})")
+                                 f"range [0, {2**31 - self.seeds}] (with seeds = "
+                                 f"{self.seeds}, the last seed must be below 2^31)")
         if self.recipe not in RECIPES:
             raise ParameterError(f"recipe = {self.recipe!r}; choose one of "
                                  f"{', '.join(RECIPES)}")
@@ -580,11 +581,18 @@ def find_policies(folder: Path) -> dict[str, dict[int, Path]]:
         run = run_name(meta["agent"], policy_base(meta), policy_compensate(meta))
         files = [(run, FINAL_POLICY)]
         under = final.parent / UNDERTRAINED_POLICY
-        # a run no longer than the under-trained policy's steps has none of its own: that
-        # file is the run's last policy (its rows would repeat the run's)
-        if run in ("ac", "ac2mpc") and under.exists() and read_metadata(under).get(
-                "steps", 0) < meta.get("trained_steps", meta.get("steps", 0)):
-            files.append((f"u-{run}", UNDERTRAINED_POLICY))
+        if run in ("ac", "ac2mpc") and under.exists():
+            early = read_metadata(under)
+            for key in ("agent", "seed", "recipe", "base", "terrain"):
+                if early.get(key) != meta.get(key):  # one row would mix two trainings
+                    raise ParameterError(
+                        f"{str(under)!r} is not from the training of {str(final)!r} beside it "
+                        f"({key} {early.get(key)!r} against {meta.get(key)!r}): keep each "
+                        "run's files in its own folder")
+            # a run no longer than the under-trained policy's steps has none of its own:
+            # that file is the run's last policy (its rows would repeat the run's)
+            if early.get("steps", 0) < meta.get("trained_steps", meta.get("steps", 0)):
+                files.append((f"u-{run}", UNDERTRAINED_POLICY))
         for name, file in files:
             p = final.parent / file
             if p.exists():
