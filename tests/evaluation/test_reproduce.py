@@ -426,7 +426,22 @@ def test_the_lowest_error_is_named_among_every_row_of_the_table():
     tests = [{"mpc": (-0.15, 0.01), "ac": (-0.25, 0.01)}] * 2
     for line in findings_text(rows, sc, tests):
         assert "lowest mean tracking error OF-MPC (0.330)" in line
-    assert lowest_text({"mpc": 0.3401, "pid": 0.3399}) == "tied: MPC, PID (0.340)"
+    # a tie is an exact one; values equal only to 3 decimals get the digits that tell them
+    # apart ('tied' beside a table that bolds one of them misread it)
+    assert lowest_text({"mpc": 0.3401, "pid": 0.3399}) == "PID (0.3399)"
+    assert lowest_text({"mpc": 0.34, "pid": 0.34, "ac": 0.5}) == "tied: MPC, PID (0.340)"
+    assert lowest_text({"mpc": 0.34294, "pid": 0.34333}) == "MPC (0.3429)"
+
+
+def test_a_difference_too_small_for_three_decimals_gets_five():
+    """'+0.000 [+0.000, +0.000]' was counted as a CI above 0 (the offset-free MPC against
+    the PID in 3A: a difference of 6e-5 m/s), and '-0.000' appeared."""
+    from ac2mpc.evaluation.report import _difference
+
+    assert _difference((6e-5, 4e-5, 8e-5)) == "+0.00006 [+0.00004, +0.00008]"
+    assert _difference((-1e-4, math.nan, math.nan)) == "-0.00010"
+    assert _difference((0.012, 0.004, 0.02)) == "+0.012 [+0.004, +0.020]"
+    assert _difference((0.0, 0.0, 0.0)) == "+0.000 [+0.000, +0.000]"
 
 
 def test_runs_too_short_or_never_positive_are_not_called_healthy_or_counted_as_judged():
@@ -651,6 +666,18 @@ def test_a_stalled_run_is_named_in_the_training_table_and_counts():
                                          "(seed 1) (the delivered policy barely drives)")
     old = [{k: v for k, v in e.items() if k != "stalled"} for e in runs]  # before the flag
     assert health_counts(old, "ac") == "collapsed 0 of 2, degraded 0 of 2"
+
+
+def test_the_report_warns_of_few_seeds_and_of_stalled_rows_before_its_tables():
+    """With 2 seeds 'P = 1.00 [1.00, 1.00]' stood beside paired tests of p = 0.3, and a
+    parked vehicle (a stalled AC) was the lowest of the lateral tables, unremarked."""
+    from ac2mpc.evaluation.reproduce import caveats
+
+    runs = [{"agent": "ac", "seed": s, "stalled": s == 1} for s in (0, 1)]
+    text = " ".join(caveats(2, runs))
+    assert "With 2 seeds, the intervals below are not confidence intervals" in text
+    assert "Stalled runs are in every table** (AC seed 1:" in text
+    assert caveats(10, [{**e, "stalled": False} for e in runs]) == []
 
 
 def test_the_report_reads_the_stall_flag_from_the_training_summary(tiny_run, tmp_path):

@@ -197,12 +197,20 @@ def significance(rows: list[dict], scenarios: list[str]) -> tuple[str, list[dict
 
 def lowest_text(values: dict[str, float], digits: int = 3) -> str:
     """'PID (0.339)', or 'tied: MPC, PID (0.339)' where several rows share the lowest value
-    (exactly, or as printed)."""
+    exactly; where the next one differs only beyond ``digits`` decimals, as many more (up
+    to 6) as tell them apart ('PID (0.3429)' against OF-MPC's 0.3433), as the table's bold
+    does."""
     low = min(values.values())
-    tied = [c for c, v in values.items() if f"{v:.{digits}f}" == f"{low:.{digits}f}"]
+    tied = [c for c, v in values.items() if v == low]
     names = ", ".join(LABEL[c] for c in tied)
-    return (f"{names} ({low:.{digits}f})" if len(tied) == 1
-            else f"tied: {names} ({low:.{digits}f})")
+    if len(tied) > 1:
+        return f"tied: {names} ({low:.{digits}f})"
+    rest = [v for v in values.values() if v != low]
+    if rest:
+        second = min(rest)
+        while digits < 6 and f"{low:.{digits}f}" == f"{second:.{digits}f}":
+            digits += 1
+    return f"{names} ({low:.{digits}f})"
 
 
 def _p_text(p: float) -> str:
@@ -249,15 +257,22 @@ def _ci_count(imp: dict, scenarios: list[str], other: str, below: bool) -> int |
 
 
 def _difference(d: tuple[float, float, float]) -> str:
-    """'+0.012 [+0.004, +0.020]', or '+0.012' without a CI."""
-    return f"{d[0]:+.3f}" if math.isnan(d[1]) else f"{d[0]:+.3f} [{d[1]:+.3f}, {d[2]:+.3f}]"
+    """'+0.012 [+0.004, +0.020]', or '+0.012' without a CI; a difference and interval all
+    below 0.0005 in size but not 0 in 5 decimals ('+0.00006 [+0.00004, +0.00008]', which
+    3 decimals print as '+0.000 [+0.000, +0.000]' however far the CI lies from 0)."""
+    finite = [abs(x) for x in d if not math.isnan(x)]
+    digits = 5 if finite and max(finite) < 5e-4 and any(finite) else 3
+    if math.isnan(d[1]):
+        return f"{d[0]:+.{digits}f}"
+    return f"{d[0]:+.{digits}f} [{d[1]:+.{digits}f}, {d[2]:+.{digits}f}]"
 
 
 def claims_text(scenarios: list[str], iqm_v: dict, imp_v: dict, iqm_j: dict, imp_j: dict,
-                efficiency: list[dict]) -> list[str]:
+                efficiency: list[dict], resolution: int | None = None) -> list[str]:
     """The paper's claims (docs/method.md, The paper's published results), each checked
     against these results on the statistics of :func:`iqm_table` and
-    :func:`improvement_table` (whatever they show)."""
+    :func:`improvement_table` (whatever they show). ``resolution``: the training steps
+    between two points of a training curve where every environment ends an episode."""
     n = len(scenarios)
 
     def below(imp: dict, other: str) -> int | str:
@@ -317,11 +332,13 @@ def claims_text(scenarios: list[str], iqm_v: dict, imp_v: dict, iqm_j: dict, imp
         (c90, _), (a90, _) = median("ac2mpc", "steps_to_90"), median("ac", "steps_to_90")
         (cm, kc), (am, ka) = median("ac2mpc", "steps_to_mpc"), median("ac", "steps_to_mpc")
         out.append(
-            f"Data efficiency, median over seeds: steps until the training speed error falls "
-            f"below the MPC's on the training references: AC²MPC {steps(cm)} (reached in {kc} "
-            f"of {len(eff['ac2mpc'])} runs), AC {steps(am)} ({ka} of {len(eff['ac'])}); steps "
-            f"to 90% of each run's own final reward: AC²MPC {steps(c90)}, AC {steps(a90)} "
-            "(paper: under 5,000 against about 20,000).")
+            f"Data efficiency, median over the runs that got there: steps until the training "
+            f"speed error falls below the MPC's on the training references: AC²MPC "
+            f"{steps(cm)} (reached in {kc} of {len(eff['ac2mpc'])} runs), AC {steps(am)} ({ka} "
+            f"of {len(eff['ac'])}); steps to 90% of each run's own final reward: AC²MPC "
+            f"{steps(c90)}, AC {steps(a90)} (paper: under 5,000 against about 20,000). "
+            + (f"Both are counted where training episodes end, all environments together: "
+               f"every {resolution} steps." if resolution else ""))
     rows_all = tuple(dict.fromkeys(c for (sc, c) in iqm_v if sc != "all"
                                    and all((t, c) in iqm_v for t in scenarios)))
     wins = {c: lowest(iqm_v, rows_all, c) for c in rows_all}

@@ -33,6 +33,7 @@ from ac2mpc.agents.training import (
     LATERAL_STEPS_FACTOR,
     SUMMARY_FILE,
     UNDERTRAINED_POLICY,
+    TrainConfig,
     _read_curve,
     curve_health,
     last_validation_ratio,
@@ -84,6 +85,7 @@ from ac2mpc.scenarios import (
     resolve_profile,
 )
 from ac2mpc.soil.params import resolve_terrain, terrain_key
+from ac2mpc.vehicle.plant import CONTROL_PERIOD
 
 SUMMARY_CONTROLLERS = ["mpc", "offset-free-mpc", "pid", "ac", "ac2mpc", "ac2mpc-of",
                        "ac2mpc-both", "u-ac", "u-ac2mpc"]
@@ -376,6 +378,38 @@ def _efficiency_row(e: dict) -> str:
             f"{_num(e['final_reward'], 1)} | {flag} | {shown} |")
 
 
+FEW_SEEDS = 5
+"""Below this many seeds the report says that its intervals are not to be relied on."""
+
+
+def caveats(seeds: int, eff: list[dict]) -> list[str]:
+    """What the reader must know before the tables: too few seeds for the bootstrap, and
+    the runs flagged stalled (kept in every table: a vehicle that barely moves scores a
+    speed error near its reference, and near-zero lateral error, jerk and steering)."""
+    out = []
+    if seeds < FEW_SEEDS:
+        out.append(f"**With {seeds} seed{'s' if seeds > 1 else ''}, the intervals below are "
+                   "not confidence intervals to rely on**: a percentile bootstrap of so few "
+                   "runs spans little more than their range, and a probability of improvement "
+                   "of 1.00 [1.00, 1.00] says only that every run was lower; the paired tests "
+                   "say more here. The default reproduction uses 10 seeds.")
+    stalled = [f"{LABEL[e['agent']]} seed {e['seed']}" for e in eff if e.get("stalled")]
+    if stalled:
+        out.append(f"**Stalled runs are in every table** ({', '.join(stalled)}: the delivered "
+                   "policy barely drives, see the training runs): a vehicle that barely moves "
+                   "scores a speed error near its reference and near-zero lateral error, jerk "
+                   "and steering rate, so such a row can be the lowest of a lateral or jerk "
+                   "table for the wrong reason.")
+    return [line for text in out for line in (text, "")]
+
+
+def _curve_resolution(cfg: ReproduceConfig) -> int:
+    """Training steps between two points of a throttle agent's training curve: its
+    environments, stepped together, end their episodes (of equal length) together."""
+    train_cfg = TrainConfig("ac2mpc", cfg.train_steps, recipe=cfg.recipe)
+    return train_cfg.envs * int(round(train_cfg.episode_seconds / CONTROL_PERIOD))
+
+
 def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[dict],
                   cfg: ReproduceConfig, wall: float, mpc_error: float) -> None:
 
@@ -384,7 +418,7 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
     figures = out / "figures"
     for i in (1, 2, 3):
         plot_scenarios(out / "runs", [f"{i}A", f"{i}B"],
-                       ["mpc", "offset-free-mpc", "ac", "ac2mpc", "ac2mpc-of"], figures,
+                       ["mpc", "offset-free-mpc", "pid", "ac", "ac2mpc", "ac2mpc-of"], figures,
                        f"fig{3 + i}_terrain-{i}", f"terrain-{i}: speed tracking and control "
                                                  "effort")
     plot_course(out / "runs", courses, ["mpc", "offset-free-mpc", "pid", "ac", "ac2mpc",
@@ -426,14 +460,16 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
         f"agent ({cfg.train_steps * LATERAL_STEPS_FACTOR} for AC²MPC (both)) on terrain-1 with "
         f"constant references (curved paths for (both)); {cfg.eval_seconds:g} s evaluation runs "
         f"from rest on the {cfg.path} path; wall time {wall / 60:.1f} min with {cfg.workers} "
-        f"workers ({cfg.executor}). MPC and PID are deterministic (one value per scenario). "
+        f"workers ({cfg.executor}). The classical rows (MPC, OF-MPC, PID) are deterministic "
+        "(one value per scenario). "
         "Paper: its single runs in its own simulator, with faster references (see "
         "`ac2mpc.scenarios` for ours: 3.0 m/s constant, 1.5-3.5 m/s varying).",
         "",
+        *caveats(cfg.seeds, eff),
         "## The paper's claims against these results",
         "",
         *[f"- {s}" for s in claims_text(scenarios, iqm_v_data, imp_v_data, iqm_j_data,
-                                        imp_j_data, eff)],
+                                        imp_j_data, eff, _curve_resolution(cfg))],
         *[f"- {s}" for s in base_claims_text(scenarios, iqm_v_data, imp_of_data,
                                              imp_ofb_data)],
         "",
