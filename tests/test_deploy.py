@@ -239,3 +239,17 @@ def test_a_model_from_another_export_is_refused_before_it_runs(exported, tmp_pat
         DeployedController(forged, ReferencePath.straight(), SpeedProfile.constant(3.0))
     # the export itself loads
     DeployedController(d / "model", ReferencePath.straight(), SpeedProfile.constant(3.0))
+
+
+def test_an_export_folder_given_as_a_policy_points_to_the_deployed_controller(exported):
+    from ac2mpc.agents.policy import load_policy
+
+    d, _ = exported["ac2mpc"]
+    with pytest.raises(ParameterError, match="an exported controller: run it with "
+                                             "--controller deployed --model"):
+        load_policy(d / "model", "ac2mpc")
+    with pytest.raises(ParameterError, match="name the policy file"):
+        load_policy(d / "train", "ac2mpc")
+    # a compensation mode that does not exist is refused as such, not advised to train
+    with pytest.raises(ParameterError, match="compensate = 'nonsense'; choose one of"):
+        load_policy(d / "train" / "policy_final.zip", "ac2mpc", compensate="nonsense")

@@ -201,7 +201,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary))
     else:
-        print(f"{args.controller} on {args.plant} ({summary['terrain']}): "
+        ground = summary["terrain"] if args.plant == "vehicle" else "no ground"
+        print(f"{args.controller} on {args.plant} ({ground}): "
               f"{summary['sim_seconds']:.1f} s simulated in {summary['wall_seconds']:.2f} s; "
               f"final speed {summary['final_speed_mps']:.2f} m/s, gear {summary['final_gear']}, "
               f"distance {summary['distance_m']:.1f} m, speed RMS error "

@@ -11,7 +11,13 @@ from pathlib import Path
 from typing import Any
 
 from ac2mpc.control.bases import DEFAULT_BASE, check_base, check_base_input
-from ac2mpc.envs.observations import ObservationBuilder, check_agent, obs_size
+from ac2mpc.deploy import CONTROLLER_FILE
+from ac2mpc.envs.observations import (
+    ObservationBuilder,
+    check_agent,
+    check_compensate,
+    obs_size,
+)
 from ac2mpc.errors import ParameterError
 from ac2mpc.files import write_atomic
 
@@ -45,8 +51,10 @@ def save_policy(model, path: str | Path, metadata: dict[str, Any]) -> Path:
 def read_metadata(path: str | Path) -> dict[str, Any]:
     p = Path(path)
     if p.is_dir():
-        raise ParameterError(f"policy {str(p)!r} is a folder; name the policy file (.zip) "
-                             "inside it")
+        hint = ("an exported controller: run it with --controller deployed --model "
+                f"{str(p)!r}" if (p / CONTROLLER_FILE).exists()
+                else "name the policy file (.zip) inside it")
+        raise ParameterError(f"policy {str(p)!r} is a folder; {hint}")
     if not p.is_file():
         raise ParameterError(f"policy {str(p)!r} does not exist")
     if not zipfile.is_zipfile(p):
@@ -130,6 +138,8 @@ def load_policy(path: str | Path, agent: str, base: str | None = None,
                              f"{base})")
     check_policy_base_input(meta, path)
     mode = policy_compensate(meta)
+    if compensate is not None:
+        check_compensate(agent, compensate)  # a mode that does not exist is no advice
     if compensate is not None and mode != compensate:
         raise ParameterError(f"policy {str(path)!r} compensates {mode!r}, not {compensate!r}: "
                              "its observations and actions are another mode's (train one "

@@ -580,7 +580,7 @@ def health_text(health: dict[str, Any]) -> str:
     and for a lateral run its delivered policy's validation lateral RMS against the
     uncompensated one's (:func:`validation_health`)."""
     if health["best_reward"] is None:
-        text = "too few episodes to judge"
+        text = "not judged (too few episodes)"
     else:
         word = ("COLLAPSED" if health["collapsed"] else "DEGRADED" if health["degraded"]
                 else "healthy")
