@@ -145,6 +145,7 @@ def test_corrupt_or_mismatched_controller_json_is_a_clear_error(exported, tmp_pa
     # MPC settings not a table raised AttributeError once, a bad value did not name the file
     import json
 
+    from ac2mpc.control.bases import base_settings
     from ac2mpc.deploy import record_digest
 
     for mpc, message in (([1], r"controller.json: mpc = \[1\] must be a table"),
@@ -163,7 +164,7 @@ def test_corrupt_or_mismatched_controller_json_is_a_clear_error(exported, tmp_pa
                                       ("mpc", None, False)):
         rec = json.loads(good)
         assert rec["base"] == "mpc" and rec["base_input"] == "applied"
-        rec["base"] = base
+        rec["base"], rec["base_settings"] = base, base_settings(base)
         if base_input is None:
             del rec["base_input"]
         rec["record_sha256"] = record_digest(rec)
@@ -253,3 +254,30 @@ def test_an_export_folder_given_as_a_policy_points_to_the_deployed_controller(ex
     # a compensation mode that does not exist is refused as such, not advised to train
     with pytest.raises(ParameterError, match="compensate = 'nonsense'; choose one of"):
         load_policy(d / "train" / "policy_final.zip", "ac2mpc", compensate="nonsense")
+
+
+def test_an_export_records_its_base_and_a_retuned_base_is_refused(exported, tmp_path):
+    """A PID-based export recorded the MPC's settings, which it never uses, and not the PID
+    gains it runs with: a version with other defaults would have run it silently."""
+    import shutil
+
+    from ac2mpc.control.bases import base_settings
+    from ac2mpc.deploy import read_controller, record_digest
+
+    d, rec = exported["ac2mpc"]
+    assert rec["base"] == "mpc" and rec["base_settings"] is None and rec["mpc"]["q"]
+    model = tmp_path / "m"
+    shutil.copytree(d / "model", model)
+    pid = {**json.loads((model / "controller.json").read_text()), "base": "pid",
+           "base_settings": base_settings("pid")}
+    for kp, refused in ((0.5, False), (0.8, True)):
+        pid["base_settings"]["speed"]["kp"] = kp
+        pid["record_sha256"] = record_digest(pid)
+        (model / "controller.json").write_text(json.dumps(pid))
+        if refused:
+            with pytest.raises(ParameterError, match=r"its pid base was exported with settings "
+                                                     r".*'kp': 0\.8.* this version builds it "
+                                                     r"with .*'kp': 0\.5"):
+                read_controller(model)
+        else:
+            assert read_controller(model)["base"] == "pid"

@@ -33,6 +33,7 @@ from ac2mpc.agents.policy import (
     read_metadata,
 )
 from ac2mpc.agents.recipes import RECIPE_FIELDS
+from ac2mpc.control.bases import base_settings
 from ac2mpc.control.mpc import MPCConfig
 from ac2mpc.control.reference import ReferencePath, SpeedProfile
 from ac2mpc.deploy import CONTROLLER_FILE, FORMAT, POLICY_FILE, record_digest
@@ -120,7 +121,11 @@ def export_policy(policy: str | Path, out: str | Path) -> dict[str, Any]:
         "observation": ObservationBuilder(agent, compensate).metadata(),
         "base": policy_base(meta),
         "base_input": meta.get("base_input") if agent == "ac2mpc" else None,
-        "mpc": asdict(MPCConfig()) if agent == "ac2mpc" else None,
+        # the base's settings: the MPC's (which the deployment uses), and those it is built
+        # with beyond them (which the deployment checks); the PID has no MPC
+        "mpc": (asdict(MPCConfig()) if agent == "ac2mpc" and policy_base(meta) != "pid"
+                else None),
+        "base_settings": base_settings(policy_base(meta)) if agent == "ac2mpc" else None,
         "recipe": meta.get("recipe"),
         "training": {k: meta.get(k) for k in ("seed", "steps", "terrain", "recipe",
                                               *RECIPE_FIELDS, "reward_weights", "health")},

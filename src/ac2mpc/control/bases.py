@@ -15,9 +15,12 @@ offset-free MPC's observer predicts with it).
 
 from __future__ import annotations
 
+from dataclasses import asdict
+from typing import Any
+
 from ac2mpc.control.mpc import MPCConfig, MPCController
-from ac2mpc.control.offset_free import OffsetFreeMPCController
-from ac2mpc.control.pid import PIDController, PIDSpeed
+from ac2mpc.control.offset_free import ObserverConfig, OffsetFreeMPCController
+from ac2mpc.control.pid import PIDController, PIDSpeed, ProportionalSteering
 from ac2mpc.control.reference import ReferencePath, SpeedProfile
 from ac2mpc.errors import ParameterError
 from ac2mpc.vehicle.plant import CONTROL_PERIOD
@@ -64,5 +67,21 @@ def make_base(base: str, path: ReferencePath, profile: SpeedProfile,
     return PIDController(path, profile, PIDSpeed(dt=control_period))
 
 
-__all__ = ["BASES", "BASE_INPUT", "DEFAULT_BASE", "check_base", "check_base_input",
-           "make_base"]
+def base_settings(base: str) -> dict[str, Any] | None:
+    """What :func:`make_base` builds base ``base`` with beyond the MPC's settings (which an
+    export records apart): the offset-free MPC's observer tuning, the PID's gains; None for
+    the MPC. An export records them, so that a deployment refuses to run a compensator
+    around a base this version would build otherwise (retuned defaults, say)."""
+    if check_base(base) == "offset-free-mpc":
+        return {"observer": asdict(ObserverConfig())}
+    if base == "pid":
+        speed, steering = PIDSpeed(), ProportionalSteering(ReferencePath.straight())
+        return {"speed": {k: getattr(speed, k) for k in ("kp", "ki", "kd")},
+                "steering": {k: getattr(steering, k) for k in (
+                    "lateral_gain", "heading_gain", "time_constant", "max_angle", "max_rate",
+                    "wheelbase")}}
+    return None
+
+
+__all__ = ["BASES", "BASE_INPUT", "DEFAULT_BASE", "base_settings", "check_base",
+           "check_base_input", "make_base"]
