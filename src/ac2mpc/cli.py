@@ -30,7 +30,7 @@ from ac2mpc.agents.training import (
 )
 from ac2mpc.control.bases import BASES, DEFAULT_BASE
 from ac2mpc.control.mpc import MODES as MPC_MODES
-from ac2mpc.control.mpc import QP_SOLVERS
+from ac2mpc.control.mpc import QP_SOLVERS, MPCConfig
 from ac2mpc.envs.observations import AGENTS, COMPENSATE
 from ac2mpc.errors import DivergenceError, ParameterError, check_range
 from ac2mpc.evaluation.executors import EXECUTORS, MAX_WORKERS, WorkerLost
@@ -173,6 +173,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                 f"(mpc, offset-free-mpc, ac2mpc on an MPC base), not {args.controller}"
                 + (" (an export runs the MPC it recorded)" if args.controller == "deployed"
                    else " on the PID" if args.controller == "ac2mpc" else ""))
+        if args.controller == "ac2mpc":
+            defaults = MPCConfig()
+            changed = ", ".join(f"{k} {v} (trained with {getattr(defaults, k)})"
+                                for k, v in setup.mpc_options.items()
+                                if v != getattr(defaults, k))
+            if changed:
+                print(f"ac2mpc: warning: the compensator learned on the MPC's default "
+                      f"settings and runs here around another one: {changed}",
+                      file=sys.stderr)
     if args.controller != "open-loop" and (args.throttle or args.brake or args.steer):
         raise ParameterError("--throttle/--brake/--steer apply to --controller open-loop only")
     if args.policy is not None and args.controller not in ("ac", "ac2mpc"):

@@ -1209,3 +1209,17 @@ def test_the_closing_line_names_the_delivered_policy():
     last = validation_health([[2500, 90.0, 0.3, 0.0], [3000, 85.0, 0.32, 0.0]],
                              keep_best=False)
     assert delivered_text(last, 3000, "ac", 2000) is None
+
+
+def test_a_compensator_run_around_other_mpc_settings_is_warned_of(trained, tmp_path, capsys):
+    """A policy trained on the RTI MPC ran on the SQP one (or another QP solver) silently."""
+    from ac2mpc.cli import main
+
+    policy = trained["ac2mpc"][0] / "policy_final.zip"
+    args = ["simulate", "--controller", "ac2mpc", "--policy", str(policy), "--terrain",
+            "terrain-1", "--duration", "1", "--json"]
+    assert main([*args, "--mpc-mode", "sqp", "--out", str(tmp_path / "a")]) == 0
+    assert ("learned on the MPC's default settings and runs here around another one: mode "
+            "sqp (trained with rti)") in capsys.readouterr().err
+    assert main([*args, "--mpc-mode", "rti", "--out", str(tmp_path / "b")]) == 0
+    assert "warning" not in capsys.readouterr().err  # the default, named
