@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import math
+import textwrap
 from collections import defaultdict
 from pathlib import Path
 
@@ -677,8 +678,10 @@ def plot_scenarios(run_dir: Path, scenarios: list[str], controllers: list[str],
         for ax in axes[:, j]:
             ax.grid(alpha=0.3)
         axes[0, j].legend(loc="lower right", fontsize=7, ncol=2)
-    fig.suptitle(title + " (lines: mean over seeds; bands: min-max; dashed: each "
-                 "controller's own position-based reference)")
+    # wrapped to the figure's width (one scenario's figure clipped it)
+    fig.suptitle(textwrap.fill(title + " (lines: mean over seeds; bands: min-max; dashed: each "
+                               "controller's own position-based reference, the mean over its "
+                               "seeds)", width=75 * len(scenarios)), fontsize=10)
     fig.tight_layout()
     return save_figure(fig, out / f"{name}.png")
 
