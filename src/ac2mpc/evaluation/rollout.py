@@ -6,6 +6,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from ac2mpc.control.reference import PathTracker, ReferencePath, SpeedProfile
 from ac2mpc.errors import check_range
 from ac2mpc.evaluation.trace import Trace
 from ac2mpc.signals import Controller, Measurement
@@ -23,9 +24,14 @@ class RolloutResult:
 
 
 def warm_up() -> None:
-    """Load (or compile) the plant kernels so that timed loops measure only simulation."""
+    """Load (or compile) the plant kernels and the path tracker's, so that timed loops
+    measure only simulation (the tracker runs in every loop; an open-loop run has no
+    controller that would have loaded it: on a fresh kernel cache its compilation, seconds,
+    was timed as the run's)."""
     for terrain in (RigidGround(), PRESETS["terrain-1"], PRESETS["terrain-2"]):
-        Plant(terrain).step(0.1)
+        plant = Plant(terrain)
+        plant.step(0.1)
+    PathTracker(ReferencePath.straight(), SpeedProfile.constant(1.0))(plant.measurement())
 
 
 def rollout(
