@@ -290,7 +290,9 @@ def lateral_counts(eff: list[dict], agent: str = "ac2mpc-both") -> str:
     runs = [e for e in eff if e["agent"] == agent]
     known = [e for e in runs if e.get("lateral_speeds")]
     if not known:
-        return "not recorded (runs from before the lateral validation errors)"
+        return ("not recorded (no validation of the untrained compensator: a recipe that "
+                "does not keep the best, such as paper, runs none; nor did runs from before "
+                "the lateral validation errors)")
     worse = [e for e in known if e["lateral_worse_speeds"]]
     seeds = ", ".join(f"{e['seed']} ({e['lateral_worse_speeds']} of {e['lateral_speeds']})"
                       for e in worse)
