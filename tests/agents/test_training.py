@@ -1174,6 +1174,9 @@ def test_a_finished_runs_lost_outputs_are_made_again(tmp_path):
     # written again from the run's record, the wall time of its training included
     assert again.already and json.loads(summary.read_text()) == before
     (tmp_path / "policy_undertrained.zip").unlink()
+    # asked for fewer steps, the run is not replaced
+    with pytest.raises(ParameterError, match="ask for --steps 600 to do that here"):
+        train(TrainConfig("ac2mpc", 300, seed=4, **SMALL), tmp_path)
     train(cfg, tmp_path)
     # only training from step 0 makes the policy at step 300 again: an uninterrupted run
     # is deterministic, so both policies come back bit for bit

@@ -828,6 +828,11 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
                                  f"({', '.join(diff)}); use a new --out or remove it")
         if (state.get("finished") and final.exists() and state["steps"] >= cfg.steps
                 and not undertrained.exists()):
+            if state["steps"] != cfg.steps:  # not the same run asked again: keep it
+                raise ParameterError(
+                    f"{out} holds a run trained to {state['steps']} steps whose "
+                    f"{UNDERTRAINED_POLICY} is missing; only training again from step 0 makes "
+                    f"it: ask for --steps {state['steps']} to do that here, or use a new --out")
             # the under-trained policy was lost: only training again from step 0 makes it
             # (deterministic: an uninterrupted run gives the same policies again)
             for f in (checkpoint, final, undertrained, out / LAST_POLICY, out / BEST_POLICY,
