@@ -264,8 +264,12 @@ def test_an_export_records_its_base_and_a_retuned_base_is_refused(exported, tmp_
     from ac2mpc.control.bases import base_settings
     from ac2mpc.deploy import read_controller, record_digest
 
+    from ac2mpc.control.bases import steering_settings
+
     d, rec = exported["ac2mpc"]
     assert rec["base"] == "mpc" and rec["base_settings"] is None and rec["mpc"]["q"]
+    # the standalone agent steers with the proportional steering: its settings are recorded
+    assert exported["ac"][1]["base_settings"] == {"steering": steering_settings()}
     model = tmp_path / "m"
     shutil.copytree(d / "model", model)
     pid = {**json.loads((model / "controller.json").read_text()), "base": "pid",

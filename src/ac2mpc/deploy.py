@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ac2mpc.control.bases import BASES, DEFAULT_BASE, base_settings, check_base_input
+from ac2mpc.control.bases import BASES, DEFAULT_BASE, check_base_input, controller_settings
 from ac2mpc.control.mpc import MPCConfig
 from ac2mpc.control.reference import ReferencePath, SpeedProfile
 from ac2mpc.envs.compensation import CompensatedController
@@ -85,13 +85,6 @@ def read_controller(folder: str | Path) -> dict[str, Any]:
         if base not in BASES:
             raise ParameterError(f"{f}: base = {base!r}; choose one of {', '.join(BASES)}")
         check_base_input(base, rec.get("base_input"), f"exported controller {str(f)!r}")
-        if "base_settings" in rec:  # exports from before it: not checked
-            built = json.loads(json.dumps(base_settings(base)))
-            if rec["base_settings"] != built:
-                raise ParameterError(
-                    f"{f}: its {base} base was exported with settings {rec['base_settings']}, "
-                    f"this version builds it with {built}: the policy would run around "
-                    "another controller than it learned on (train and export it again)")
         mpc = rec.get("mpc") or {}
         if not isinstance(mpc, dict):
             raise ParameterError(f"{f}: mpc = {mpc!r} must be a table of MPC settings")
@@ -100,6 +93,15 @@ def read_controller(folder: str | Path) -> dict[str, Any]:
                                              for k, v in mpc.items()})
         except (TypeError, ParameterError) as exc:
             raise ParameterError(f"{f}: mpc: {exc}") from None
+    if "base_settings" in rec:  # exports from before it: not checked
+        built = json.loads(json.dumps(controller_settings(agent, rec.get("base"))))
+        if rec["base_settings"] != built:
+            what = f"its {rec.get('base') or DEFAULT_BASE} base" if agent == "ac2mpc" else \
+                "its steering"
+            raise ParameterError(
+                f"{f}: {what} was exported with settings {rec['base_settings']}, this "
+                f"version builds it with {built}: the policy would run around another "
+                "controller than it learned on (train and export it again)")
     return rec
 
 

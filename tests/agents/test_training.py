@@ -1162,7 +1162,8 @@ def test_a_delivered_policy_that_barely_drives_is_flagged_stalled():
 
 def test_a_finished_runs_lost_outputs_are_made_again(tmp_path):
     """A deleted training_summary.json was never written again (the report then dropped the
-    seed from its counts), and a deleted under-trained policy stopped the reproduction."""
+    seed from its counts); a deleted final policy is written again from the checkpoint, but
+    a deleted under-trained one is not made from a later policy."""
     cfg = TrainConfig("ac2mpc", 600, seed=4, **SMALL)
     train(cfg, tmp_path)
     summary = tmp_path / "training_summary.json"
@@ -1173,17 +1174,14 @@ def test_a_finished_runs_lost_outputs_are_made_again(tmp_path):
     again = train(cfg, tmp_path)
     # written again from the run's record, the wall time of its training included
     assert again.already and json.loads(summary.read_text()) == before
-    (tmp_path / "policy_undertrained.zip").unlink()
-    # asked for fewer steps, the run is not replaced
-    with pytest.raises(ParameterError, match="ask for --steps 600 to do that here"):
-        train(TrainConfig("ac2mpc", 300, seed=4, **SMALL), tmp_path)
+    # a lost under-trained policy is never made from a later one (the final and it lost:
+    # the resumed run's last policy was written under its name, steps 600)
+    for name in ("policy_undertrained.zip", "policy_final.zip"):
+        (tmp_path / name).unlink()
     train(cfg, tmp_path)
-    # only training from step 0 makes the policy at step 300 again: an uninterrupted run
-    # is deterministic, so both policies come back bit for bit
-    for name, state in weights.items():
-        remade = load_policy(tmp_path / name, "ac2mpc")[0].policy.state_dict()
-        assert all(torch_equal(state[k], remade[k]) for k in state), name
-    assert read_metadata(tmp_path / "policy_undertrained.zip")["steps"] == 300
+    assert not (tmp_path / "policy_undertrained.zip").exists()
+    final = load_policy(tmp_path / "policy_final.zip", "ac2mpc")[0].policy.state_dict()
+    assert all(torch_equal(weights["policy_final.zip"][k], final[k]) for k in final)
 
 
 def torch_equal(a, b) -> bool:

@@ -100,6 +100,26 @@ def test_an_undertrained_policy_of_another_training_is_refused(tiny_run, tmp_pat
     with pytest.raises(ParameterError, match="is not from the training of .* \\(agent 'ac' "
                                              "against 'ac2mpc'\\)"):
         find_policies(mixed)
+    # the same run with its terrain spelled otherwise (a resumption may name the file by
+    # another path) is one training
+    shutil.copy(out / "train" / "ac2mpc_seed0" / "policy_undertrained.zip", mixed)
+    _rewrite_metadata(mixed / "policy_undertrained.zip", terrain="./terrain-1")
+    assert set(find_policies(mixed)) == {"ac2mpc", "u-ac2mpc"}
+
+
+def _rewrite_metadata(path, **changes):
+    """The policy archive with fields of its metadata changed."""
+    import zipfile
+
+    from ac2mpc.agents.policy import META_NAME
+
+    with zipfile.ZipFile(path) as zf:
+        items = {i.filename: zf.read(i) for i in zf.infolist()}
+    meta = json.loads(items[META_NAME])
+    items[META_NAME] = json.dumps({**meta, **changes}).encode()
+    with zipfile.ZipFile(path, "w") as zf:
+        for name, data in items.items():
+            zf.writestr(name, data)
 
 
 def test_a_run_no_longer_than_its_undertrained_policy_has_no_undertrained_row(tmp_path):
@@ -442,6 +462,9 @@ def test_a_difference_too_small_for_three_decimals_gets_five():
     assert _difference((-1e-4, math.nan, math.nan)) == "-0.00010"
     assert _difference((0.012, 0.004, 0.02)) == "+0.012 [+0.004, +0.020]"
     assert _difference((0.0, 0.0, 0.0)) == "+0.000 [+0.000, +0.000]"
+    # one bound that 3 decimals would print as 0 is enough
+    assert _difference((4e-4, 1e-4, 7e-4)) == "+0.00040 [+0.00010, +0.00070]"
+    assert _difference((-4e-4, -6e-4, -2e-4)) == "-0.00040 [-0.00060, -0.00020]"
 
 
 def test_runs_too_short_or_never_positive_are_not_called_healthy_or_counted_as_judged():
@@ -744,6 +767,14 @@ def test_a_deleted_trace_or_training_summary_is_made_again(tiny_run, tmp_path):
     summary.unlink()
     reproduce(TINY, copy)
     assert (trace.read_text(), summary.read_text(), (copy / "results.csv").read_text()) == before
+    # a lost under-trained policy, with a run of it to make: a clear way out, nothing replaced
+    under = copy / "train" / "ac_seed0" / "policy_undertrained.zip"
+    under.unlink()
+    (copy / "runs" / "1A" / "u-ac_seed0.json").unlink()
+    with pytest.raises(ParameterError, match="policy_undertrained.zip is missing from a "
+                                             "finished training run; .* remove .*ac_seed0"):
+        reproduce(TINY, copy)
+    assert (copy / "train" / "ac_seed0" / "policy_final.zip").exists()
 
 
 def test_the_last_seed_may_be_the_largest_a_seed_can_be():

@@ -33,7 +33,7 @@ from ac2mpc.agents.policy import (
     read_metadata,
 )
 from ac2mpc.agents.recipes import RECIPE_FIELDS
-from ac2mpc.control.bases import base_settings
+from ac2mpc.control.bases import controller_settings
 from ac2mpc.control.mpc import MPCConfig
 from ac2mpc.control.reference import ReferencePath, SpeedProfile
 from ac2mpc.deploy import CONTROLLER_FILE, FORMAT, POLICY_FILE, record_digest
@@ -125,7 +125,7 @@ def export_policy(policy: str | Path, out: str | Path) -> dict[str, Any]:
         # with beyond them (which the deployment checks); the PID has no MPC
         "mpc": (asdict(MPCConfig()) if agent == "ac2mpc" and policy_base(meta) != "pid"
                 else None),
-        "base_settings": base_settings(policy_base(meta)) if agent == "ac2mpc" else None,
+        "base_settings": controller_settings(agent, policy_base(meta)),
         "recipe": meta.get("recipe"),
         "training": {k: meta.get(k) for k in ("seed", "steps", "terrain", "recipe",
                                               *RECIPE_FIELDS, "reward_weights", "health")},

@@ -826,19 +826,6 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
             diff = sorted(k for k in fixed if stored.get(k) != fixed[k])
             raise ParameterError(f"{out} holds a training run with other settings "
                                  f"({', '.join(diff)}); use a new --out or remove it")
-        if (state.get("finished") and final.exists() and state["steps"] >= cfg.steps
-                and not undertrained.exists()):
-            if state["steps"] != cfg.steps:  # not the same run asked again: keep it
-                raise ParameterError(
-                    f"{out} holds a run trained to {state['steps']} steps whose "
-                    f"{UNDERTRAINED_POLICY} is missing; only training again from step 0 makes "
-                    f"it: ask for --steps {state['steps']} to do that here, or use a new --out")
-            # the under-trained policy was lost: only training again from step 0 makes it
-            # (deterministic: an uninterrupted run gives the same policies again)
-            for f in (checkpoint, final, undertrained, out / LAST_POLICY, out / BEST_POLICY,
-                      out / PENDING_BEST_POLICY, curve_file, summary_file, state_file):
-                f.unlink(missing_ok=True)
-            state = {}
         if state.get("finished") and final.exists() and state["steps"] >= cfg.steps:
             listed = read_metadata(final)
             check_policy_base_input(listed, final)
@@ -1016,7 +1003,10 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
         model.learn(total_timesteps=remaining, callback=Recorder(),
                     reset_num_timesteps=resumed_from == 0, progress_bar=cfg.progress_bar)
     steps = int(model.num_timesteps)
-    if not undertrained.exists():  # training shorter than undertrained_steps
+    if not undertrained.exists() and steps <= cfg.undertrained_steps:
+        # a run that never reached undertrained_steps: its last policy stands for it. A
+        # longer run's was saved at its step; one lost since only a training from step 0
+        # makes again (the reproduction says so), never the last policy under its name
         save_policy(model, undertrained, {**meta, "steps": steps})
     if not validation or validation[-1][0] < steps:
         run_validation(steps, last=True)

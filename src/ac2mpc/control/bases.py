@@ -75,13 +75,27 @@ def base_settings(base: str) -> dict[str, Any] | None:
     if check_base(base) == "offset-free-mpc":
         return {"observer": asdict(ObserverConfig())}
     if base == "pid":
-        speed, steering = PIDSpeed(), ProportionalSteering(ReferencePath.straight())
+        speed = PIDSpeed()
         return {"speed": {k: getattr(speed, k) for k in ("kp", "ki", "kd")},
-                "steering": {k: getattr(steering, k) for k in (
-                    "lateral_gain", "heading_gain", "time_constant", "max_angle", "max_rate",
-                    "wheelbase")}}
+                "steering": steering_settings()}
     return None
 
 
+def steering_settings() -> dict[str, float]:
+    """The proportional steering's settings (the PID's, and the standalone agent's, which
+    steers with it)."""
+    steering = ProportionalSteering(ReferencePath.straight())
+    return {k: getattr(steering, k) for k in ("lateral_gain", "heading_gain", "time_constant",
+                                              "max_angle", "max_rate", "wheelbase")}
+
+
+def controller_settings(agent: str, base: str | None) -> dict[str, Any] | None:
+    """What a deployed ``agent`` runs with beside its policy and the MPC's settings: its
+    base's (:func:`base_settings`) for a compensator, the steering for the standalone
+    agent."""
+    return base_settings(base or DEFAULT_BASE) if agent == "ac2mpc" else {
+        "steering": steering_settings()}
+
+
 __all__ = ["BASES", "BASE_INPUT", "DEFAULT_BASE", "base_settings", "check_base",
-           "check_base_input", "make_base"]
+           "check_base_input", "controller_settings", "make_base", "steering_settings"]

@@ -123,7 +123,10 @@ class ProcessExecutor:
         self._pool.shutdown(wait=False, cancel_futures=True)
         for proc in processes:
             if proc.is_alive() and proc.pid is not None:
-                os.kill(proc.pid, signal.SIGINT)
+                try:
+                    os.kill(proc.pid, signal.SIGINT)
+                except ProcessLookupError:  # it ended since is_alive (a worker that died)
+                    pass
         deadline = time.monotonic() + INTERRUPT_GRACE_S
         for proc in processes:
             proc.join(max(0.0, deadline - time.monotonic()))

@@ -262,7 +262,8 @@ def _difference(d: tuple[float, float, float]) -> str:
     below 0.0005 in size but not 0 in 5 decimals ('+0.00006 [+0.00004, +0.00008]', which
     3 decimals print as '+0.000 [+0.000, +0.000]' however far the CI lies from 0)."""
     finite = [abs(x) for x in d if not math.isnan(x)]
-    digits = 5 if finite and max(finite) < 5e-4 and any(finite) else 3
+    # any value that 3 decimals would print as +-0.000 although it is not 0
+    digits = 5 if any(0.0 < x < 5e-4 for x in finite) else 3
     if math.isnan(d[1]):
         return f"{d[0]:+.{digits}f}"
     return f"{d[0]:+.{digits}f} [{d[1]:+.{digits}f}, {d[2]:+.{digits}f}]"
@@ -466,6 +467,8 @@ def evaluation_summary(rows: list[dict], controllers: list[str], title: str,
                 # a deterministic row's one run stands for each seed (as in the
                 # reproduction), so that the bootstrap resamples the learned row's runs
                 mine = [r for r in rows if r["controller"] == c]
+                if any(r.get(metric) is None for r in mine):  # e.g. runs of an old version
+                    continue
                 paired = mine + [{**r, "seed": s} for r in rows if r["controller"] in classical
                                  for s in seeds[c]]
                 table, _ = improvement_table(paired, metric, c, classical, sc,

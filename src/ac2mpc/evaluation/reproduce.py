@@ -231,6 +231,7 @@ def reproduce(cfg: ReproduceConfig, out: str | Path) -> dict:
                               str(run_dir / sc.name / f"{c}_seed{s}.json")))
                   for sc in SCENARIOS.values() for c in LEARNED if c in REPRODUCED
                   for s in cfg.seed_list]
+        _check_policies_present(phase2)
         res2 = _run_all(executor, phase2, "evaluate agents", save_time)
         done = True
     finally:
@@ -252,6 +253,19 @@ def reproduce(cfg: ReproduceConfig, out: str | Path) -> dict:
     write_summary(out, rows, motivating, training, cfg, wall, mpc_error)
     write_json(stored, {"config": asdict(cfg), "finished": True, "wall_seconds": wall})
     return {"rows": rows, "wall_seconds": wall, "motivating": motivating}
+
+
+def _check_policies_present(jobs: list) -> None:
+    """Refuse, before evaluating, a run whose policy file is missing although its training
+    finished (a deleted under-trained policy: only a training from step 0 makes it again,
+    which this does not do on its own, so as not to replace a run's other outputs)."""
+    for _, args in jobs:
+        policy, out_json = Path(args[7]), Path(args[8])
+        done = out_json.exists() and out_json.with_suffix(".csv").exists()
+        if not done and not policy.exists():
+            raise ParameterError(f"{policy} is missing from a finished training run; only a "
+                                 f"training from step 0 makes it again: remove "
+                                 f"{policy.parent} and re-run (the other runs are kept)")
 
 
 def training_efficiency(train_dir: Path, mpc_error: float) -> list[dict]:
@@ -621,8 +635,10 @@ def find_policies(folder: Path) -> dict[str, dict[int, Path]]:
         under = final.parent / UNDERTRAINED_POLICY
         if run in ("ac", "ac2mpc") and under.exists():
             early = read_metadata(under)
-            for key in ("agent", "seed", "recipe", "base", "terrain"):
-                if early.get(key) != meta.get(key):  # one row would mix two trainings
+            # what a run keeps whatever the spelling of its terrain file or the version that
+            # resumed it (a field one of them lacks is not compared)
+            for key in ("agent", "seed", "recipe", "base"):
+                if key in early and key in meta and early[key] != meta[key]:
                     raise ParameterError(
                         f"{str(under)!r} is not from the training of {str(final)!r} beside it "
                         f"({key} {early.get(key)!r} against {meta.get(key)!r}): keep each "
