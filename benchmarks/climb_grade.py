@@ -24,7 +24,6 @@ the climb, both at ``tan(phi)`` that friction does.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")

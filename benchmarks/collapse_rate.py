@@ -84,8 +84,8 @@ def main() -> None:
     try:
         for r in executor.run(jobs):
             if "agent" in r:
-                print(f"  {r['agent']} seed {r['seed']}: final {r['final_reward']:.1f}, best "
-                      f"{r['best_reward']:.1f}, {r['wall_seconds']:.1f} s", file=sys.stderr,
+                print(f"  {r['agent']} seed {r['seed']}: final {_num(r['final_reward'])}, best "
+                      f"{_num(r['best_reward'])}, {r['wall_seconds']:.1f} s", file=sys.stderr,
                       flush=True)
     finally:
         executor.close()
@@ -102,7 +102,12 @@ def main() -> None:
                 for s in seeds]
         collapsed = [r["seed"] for r in runs if r["collapsed"]]
         degraded = [r["seed"] for r in runs if r["degraded"]]
-        finals = [r["final_reward"] for r in runs]
+        # a run of too few episodes has no final reward (not judged)
+        finals = [r["final_reward"] for r in runs if r["final_reward"] is not None]
+        if not finals:
+            print(f"| {a} | runs too short to judge (fewer than 5 episodes each): more --steps "
+                  "|" + " |" * 8)
+            continue
         reach = [steps_below(_read_curve(root / f"{a}_seed{s}" / "training_curve.csv"),
                              mpc_error) for s in seeds]
         hit = [x for x in reach if not math.isnan(x)]
@@ -120,6 +125,10 @@ def main() -> None:
               f"{sum(1 for r in runs if r.get('rollbacks'))} "
               f"({sum(len(r.get('rollbacks', [])) for r in runs)}) | "
               f"{statistics.median(final_std(root / f'{a}_seed{s}') for s in seeds):.3f} |")
+
+
+def _num(x: float | None) -> str:
+    return "—" if x is None else f"{x:.1f}"
 
 
 if __name__ == "__main__":

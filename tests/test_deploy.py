@@ -261,10 +261,8 @@ def test_an_export_records_its_base_and_a_retuned_base_is_refused(exported, tmp_
     gains it runs with: a version with other defaults would have run it silently."""
     import shutil
 
-    from ac2mpc.control.bases import base_settings
+    from ac2mpc.control.bases import base_settings, steering_settings
     from ac2mpc.deploy import read_controller, record_digest
-
-    from ac2mpc.control.bases import steering_settings
 
     d, rec = exported["ac2mpc"]
     assert rec["base"] == "mpc" and rec["base_settings"] is None and rec["mpc"]["q"]
