@@ -40,7 +40,12 @@ class Command(NamedTuple):
 
 
 class Controller(Protocol):
+    """What every controller is (MPC, offset-free MPC, PID, AC, AC2MPC, a deployed one, the
+    open loop): ``reset()`` before a run, then ``act(measurement)`` once per control step,
+    so that evaluation loops never branch on the controller's type."""
+
     name: str
+    """Its name in traces and tables (``mpc``, ``pid``, ...)."""
 
     def reset(self) -> None:
         """Forget everything from the previous run."""

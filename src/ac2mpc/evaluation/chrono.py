@@ -66,6 +66,10 @@ def read_reference(folder: Path, run: str) -> dict[str, np.ndarray]:
 
 
 def compare_run(folder: str | Path, run: str, throttle_at: float = 0.5) -> Comparison:
+    """Repeat Chrono's run ``run`` (a file of ``folder``, one of :data:`THROTTLE_RUNS`) on the
+    plant: the open-loop throttle stepped at ``throttle_at`` [s] for 20 s, from the default
+    start (module docstring); ours against Chrono's figures from ``runs_summary.csv`` and
+    the run's own trace (the start lag)."""
     folder = Path(folder)
     terrain_name, throttle = THROTTLE_RUNS[run]
     with (folder / "runs_summary.csv").open() as fh:

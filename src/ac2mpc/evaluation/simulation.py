@@ -299,6 +299,9 @@ def check_controller_inputs(setup: SimulationSetup) -> None:
 
 
 def make_controller(setup: SimulationSetup, control_period: float):
+    """The controller ``setup`` names, built for its path and profile at ``control_period``
+    [s] (a trained one from its policy, a deployed one from its export folder), its inputs
+    checked first (:func:`check_controller_inputs`)."""
     check_controller_inputs(setup)
     if setup.controller == "open-loop":
         return OpenLoop(**(setup.open_loop or {}), control_period=control_period)
