@@ -1165,9 +1165,10 @@ def test_a_finished_runs_lost_outputs_are_made_again(tmp_path):
     seed from its counts); a deleted final policy is written again from the checkpoint, but
     a deleted under-trained one is not made from a later policy."""
     cfg = TrainConfig("ac2mpc", 600, seed=4, **SMALL)
-    train(cfg, tmp_path)
+    first = train(cfg, tmp_path)
     summary = tmp_path / "training_summary.json"
     before = json.loads(summary.read_text())
+    assert first.wall_seconds == before["wall_seconds"]  # the closing line's time is its own
     weights = {n: load_policy(tmp_path / n, "ac2mpc")[0].policy.state_dict()
                for n in ("policy_final.zip", "policy_undertrained.zip")}
     summary.unlink()

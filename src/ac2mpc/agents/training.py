@@ -1034,8 +1034,8 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
     save_state(steps, True, wall)  # last: a run interrupted before it resumes and writes it all
     vec.close()
     val_env.close()
-    return TrainResult(out, steps, len(rows), resumed_from, time.perf_counter() - t_start, rows,
-                       health, validation)
+    # the wall time training_summary.json records (the closing line printed a later one)
+    return TrainResult(out, steps, len(rows), resumed_from, wall, rows, health, validation)
 
 
 def steps_to_fraction(rows: list[list[float]], fraction: float = 0.9, window: int = 5,
