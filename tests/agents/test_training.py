@@ -823,6 +823,9 @@ def test_the_lateral_health_compares_the_delivered_policy_with_the_base_alone():
     curve = {"best_reward": 5.0, "final_reward": 5.0, "final_over_best": 1.0,
              "collapsed": False, "degraded": False, "window_episodes": 5}
     assert "LATERALLY WORSE at 1 of 2 speeds" in health_text({**curve, **h})
+    # 'healthy' is the reward curve's, not the policy's, beside a lateral verdict like this
+    assert health_text({**curve, **h}).startswith("reward curve healthy: final 5-episode")
+    assert health_text({**curve, **h_last}).startswith("healthy: final 5-episode")
     assert "no worse at any speed" in health_text({**curve, **h_last})
     # the throttle modes, and runs from before the lateral errors, say nothing of it
     assert "lateral_speeds" not in validation_health(rows, keep_best=True)

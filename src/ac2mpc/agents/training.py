@@ -584,12 +584,14 @@ def health_text(health: dict[str, Any]) -> str:
     else:
         word = ("COLLAPSED" if health["collapsed"] else "DEGRADED" if health["degraded"]
                 else "healthy")
+        if word == "healthy" and health.get("lateral_worse_speeds"):
+            word = "reward curve healthy"  # beside 'LATERALLY WORSE' below: not the policy
         share = health["final_over_best"]  # None where the best is not positive
         text = (f"{word}: final {health['window_episodes']}-episode mean reward "
                 f"{health['final_reward']:.1f}, best {health['best_reward']:.1f} "
                 + (f"({100 * share:.0f}%)" if share is not None else "(no positive best)"))
         ratio = last_validation_ratio(health)
-        if word != "healthy" and ratio is not None:
+        if word in ("COLLAPSED", "DEGRADED") and ratio is not None:
             # the training episodes differ (speeds, curved paths); the validation's do not
             text += f"; the last policy validates at {100 * ratio:.0f}% of the best"
     if health.get("stalled"):
