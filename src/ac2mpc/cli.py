@@ -47,9 +47,8 @@ from ac2mpc.evaluation.simulation import (
     check_path_start,
     end_warning,
     fallback_warning,
-    left_path,
+    flagged_runs,
     off_path_warning,
-    short_of_reference,
     shortfall_warning,
     simulate,
     slow_solve_warning,
@@ -311,9 +310,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         print(f"ac2mpc: {warning}", file=sys.stderr)
     rows = evaluate(args.policies, args.terrain, args.profile, args.path, controllers,
                     args.duration, args.out, workers=args.workers)
-    short = [f"{r['controller']} (seed {r['seed']})"
-             for r in sorted(rows, key=lambda r: (r["controller"], r["seed"]))
-             if short_of_reference(r.get("full_throttle_short_s"), args.duration)]
+    short, off = flagged_runs(rows, args.duration)
     if short:
         print(f"ac2mpc: warning: {len(short)} of {len(rows)} runs spent more than "
               f"{100 * SHORTFALL_WARNING:.0f}% of the time at full throttle "
@@ -321,9 +318,6 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
               f"{', ...' if len(short) > 4 else ''}): the vehicle cannot go that fast there, "
               "so their speed errors measure the vehicle, not the controllers",
               file=sys.stderr)
-    off = [f"{r['controller']} (seed {r['seed']}, {r['max_lateral_error_m']:.1f} m)"
-           for r in sorted(rows, key=lambda r: (r["controller"], r["seed"]))
-           if left_path(r.get("max_lateral_error_m"))]
     if off:
         more = ", ..." if len(off) > 4 else ""
         print(f"ac2mpc: warning: {len(off)} of {len(rows)} runs left the path (largest lateral "

@@ -788,6 +788,15 @@ def _unchecked_distributions():
         Distribution.set_default_validate_args(previous)
 
 
+def _write_summary(path: Path, cfg: TrainConfig, steps: int, episodes: int,
+                   resumed_from: int | None, wall: float | None, health: dict[str, Any],
+                   validation: list) -> None:
+    """``training_summary.json``: at a run's end, or again from its record when lost."""
+    write_json(path, {"agent": cfg.agent, "seed": cfg.seed, "recipe": cfg.recipe,
+                      "steps": steps, "episodes": episodes, "resumed_from": resumed_from,
+                      "wall_seconds": wall, **health, "validation": validation})
+
+
 def _train(cfg: TrainConfig, out: Path) -> TrainResult:
     with _unchecked_distributions():
         return _train_unchecked(cfg, out)
@@ -833,12 +842,9 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
             check_policy_base_input(listed, final)
             rows = _read_curve(curve_file)
             if not summary_file.exists():  # lost after the run: written again from its record
-                write_json(summary_file, {
-                    "agent": cfg.agent, "seed": cfg.seed, "recipe": cfg.recipe,
-                    "steps": state["steps"], "episodes": len(rows),
-                    "resumed_from": state.get("resumed_from"),
-                    "wall_seconds": state.get("wall_seconds"), **listed.get("health", {}),
-                    "validation": state.get("validation", [])})
+                _write_summary(summary_file, cfg, state["steps"], len(rows),
+                               state.get("resumed_from"), state.get("wall_seconds"),
+                               listed.get("health", {}), state.get("validation", []))
             return TrainResult(out, state["steps"], len(rows), state["steps"], 0.0, rows,
                                listed.get("health") or curve_health(rows),
                                state.get("validation", []), already=True)
@@ -1026,10 +1032,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
     else:
         save_policy(model, final, {**meta, "steps": steps, "health": health})
     wall = time.perf_counter() - t_start
-    write_json(summary_file, {"agent": cfg.agent, "seed": cfg.seed,
-                              "recipe": cfg.recipe, "steps": steps, "episodes": len(rows),
-                              "resumed_from": resumed_from, "wall_seconds": wall, **health,
-                              "validation": validation})
+    _write_summary(summary_file, cfg, steps, len(rows), resumed_from, wall, health, validation)
     plot_curve(rows, out / "training_curve.png",
                f"{cfg.agent.upper()} on {cfg.terrain}, seed {cfg.seed}, "
                f"recipe {cfg.recipe}")

@@ -16,8 +16,7 @@ from ac2mpc.evaluation.simulation import (
     OFF_PATH_M,
     SHORTFALL_SPEED,
     SHORTFALL_WARNING,
-    left_path,
-    short_of_reference,
+    flagged_runs,
 )
 from ac2mpc.evaluation.statistics import (
     iqm_ci,
@@ -474,12 +473,7 @@ def evaluation_summary(rows: list[dict], controllers: list[str], title: str,
                 table, _ = improvement_table(paired, metric, c, classical, sc,
                                              aggregate=False)
                 lines += [f"### {LABEL[c]}, {name}", "", table, ""]
-    short = [f"{LABEL[r['controller']]} (seed {r['seed']})"
-             for r in sorted(rows, key=lambda r: (r["controller"], r["seed"]))
-             if short_of_reference(r.get("full_throttle_short_s"), seconds)]
-    off = [f"{LABEL[r['controller']]} (seed {r['seed']}, {r['max_lateral_error_m']:.1f} m)"
-           for r in sorted(rows, key=lambda r: (r["controller"], r["seed"]))
-           if left_path(r.get("max_lateral_error_m"))]
+    short, off = flagged_runs(rows, seconds, LABEL.__getitem__)
     if short or off:
         lines += ["## Warnings", ""]
     if short:

@@ -71,6 +71,7 @@ from ac2mpc.evaluation.runs import (
     RUNS,
     eval_job,
     motivating_job,
+    run_done,
     run_name,
     train_job,
     yardstick_job,
@@ -260,9 +261,8 @@ def _check_policies_present(jobs: list) -> None:
     finished (a deleted under-trained policy: only a training from step 0 makes it again,
     which this does not do on its own, so as not to replace a run's other outputs)."""
     for _, args in jobs:
-        policy, out_json = Path(args[7]), Path(args[8])
-        done = out_json.exists() and out_json.with_suffix(".csv").exists()
-        if not done and not policy.exists():
+        policy = Path(args[7])
+        if not run_done(Path(args[8])) and not policy.exists():
             raise ParameterError(f"{policy} is missing from a finished training run; only a "
                                  f"training from step 0 makes it again: remove "
                                  f"{policy.parent} and re-run (the other runs are kept)")

@@ -106,6 +106,12 @@ def yardstick_job(out_json: str, terrain: str = "terrain-1") -> dict:
     return record
 
 
+def run_done(out_json: Path) -> bool:
+    """Whether an evaluation run (``eval_job``, ``motivating_job``) is done: its metrics
+    and its trace are both written (the figures read the trace)."""
+    return out_json.exists() and out_json.with_suffix(".csv").exists()
+
+
 def lateral_metrics(trace) -> dict[str, float]:
     """A run's lateral tracking: RMS and peak lateral error after the turn-in (from
     ``TURN_IN_S`` on; NaN for a shorter run) and the steering-rate command's RMS over the
@@ -124,7 +130,7 @@ def eval_job(scenario: str, controller: str, seed: int, terrain: str, profile: s
     """Run one controller on one scenario; write ``out_json`` (metrics) and a trace CSV.
     A run with both files is not run again (the figures read the trace)."""
     out = Path(out_json)
-    if out.exists() and out.with_suffix(".csv").exists():
+    if run_done(out):
         return json.loads(out.read_text())
 
     setup = SimulationSetup(base_controller(controller), "vehicle", resolve_terrain(terrain),
@@ -157,7 +163,7 @@ def motivating_job(case: str, seconds: float, out_json: str) -> dict[str, Any]:
     """C1 (MPC on its own model), C2 (vehicle, rigid ground), C3 (vehicle, terrain-1), all at
     the A scenarios' constant speed on the straight path (done: both files written)."""
     out = Path(out_json)
-    if out.exists() and out.with_suffix(".csv").exists():
+    if run_done(out):
         return json.loads(out.read_text())
 
     plant_kind, terrain = {"C1": ("kinematic", RigidGround()), "C2": ("vehicle", RigidGround()),

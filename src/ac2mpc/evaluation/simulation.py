@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -248,6 +249,21 @@ def off_path_warning(summary: dict[str, Any]) -> str | None:
     return (f"warning: the vehicle left the path: its largest lateral error was {worst:.1f} m "
             f"(a training episode ends at {OFF_PATH_M:g} m), so its speed error is not that "
             "of following this path")
+
+
+def flagged_runs(rows: list[dict[str, Any]], seconds: float,
+                 label: Callable[[str], str] = str) -> tuple[list[str], list[str]]:
+    """The runs of an evaluation (its result rows, of ``seconds`` each) whose speed error
+    measures the vehicle rather than the controller, each as 'label(controller) (seed N)',
+    in order of controller and seed: those that spent their time at full throttle short of
+    the reference (:func:`short_of_reference`), and those that left the path
+    (:func:`left_path`, with their largest lateral error)."""
+    ordered = sorted(rows, key=lambda r: (r["controller"], r["seed"]))
+    short = [f"{label(r['controller'])} (seed {r['seed']})" for r in ordered
+             if short_of_reference(r.get("full_throttle_short_s"), seconds)]
+    off = [f"{label(r['controller'])} (seed {r['seed']}, {r['max_lateral_error_m']:.1f} m)"
+           for r in ordered if left_path(r.get("max_lateral_error_m"))]
+    return short, off
 
 
 def fallback_warning(summary: dict[str, Any]) -> str | None:
