@@ -12,10 +12,11 @@ The one-time imports of a fresh process (torch, stable-baselines3, and torch's c
 stack that its optimisers import) are timed apart from the training, which includes
 creating the environments, the validations and writing every output file.
 
-Where the training's time goes (medians over the repeats): SB3's PPO updates (``PPO.train``,
-per gradient step), the environments' steps during the rollouts (``DummyVecEnv.step_wait``
-outside the validations), the rest of the rollouts (the policy's forward, the buffer, the
-callbacks), the validations, and the rest (setup, files). For scale, the same PPO gradient
+Where the training's time goes (medians over the repeats): the PPO updates
+(``LeanPPO.train``, SB3's update in fewer Python steps; per gradient step), the
+environments' steps during the rollouts (``DummyVecEnv.step_wait`` outside the
+validations), the rest of the rollouts (the policy's forward, the buffer, the callbacks),
+the validations, and the rest (setup, files). For scale, the same PPO gradient
 step in bare PyTorch (the recipe's networks, batch and losses, the smoothness loss's pairs,
 the gradient clip and the fused Adam, without SB3 around it): what no change to the code
 around PyTorch could go below.
@@ -62,17 +63,17 @@ class Breakdown:
     ``TrainConfig``)."""
 
     def __init__(self) -> None:
-        from stable_baselines3 import PPO
         from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
         from stable_baselines3.common.vec_env import DummyVecEnv
 
         from ac2mpc.agents import training
+        from ac2mpc.agents.ppo import LeanPPO
 
         self.seconds = dict.fromkeys(("update", "rollouts", "env", "validation_in",
                                       "validation_out", "env_val"), 0.0)
         self.steps = 0
         self._in_validation = self._in_rollouts = False
-        self._wrap(PPO, "train", "update")
+        self._wrap(LeanPPO, "train", "update")
         self._wrap(OnPolicyAlgorithm, "collect_rollouts", "rollouts")
         self._wrap(DummyVecEnv, "step_wait", "env")
         self._wrap(training, "validate", "validation")

@@ -71,94 +71,68 @@ def test_a_run_is_not_resumed_with_another_smoothness_weight(tmp_path):
         train(TrainConfig("ac", 900, seed=1, action_smoothness=1.0, **small), tmp_path)
 
 
-def test_the_smoothed_evaluation_returns_sb3_values_and_the_loss_gradient():
-    """One forward for minibatch and pairs: values, log-probabilities and entropy are SB3's,
-    the gradient of a loss built from them is unchanged, and the gradient handed on is that
-    of the smoothness loss alone, with respect to the actor's parameters (float32 with the
-    matrices batched differently: agreement to 1e-5 relative)."""
+def test_the_smoothness_gradient_joins_the_ppo_step_after_the_clip():
+    """One LeanPPO gradient step (one epoch, the whole rollout as its minibatch) with the
+    loss moves the parameters as Adam's step on SB3's clipped PPO gradient plus the gradient
+    of the loss on the same pairs, computed here the plain way (SB3's evaluate_actions and
+    clip_grad_norm_, the loss on its own). float32 with the rollout in another order and the
+    pairs in another forward: agreement to 1e-6 in the parameters, which the step moves by
+    about 1e-3 (Adam's step is the learning rate at the first step); the loss's share of
+    the step is checked to be far above that."""
+    import copy
+
     import torch
-    from stable_baselines3 import PPO
-
-    from ac2mpc.agents.networks import BoundedMeanPolicy
-    from ac2mpc.agents.smoothness import actor_parameters, smoothed_evaluate_actions
-    from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
-
-    model = PPO(BoundedMeanPolicy, SpeedTrackingEnv("ac2mpc"), n_steps=50, batch_size=50,
-                seed=3, device="cpu", policy_kwargs={"net_arch": [8, 8]})
-    policy = model.policy
-    rng = np.random.default_rng(4)
-    obs = torch.as_tensor(rng.normal(size=(20, policy.observation_space.shape[0])),
-                          dtype=torch.float32)
-    actions = torch.as_tensor(rng.uniform(-1, 1, size=(20, 1)), dtype=torch.float32)
-    first = rng.normal(size=(7, obs.shape[1])).astype(np.float32)
-    second = first + rng.normal(scale=0.3, size=first.shape).astype(np.float32)
-    actor = actor_parameters(policy)
-    assert {id(p) for p in actor} < {id(p) for p in policy.parameters()}  # not the critic
-
-    def gradient(evaluate):
-        policy.zero_grad()
-        values, log_prob, entropy = evaluate(obs, actions)
-        loss = (values.flatten() ** 2).mean() - (torch.exp(log_prob) * 0.7).mean() \
-            - 0.1 * entropy.mean()
-        loss.backward()
-        return (values.detach(), log_prob.detach(), entropy.detach()), torch.cat(
-            [p.grad.flatten() for p in policy.parameters()])
-
-    plain_out, plain_grad = gradient(policy.evaluate_actions)
-    pending: list = []
-    out, grad = gradient(smoothed_evaluate_actions(policy, 0.4, lambda: (first, second),
-                                                   pending))
-    for a, b in zip(out, plain_out, strict=True):
-        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
-    torch.testing.assert_close(grad, plain_grad, rtol=1e-5, atol=1e-6)
-    policy.zero_grad()
-    temporal_smoothness_loss(policy, first, second, 0.4).backward()
-    expected = [p.grad.clone() for p in actor]
-    ((handed_params, handed),) = pending
-    assert [id(q) for q in handed_params] == [id(q) for q in actor]
-    assert len(handed) == len(actor)
-    for g, e in zip(handed, expected, strict=True):
-        torch.testing.assert_close(g, e, rtol=1e-5, atol=1e-7)
-    assert max(float(g.abs().max()) for g in handed) > 1e-4  # a loss that moves the actor
-    # no pairs this step: SB3's own evaluation, and the last step's gradient is not handed on
-    assert len(pending) == 1
-    _, none_grad = gradient(smoothed_evaluate_actions(policy, 0.4, lambda: None, pending))
-    torch.testing.assert_close(none_grad, plain_grad)
-    assert pending == []
-
-
-def test_the_optimiser_step_adds_the_smoothness_gradient_after_the_clip():
-    """attach_temporal_smoothness: the parameters move by Adam's step on (clipped PPO
-    gradient + smoothness gradient); with weight 0 nothing is attached."""
-    import torch
-    from stable_baselines3 import PPO
     from stable_baselines3.common.logger import Logger
 
     from ac2mpc.agents.networks import BoundedMeanPolicy
-    from ac2mpc.agents.smoothness import attach_temporal_smoothness
+    from ac2mpc.agents.ppo import LeanPPO
+    from ac2mpc.agents.smoothness import TemporalSmoothness, actor_parameters
     from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
 
-    model = PPO(BoundedMeanPolicy, SpeedTrackingEnv("ac2mpc"), n_steps=50, batch_size=50,
-                seed=3, device="cpu", policy_kwargs={"net_arch": [8, 8]})
-    # no logger files (SB3's default makes an SB3-<date> folder in the temp folder)
-    model.set_logger(Logger(folder=None, output_formats=[]))
-    plain_evaluate = model.policy.evaluate_actions
-    attach_temporal_smoothness(model, 0.0, 50, 0)
-    assert model.policy.evaluate_actions == plain_evaluate  # weight 0: untouched
-    model.learn(50)  # fills the rollout buffer
-    attach_temporal_smoothness(model, 0.5, 50, 0)
-    policy = model.policy
-    size = policy.observation_space.shape[0]
-    obs = torch.as_tensor(model.rollout_buffer.observations.reshape(-1, size)[:10])
-    actions = torch.zeros(10, 1)
+    def one_step(weight: float):
+        model = LeanPPO(BoundedMeanPolicy, SpeedTrackingEnv("ac2mpc"), n_steps=64,
+                        batch_size=64, n_epochs=1, learning_rate=1e-3, seed=3, device="cpu",
+                        policy_kwargs={"net_arch": [8, 8]})
+        model.set_logger(Logger(folder=None, output_formats=[]))
+        if weight:
+            model.smoothness = TemporalSmoothness(weight, 64, 0)
+        update = model.train
+        model.train = lambda: None
+        model.learn(64)  # the rollout, no update
+        before = copy.deepcopy(model.policy)
+        permutation_state = np.random.get_state()  # noqa: NPY002 (SB3 permutes with it)
+        update()
+        return model, before, permutation_state
+
+    model, policy, state = one_step(0.5)
+    buffer = model.rollout_buffer  # flattened by the update, as the pairs were drawn
+    np.random.set_state(state)  # noqa: NPY002
+    rows = np.random.permutation(64)  # noqa: NPY002
+    obs, actions = (torch.as_tensor(buffer.observations[rows]),
+                    torch.as_tensor(buffer.actions[rows]))
+    old_log_prob, advantages, returns = (torch.as_tensor(a[rows].flatten()) for a in (
+        buffer.log_probs, buffer.advantages, buffer.returns))
+    first, second = TemporalSmoothness(0.5, 64, 0).pairs(buffer)
+    values, log_prob, entropy = policy.evaluate_actions(obs, actions)
+    advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+    ratio = torch.exp(log_prob - old_log_prob)
+    loss = (-torch.min(advantages * ratio, advantages * torch.clamp(ratio, 0.8, 1.2)).mean()
+            + 0.5 * torch.nn.functional.mse_loss(returns, values.flatten())
+            - 0.0 * entropy.mean())
     policy.optimizer.zero_grad()
-    values, log_prob, _ = policy.evaluate_actions(obs, actions)
-    (values.sum() * 0.0 + log_prob.sum() * 0.0).backward()  # a PPO gradient of zero
-    grads_before = [p.grad.clone() for p in policy.parameters()]
-    assert all(float(g.abs().max()) == 0.0 for g in grads_before)
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(policy.parameters(), 0.5)
+    actor = actor_parameters(policy)
+    smooth = torch.autograd.grad(temporal_smoothness_loss(policy, first, second, 0.5), actor)
+    for p, g in zip(actor, smooth, strict=True):
+        p.grad += g
     policy.optimizer.step()
-    moved = [p for p in policy.parameters() if float(p.grad.abs().max()) > 0.0]
-    assert moved  # the smoothness gradient reached the actor's parameters before the step
+    for expected, got in zip(policy.parameters(), model.policy.parameters(), strict=True):
+        torch.testing.assert_close(got, expected, rtol=0.0, atol=1e-6)
+    plain, _, _ = one_step(0.0)
+    moved = max(float((a - b).detach().abs().max()) for a, b in zip(
+        plain.policy.parameters(), model.policy.parameters(), strict=True))
+    assert moved > 1e-4  # the loss changed the step, by far more than the tolerance
 
 
 def test_training_restores_the_distribution_checks(tmp_path):

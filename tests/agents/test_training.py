@@ -439,7 +439,7 @@ def test_unknown_recipe_is_a_clear_error():
 
 
 def test_the_recipe_sets_the_learning_rate_unless_given(tmp_path, monkeypatch):
-    from stable_baselines3 import PPO
+    from ac2mpc.agents.ppo import LeanPPO
 
     assert TrainConfig("ac", 1, recipe="paper").learning_rate == 0.01  # the paper's
     assert TrainConfig("ac", 1).learning_rate == RECIPES["robust"].learning_rate == 0.005
@@ -447,13 +447,13 @@ def test_the_recipe_sets_the_learning_rate_unless_given(tmp_path, monkeypatch):
     # and it is what Adam uses at the first update: the linear schedule at progress
     # 1 - 300 / 600 halves it, a constant one keeps it
     used = []
-    real_train = PPO.train
+    real_train = LeanPPO.train
 
     def recording(self):
         real_train(self)
         used.append(self.policy.optimizer.param_groups[0]["lr"])
 
-    monkeypatch.setattr(PPO, "train", recording)
+    monkeypatch.setattr(LeanPPO, "train", recording)
     train(TrainConfig("ac", 600, seed=3, **SMALL), tmp_path / "robust")
     train(TrainConfig("ac", 300, seed=3, recipe="paper", **SMALL), tmp_path / "paper")
     assert used == [pytest.approx(0.005 * 0.5), pytest.approx(0.0), pytest.approx(0.01)]
@@ -465,12 +465,12 @@ def test_constant_noise_lr_keeps_the_noise_learning_while_the_rest_anneals(tmp_p
     std keeps the step-0 rate in every update, a resumed run's included, and the rest
     follows the schedule. On a constant schedule the noise's own group changes nothing."""
     import torch
-    from stable_baselines3 import PPO
 
     from ac2mpc.agents.networks import NOISE_GROUP
+    from ac2mpc.agents.ppo import LeanPPO
 
     seen = []
-    real_train = PPO.train
+    real_train = LeanPPO.train
 
     def recording(self):
         # the rates each of the update's Adam steps used (a pre-hook runs inside the real
@@ -489,7 +489,7 @@ def test_constant_noise_lr_keeps_the_noise_learning_while_the_rest_anneals(tmp_p
         assert len(rates) == 60 and all(r == rates[0] for r in rates)  # 10 epochs x 6
         seen.append((rates[0], moved[True], moved[False]))
 
-    monkeypatch.setattr(PPO, "train", recording)
+    monkeypatch.setattr(LeanPPO, "train", recording)
     cfg = dict(seed=3, constant_noise_lr=True, **SMALL)
     train(TrainConfig("ac", 600, **cfg), tmp_path / "held")
     # extended to 900 steps: resumed from the checkpoint at 600 (steps may change)
@@ -508,8 +508,8 @@ def test_constant_noise_lr_keeps_the_noise_learning_while_the_rest_anneals(tmp_p
     flat = dict(seed=3, lr_schedule="constant", **SMALL)
     train(TrainConfig("ac", 600, constant_noise_lr=False, **flat), tmp_path / "one")
     train(TrainConfig("ac", 600, constant_noise_lr=True, **flat), tmp_path / "two")
-    one = PPO.load(str(tmp_path / "one" / "policy_last.zip"), device="cpu")
-    two = PPO.load(str(tmp_path / "two" / "policy_last.zip"), device="cpu")
+    one = LeanPPO.load(str(tmp_path / "one" / "policy_last.zip"), device="cpu")
+    two = LeanPPO.load(str(tmp_path / "two" / "policy_last.zip"), device="cpu")
     assert [g.get("name") for g in one.policy.optimizer.param_groups] == [None]
     assert [g.get("name") for g in two.policy.optimizer.param_groups] == [None, NOISE_GROUP]
     assert all(torch.equal(a, b) for a, b in zip(one.policy.parameters(),
@@ -626,19 +626,18 @@ def test_collapse_is_flagged_in_the_training_summary(tmp_path, monkeypatch):
 
 
 def test_resume_keeps_the_recipe_and_its_learning_rate_schedule(tmp_path, monkeypatch):
-    from stable_baselines3 import PPO
-
+    from ac2mpc.agents.ppo import LeanPPO
     from ac2mpc.envs import speed_tracking
 
     cfg = TrainConfig("ac2mpc", 1200, seed=4, recipe="robust", **SMALL)
     used = []
-    real_train = PPO.train
+    real_train = LeanPPO.train
 
     def recording(self):
         real_train(self)  # updates the learning rate from the schedule first
         used.append((self.num_timesteps, self.policy.optimizer.param_groups[0]["lr"]))
 
-    monkeypatch.setattr(PPO, "train", recording)
+    monkeypatch.setattr(LeanPPO, "train", recording)
     real_step = speed_tracking.SpeedTrackingEnv.step
     calls = {"n": 0}
     # the compensator's validation before training drives its validation environments first

@@ -32,11 +32,11 @@ command's change per step after the launch in 1A 0.0039 (0.0028), ``ac2mpc repro
 ``python benchmarks/jerk_split.py OUT``. Asking the correction to cancel the MPC's changes
 makes it move more.
 
-How, without rewriting SB3's update: the policy's ``evaluate_actions`` (called once per
-gradient step) is replaced by one that passes the minibatch and the pairs through the actor
-in one forward and, besides SB3's values, takes the smoothness term's gradient with
-respect to the actor's parameters (``torch.autograd.grad``, keeping the graph for SB3's
-backward); the optimiser's ``step`` adds it to the clipped gradient.
+How: :class:`~ac2mpc.agents.ppo.LeanPPO`'s update (SB3's, step for step) passes the
+minibatch and the pairs through the actor in one forward on every gradient step, takes
+this loss's gradient with respect to the actor's parameters (``torch.autograd.grad``,
+keeping the graph for PPO's backward) and adds it to the clipped PPO gradient before
+Adam's step; :class:`TemporalSmoothness` draws the pairs.
 """
 
 from __future__ import annotations
@@ -44,6 +44,8 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+
+from ac2mpc.errors import ParameterError
 
 
 def episode_pairs(starts: np.ndarray, rng: np.random.Generator,
@@ -92,78 +94,28 @@ def actor_parameters(policy: Any) -> list:
             *policy.action_net.parameters()]
 
 
-def smoothed_evaluate_actions(policy: Any, weight: float, pairs, pending: list):
-    """An ``evaluate_actions`` for the SB3 actor-critic ``policy`` (Gaussian, shared
-    features extractor) that returns what SB3's returns and appends the gradient of
-    ``weight * mean |mu(first) - mu(second)|_1`` with respect to the actor's parameters
-    (:func:`actor_parameters`) to ``pending``, as ``(parameters, gradients)`` (module
-    docstring); ``pairs()`` gives the (first, second) observations, or None for no pairs
-    this step. ``pending`` holds the current step's only: a step whose update SB3 skips
-    (its ``target_kl`` early stop) leaves nothing for the next."""
-    import torch
-    from stable_baselines3.common.distributions import DiagGaussianDistribution
+class TemporalSmoothness:
+    """The loss's weight and its pairs: ``batch`` draws per gradient step from a generator of
+    its own (seeded by the training's seed), so that SB3's streams are those of a run
+    without it."""
 
-    if not isinstance(policy.action_dist, DiagGaussianDistribution):
-        raise TypeError("the temporal smoothness loss needs a Gaussian policy (Box actions)")
-    if not policy.share_features_extractor:
-        raise TypeError("the temporal smoothness loss needs a shared features extractor")
-    original = policy.evaluate_actions
-    params = actor_parameters(policy)
+    def __init__(self, weight: float, batch: int, seed: int) -> None:
+        if weight <= 0.0:
+            raise ParameterError(f"action_smoothness = {weight} must be > 0 for a loss "
+                                 "(0: none)")
+        self.weight = weight
+        self.batch = batch
+        self.rng = np.random.default_rng([seed, 0xCA95])
 
-    def evaluate_actions(obs, actions):
-        pending.clear()
-        drawn = pairs()
-        if drawn is None:
-            return original(obs, actions)
-        first, second = drawn
-        n, m = len(obs), len(first)
-        joint = torch.cat([obs, torch.as_tensor(first), torch.as_tensor(second)])
-        features = policy.extract_features(joint)
-        mean = policy.action_net(policy.mlp_extractor.forward_actor(features))
-        distribution = policy.action_dist.proba_distribution(mean[:n], policy.log_std)
-        log_prob = distribution.log_prob(actions)
-        values = policy.value_net(policy.mlp_extractor.forward_critic(features[:n]))
-        smooth = weight * mean_l1_change(mean[n:n + m], mean[n + m:])
-        pending.append((params, torch.autograd.grad(smooth, params, retain_graph=True)))
-        return values, log_prob, distribution.entropy()
-
-    return evaluate_actions
-
-
-def attach_temporal_smoothness(model: Any, weight: float, batch: int, seed: int) -> None:
-    """Make every gradient step of the SB3 PPO ``model`` include the temporal smoothness
-    loss (module docstring). Nothing is attached for ``weight = 0``. Call again on a model
-    made by ``PPO.load`` (a new policy object)."""
-    if weight <= 0.0:
-        return
-    import torch
-
-    rng = np.random.default_rng([seed, 0xCA95])
-    pending: list = []
-    policy = model.policy
-
-    def pairs():
-        buffer = model.rollout_buffer
+    def pairs(self, buffer: Any) -> tuple[np.ndarray, np.ndarray] | None:
+        """(first, second) observations of this step's pairs from SB3's rollout ``buffer``,
+        or None when it holds no pair within one episode."""
         starts = buffer.episode_starts
-        t, k = episode_pairs(starts, rng, batch)
+        t, k = episode_pairs(starts, self.rng, self.batch)
         if not len(t):
             return None
         return pair_observations(buffer.observations, t, k, starts.shape[0])
 
-    policy.evaluate_actions = smoothed_evaluate_actions(policy, weight, pairs, pending)
-    optimizer = policy.optimizer
-    step = optimizer.step
 
-    def smoothed_step(closure=None):
-        if pending:
-            params, grads = pending.pop()
-            with torch.no_grad():
-                torch._foreach_add_([p.grad for p in params], grads)
-        return step(closure)
-
-    optimizer.step = smoothed_step
-
-
-__all__ = ["actor_parameters", "attach_temporal_smoothness", "episode_pairs",
-           "mean_l1_change", "pair_observations", "smoothed_evaluate_actions",
-           "temporal_smoothness_loss"]
+__all__ = ["TemporalSmoothness", "actor_parameters", "episode_pairs", "mean_l1_change",
+           "pair_observations", "temporal_smoothness_loss"]

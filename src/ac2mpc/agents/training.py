@@ -46,7 +46,6 @@ from ac2mpc.agents.policy import (
     save_policy,
 )
 from ac2mpc.agents.recipes import LR_SCHEDULES, RECIPE_FIELDS, RECIPES
-from ac2mpc.agents.smoothness import attach_temporal_smoothness
 from ac2mpc.control.bases import BASE_INPUT, DEFAULT_BASE, check_base
 from ac2mpc.control.reference import SpeedProfile
 from ac2mpc.envs.observations import ObservationBuilder, check_agent, check_compensate
@@ -810,6 +809,9 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import DummyVecEnv
 
+    from ac2mpc.agents.ppo import LeanPPO
+    from ac2mpc.agents.smoothness import TemporalSmoothness
+
     state_file = out / STATE_FILE
     checkpoint = out / CHECKPOINT
     curve_file = out / CURVE_FILE
@@ -867,8 +869,8 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
     pending_file = out / PENDING_BEST_POLICY
     if checkpoint.exists() and state_file.exists():
         try:
-            model = PPO.load(str(checkpoint), env=vec, device="cpu",
-                             custom_objects={"learning_rate": schedule})
+            model = LeanPPO.load(str(checkpoint), env=vec, device="cpu",
+                                 custom_objects={"learning_rate": schedule})
         except Exception as exc:  # SB3 raises many kinds on a damaged archive
             raise ParameterError(f"{checkpoint} could not be loaded ({archive_error(exc)}); "
                                  f"remove {out} to start again") from None
@@ -900,7 +902,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
         else:  # SB3's own unless the noise needs its group
             policy_class = NoiseGroupPolicy if cfg.constant_noise_lr else "MlpPolicy"
         noise_kwargs = {"noise_group": True} if cfg.constant_noise_lr else {}
-        model = PPO(
+        model = LeanPPO(
             policy_class, vec, learning_rate=schedule,
             n_steps=cfg.rollout_steps // cfg.envs,
             batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma,
@@ -913,7 +915,8 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
                            "optimizer_kwargs": {"fused": True}})
         rows = []
 
-    attach_temporal_smoothness(model, cfg.action_smoothness, cfg.batch_size, cfg.seed)
+    if cfg.action_smoothness > 0.0:  # its pairs' stream starts again on a resumption
+        model.smoothness = TemporalSmoothness(cfg.action_smoothness, cfg.batch_size, cfg.seed)
     if cfg.constant_noise_lr:
         hold_noise_learning_rate(model, cfg.learning_rate)
     val_env = _validation_env(cfg)
