@@ -5,8 +5,8 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.logger import Logger
 
-from ac2mpc.agents.networks import BoundedMeanPolicy, NoiseGroupPolicy
-from ac2mpc.agents.ppo import LeanPPO, layer_plan
+from ac2mpc.agents.networks import BoundedMeanPolicy, NoiseGroupPolicy, layer_plan
+from ac2mpc.agents.ppo import LeanPPO
 from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
 
 
@@ -55,3 +55,36 @@ def test_the_update_is_sb3s_bit_for_bit(policy, policy_kwargs, env_kwargs, kwarg
 def test_a_network_it_cannot_run_is_refused():
     with pytest.raises(TypeError, match="Linear layers and activations"):
         layer_plan(torch.nn.Sequential(torch.nn.Linear(3, 3), torch.nn.LayerNorm(3)))
+
+
+@pytest.mark.parametrize("bounded", [False, True])
+def test_the_policy_forward_is_sb3s_bit_for_bit(bounded):
+    """NoiseGroupPolicy's forward and predict against SB3's own on the same weights and the
+    same generator state: equal actions (sampled and deterministic), values and
+    log-probabilities."""
+    import numpy as np
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    policy_class = BoundedMeanPolicy if bounded else NoiseGroupPolicy
+    model = PPO(policy_class, SpeedTrackingEnv("ac2mpc", compensate="both", path="s-curve"),
+                seed=2, device="cpu", policy_kwargs={"net_arch": [8, 16]})
+    policy = model.policy
+    with torch.no_grad():
+        policy.log_std.fill_(-0.7)
+    obs = torch.as_tensor(np.random.default_rng(0).normal(
+        size=(6, policy.observation_space.shape[0])), dtype=torch.float32)
+    for deterministic in (False, True):
+        torch.manual_seed(11)
+        with torch.no_grad():
+            ours = policy(obs, deterministic)
+        torch.manual_seed(11)
+        with torch.no_grad():
+            theirs = ActorCriticPolicy.forward(policy, obs, deterministic)
+        for a, b in zip(ours, theirs, strict=True):
+            assert torch.equal(a, b)
+        torch.manual_seed(12)
+        ours = policy._predict(obs, deterministic)
+        torch.manual_seed(12)
+        theirs = ActorCriticPolicy._predict(policy, obs, deterministic)
+        assert torch.equal(ours, theirs)
+    assert policy._plans() is not None  # the fast path ran, not SB3's fallback

@@ -1,7 +1,11 @@
-"""The policy network of the ``robust`` recipe (imports torch; loaded only to train or to
-run a policy).
+"""The policy networks the recipes train (imports torch; loaded only to train or to run a
+policy).
 
-:class:`BoundedMeanPolicy` is SB3's Gaussian actor-critic with the mean squashed by tanh into
+:class:`NoiseGroupPolicy` is SB3's Gaussian actor-critic whose forward runs without module
+calls and distribution objects (the same numbers; it runs at every step of every rollout)
+and whose optimiser can hold the exploration noise in a group of its own.
+
+:class:`BoundedMeanPolicy` is that actor-critic with the mean squashed by tanh into
 (-1, 1), the action bounds. With an unbounded mean, PPO at a large learning rate can move
 the mean far outside [-1, 1] in one update; the environment clips the action, so every
 sample near the mean then gives the same reward and no gradient brings the mean back (a
@@ -12,12 +16,62 @@ log standard deviation), so samples still reach the bounds.
 
 from __future__ import annotations
 
+import math
+from typing import Any
+
+import torch
+from stable_baselines3.common.distributions import DiagGaussianDistribution
 from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.preprocessing import preprocess_obs
+from stable_baselines3.common.torch_layers import FlattenExtractor
 from torch import nn
+from torch.nn import functional as F
 
 NOISE_GROUP = "log_std"
 """Name of the optimiser's parameter group that holds only the exploration noise's log
 standard deviation (:class:`NoiseGroupPolicy`)."""
+
+
+HALF_LOG_2PI = math.log(math.sqrt(2 * math.pi))
+ENTROPY_CONSTANT = 0.5 + 0.5 * math.log(2 * math.pi)
+ACTIVATION_FUNCTIONS = {nn.ReLU: torch.relu, nn.Tanh: torch.tanh}
+"""Activations run as their torch function; any other module (LeakyReLU) is called as is."""
+
+
+def layer_plan(module: nn.Module) -> list[tuple[Any, tuple]]:
+    """``(function, arguments after the input)`` for each layer of a network of ``Linear``
+    layers and activations (nested ``Sequential`` flattened), to run without module calls:
+    the same operations, without ``nn.Module.__call__``'s hooks and dispatch around each."""
+    plan: list[tuple[Any, tuple]] = []
+    for layer in (module if isinstance(module, nn.Sequential) else [module]):
+        if isinstance(layer, nn.Sequential):
+            plan += layer_plan(layer)
+        elif isinstance(layer, nn.Linear):
+            plan.append((F.linear, (layer.weight, layer.bias)))
+        elif type(layer) in ACTIVATION_FUNCTIONS:
+            plan.append((ACTIVATION_FUNCTIONS[type(layer)], ()))
+        elif isinstance(layer, nn.Module) and not list(layer.parameters()):
+            plan.append((layer, ()))
+        else:
+            raise TypeError(f"a layer plan runs Linear layers and activations, not {layer!r}")
+    return plan
+
+
+def run_plan(plan: list[tuple[Any, tuple]], x):
+    for function, args in plan:
+        x = function(x, *args)
+    return x
+
+
+def gaussian_scale(mean, log_std):
+    """The standard deviation per action, as SB3's ``DiagGaussianDistribution`` builds it."""
+    return torch.ones_like(mean) * log_std.exp()
+
+
+def gaussian_log_prob(actions, mean, scale):
+    """Log-density of ``actions`` summed over the action's dimensions, as torch's ``Normal``
+    and SB3 compute it (the same operations: the same floating-point result)."""
+    return (-((actions - mean) ** 2) / (2 * scale ** 2) - scale.log() - HALF_LOG_2PI).sum(dim=1)
 
 
 class NoiseGroupPolicy(ActorCriticPolicy):
@@ -34,6 +88,59 @@ class NoiseGroupPolicy(ActorCriticPolicy):
 
     def _get_constructor_parameters(self) -> dict:
         return {**super()._get_constructor_parameters(), "noise_group": self.noise_group}
+
+    def _plans(self):
+        """(actor, critic) layer plans (:func:`layer_plan`) when this policy's forward can run
+        them (a Gaussian over a flat observation, one features extractor), else None; made
+        again when a network was replaced (the bounded mean's, after SB3's build)."""
+        key = (self.mlp_extractor, self.action_net, self.value_net)
+        cached = self.__dict__.get("_plan_cache")
+        if cached is not None and all(a is b for a, b in zip(cached[0], key, strict=True)):
+            return cached[1]
+        plans = None
+        if (isinstance(self.action_dist, DiagGaussianDistribution) and not self.use_sde
+                and isinstance(self.features_extractor, FlattenExtractor)
+                and self.share_features_extractor):
+            try:
+                plans = (layer_plan(self.mlp_extractor.policy_net) + layer_plan(self.action_net),
+                         layer_plan(self.mlp_extractor.value_net) + layer_plan(self.value_net))
+            except TypeError:
+                plans = None
+        self.__dict__["_plan_cache"] = (key, plans)
+        return plans
+
+    def _flat_features(self, obs):
+        return preprocess_obs(obs, self.observation_space,
+                              normalize_images=self.normalize_images).flatten(1)
+
+    def forward(self, obs, deterministic: bool = False):
+        """SB3's forward (action, value, log-probability), the same numbers and the same draws
+        of torch's generator, without module calls and distribution objects: it runs at every
+        step of every rollout."""
+        plans = self._plans()
+        if plans is None:
+            return super().forward(obs, deterministic)
+        actor, critic = plans
+        features = self._flat_features(obs)
+        values = run_plan(critic, features)
+        mean = run_plan(actor, features)
+        scale = gaussian_scale(mean, self.log_std)
+        if deterministic:
+            actions = mean
+        else:  # Normal.rsample
+            actions = mean + torch.empty(mean.shape, dtype=mean.dtype).normal_() * scale
+        log_prob = gaussian_log_prob(actions, mean, scale)
+        return actions.reshape((-1, *self.action_space.shape)), values, log_prob
+
+    def _predict(self, observation, deterministic: bool = False):
+        plans = self._plans()
+        if plans is None:
+            return super()._predict(observation, deterministic)
+        mean = run_plan(plans[0], self._flat_features(observation))
+        if deterministic:
+            return mean
+        scale = gaussian_scale(mean, self.log_std)
+        return mean + torch.empty(mean.shape, dtype=mean.dtype).normal_() * scale
 
     def _build(self, lr_schedule) -> None:
         super()._build(lr_schedule)

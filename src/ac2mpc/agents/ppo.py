@@ -27,7 +27,6 @@ parameters and adds it to the PPO gradient after the clip, before Adam's step.
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 import torch
@@ -35,43 +34,19 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.distributions import DiagGaussianDistribution
 from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.common.utils import explained_variance
-from torch import nn
 from torch.nn import functional as F
 
+from ac2mpc.agents.networks import (
+    ENTROPY_CONSTANT,
+    gaussian_log_prob,
+    gaussian_scale,
+    layer_plan,
+    run_plan,
+)
 from ac2mpc.agents.smoothness import TemporalSmoothness, actor_parameters, mean_l1_change
 
 BUFFER_FIELDS = ("observations", "actions", "values", "log_probs", "advantages", "returns")
 """The rollout buffer's arrays that SB3 flattens env-major before drawing minibatches."""
-
-HALF_LOG_2PI = math.log(math.sqrt(2 * math.pi))
-ENTROPY_CONSTANT = 0.5 + 0.5 * math.log(2 * math.pi)
-ACTIVATION_FUNCTIONS = {nn.ReLU: torch.relu, nn.Tanh: torch.tanh}
-"""Activations run as their torch function; any other module (LeakyReLU) is called as is."""
-
-
-def layer_plan(module: nn.Module) -> list[tuple[Any, tuple]]:
-    """``(function, arguments after the input)`` for each layer of a network of ``Linear``
-    layers and activations (nested ``Sequential`` flattened), to run without module calls."""
-    plan: list[tuple[Any, tuple]] = []
-    for layer in (module if isinstance(module, nn.Sequential) else [module]):
-        if isinstance(layer, nn.Sequential):
-            plan += layer_plan(layer)
-        elif isinstance(layer, nn.Linear):
-            plan.append((F.linear, (layer.weight, layer.bias)))
-        elif type(layer) in ACTIVATION_FUNCTIONS:
-            plan.append((ACTIVATION_FUNCTIONS[type(layer)], ()))
-        elif isinstance(layer, nn.Module) and not list(layer.parameters()):
-            plan.append((layer, ()))
-        else:
-            raise TypeError(f"LeanPPO runs Linear layers and activations, not {layer!r}")
-    return plan
-
-
-def run_plan(plan: list[tuple[Any, tuple]], x):
-    for function, args in plan:
-        x = function(x, *args)
-    return x
-
 
 class LeanPPO(PPO):
     """:class:`stable_baselines3.PPO` whose update is :meth:`train` (module docstring)."""
@@ -137,10 +112,8 @@ class LeanPPO(PPO):
                     features = torch.cat([obs, torch.as_tensor(first), torch.as_tensor(second)])
                     joint = run_plan(actor, features)
                     mean = joint[:n]
-                # DiagGaussianDistribution and torch's Normal, as they compute them
-                scale = torch.ones_like(mean) * log_std.exp()
-                log_prob = (-((actions - mean) ** 2) / (2 * scale ** 2) - scale.log()
-                            - HALF_LOG_2PI).sum(dim=1)
+                scale = gaussian_scale(mean, log_std)
+                log_prob = gaussian_log_prob(actions, mean, scale)
                 values = run_plan(critic, features[:n]).flatten()
                 entropy = (ENTROPY_CONSTANT + torch.log(scale)).sum(dim=1)
                 smooth_grads = None
@@ -199,4 +172,4 @@ class LeanPPO(PPO):
         self.logger.record("train/clip_range", clip_range)
 
 
-__all__ = ["LeanPPO", "layer_plan", "run_plan"]
+__all__ = ["LeanPPO"]

@@ -897,10 +897,9 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
         undertrained.unlink(missing_ok=True)
         from ac2mpc.agents.networks import BoundedMeanPolicy, NoiseGroupPolicy
 
-        if cfg.bounded_mean:
-            policy_class = BoundedMeanPolicy
-        else:  # SB3's own unless the noise needs its group
-            policy_class = NoiseGroupPolicy if cfg.constant_noise_lr else "MlpPolicy"
+        # SB3's actor-critic (the paper's: NoiseGroupPolicy without the group) or the
+        # bounded mean, both with the faster forward of ac2mpc.agents.networks
+        policy_class = BoundedMeanPolicy if cfg.bounded_mean else NoiseGroupPolicy
         noise_kwargs = {"noise_group": True} if cfg.constant_noise_lr else {}
         model = LeanPPO(
             policy_class, vec, learning_rate=schedule,
