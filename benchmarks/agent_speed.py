@@ -17,9 +17,10 @@ Where the training's time goes (medians over the repeats): the PPO updates
 environments' steps during the rollouts (``DummyVecEnv.step_wait`` outside the
 validations), the rest of the rollouts (the policy's forward, the buffer, the callbacks),
 the validations, and the rest (setup, files). For scale, the same PPO gradient
-step in bare PyTorch (the recipe's networks, batch and losses, the smoothness loss's pairs,
-the gradient clip and the fused Adam, without SB3 around it): what no change to the code
-around PyTorch could go below.
+step in plain PyTorch (the recipe's networks as ``nn.Module`` layers, torch's ``Normal``, the
+batch and losses, the smoothness loss's pairs, ``clip_grad_norm_`` and the fused Adam,
+without SB3 around it): LeanPPO's step, which also fetches its minibatch and pairs, came
+within 10-20% of it.
 """
 
 from __future__ import annotations
@@ -55,7 +56,7 @@ def env_rate(mode: str, steps: int = 2000, repeats: int = 3) -> float:
 
 
 class Breakdown:
-    """Wall time spent inside SB3's PPO update, its rollouts, the vectorised environments'
+    """Wall time spent inside the PPO update (LeanPPO's), SB3's rollouts, the environments'
     step and the training's validations (inside the rollouts, where the callback runs them,
     and outside: before and after ``learn``). The methods stay wrapped for the rest of the
     process. The gradient steps are counted as SB3 takes them without a ``target_kl`` stop
@@ -119,7 +120,7 @@ class Breakdown:
 
 
 def bare_gradient_step_ms(cfg, repeats: int = 2000) -> tuple[float, float]:
-    """(ms per PPO gradient step in bare PyTorch, ms with the smoothness loss's gradient too),
+    """(ms per PPO gradient step in plain PyTorch, ms with the smoothness loss's gradient too),
     the mean over ``repeats`` steps after 200 to warm up, for the networks and batch of
     ``cfg`` (module docstring)."""
     import torch
@@ -219,8 +220,8 @@ def main() -> None:
         f"{name} {statistics.median(p[name] for p in parts):.1f}" for name in parts[0]))
     update = statistics.median(p["PPO updates"] for p in parts)
     bare, smooth = bare_gradient_step_ms(cfg)
-    print(f"PPO gradient step: {update / statistics.median(steps) * 1e3:.2f} ms in SB3 "
-          f"({statistics.median(steps)} steps); in bare PyTorch {bare:.2f} ms, "
+    print(f"PPO gradient step: {update / statistics.median(steps) * 1e3:.2f} ms in the "
+          f"training ({statistics.median(steps)} steps); in plain PyTorch {bare:.2f} ms, "
           f"{smooth:.2f} ms with the smoothness loss's gradient (mean of 2000)")
 
 

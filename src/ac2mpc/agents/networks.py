@@ -17,6 +17,7 @@ log standard deviation), so samples still reach the bounds.
 from __future__ import annotations
 
 import math
+import operator
 from typing import Any
 
 import torch
@@ -90,17 +91,26 @@ class NoiseGroupPolicy(ActorCriticPolicy):
         return {**super()._get_constructor_parameters(), "noise_group": self.noise_group}
 
     def _plans(self):
-        """(actor, critic) layer plans (:func:`layer_plan`) when this policy's forward can run
-        them (a Gaussian over a flat observation, one features extractor), else None; made
-        again when a network was replaced (the bounded mean's, after SB3's build)."""
-        key = (self.mlp_extractor, self.action_net, self.value_net)
+        """(actor, critic) layer plans (:func:`layer_plan`) where this policy's forward runs
+        them, else None (SB3's own forward runs). They run only while torch.distributions'
+        argument checks are off, as during a training (outside it SB3's path keeps its checks:
+        a non-finite observation is refused there), on the CPU, for a Gaussian over a flat
+        observation with one features extractor. Made again whenever a module or a parameter
+        of the policy is not the one they were made from (a replaced layer or parameter, a
+        state loaded with ``assign=True``); modules' forward hooks are not run."""
+        from torch.distributions import Distribution
+
+        if Distribution._validate_args:
+            return None
+        key = self._plan_key()
         cached = self.__dict__.get("_plan_cache")
-        if cached is not None and all(a is b for a, b in zip(cached[0], key, strict=True)):
+        if (cached is not None and len(cached[0]) == len(key)
+                and all(map(operator.is_, cached[0], key))):
             return cached[1]
         plans = None
         if (isinstance(self.action_dist, DiagGaussianDistribution) and not self.use_sde
                 and isinstance(self.features_extractor, FlattenExtractor)
-                and self.share_features_extractor):
+                and self.share_features_extractor and self.device.type == "cpu"):
             try:
                 plans = (layer_plan(self.mlp_extractor.policy_net) + layer_plan(self.action_net),
                          layer_plan(self.mlp_extractor.value_net) + layer_plan(self.value_net))
@@ -108,6 +118,18 @@ class NoiseGroupPolicy(ActorCriticPolicy):
                 plans = None
         self.__dict__["_plan_cache"] = (key, plans)
         return plans
+
+    def _plan_key(self) -> list:
+        """The networks' modules and parameters, as objects (a walk of their ``_modules`` and
+        ``_parameters``: a fifth of the time of ``modules()`` and ``parameters()``)."""
+        key: list = []
+        stack = [self.mlp_extractor, self.action_net, self.value_net]
+        while stack:
+            module = stack.pop()
+            key.append(module)
+            key.extend(module._parameters.values())
+            stack.extend(module._modules.values())
+        return key
 
     def _flat_features(self, obs):
         return preprocess_obs(obs, self.observation_space,

@@ -60,6 +60,8 @@ class LeanPPO(PPO):
 
     def _check_supported(self) -> None:
         policy = self.policy
+        if self.device.type != "cpu":
+            raise TypeError("LeanPPO trains on the CPU (device='cpu')")
         if not isinstance(policy.action_dist, DiagGaussianDistribution) or self.use_sde:
             raise TypeError("LeanPPO trains Gaussian policies (Box actions, no gSDE)")
         if not isinstance(policy.features_extractor, FlattenExtractor):
@@ -137,7 +139,8 @@ class LeanPPO(PPO):
                     logs["value"].append(value_loss.detach())
                     logs["entropy"].append(entropy_loss.detach())
                     logs["clip"].append(torch.mean((torch.abs(ratio - 1) > clip_range).float()))
-                if self.target_kl is not None and approx_kl.item() > 1.5 * self.target_kl:
+                # compared as SB3 does, a float32 number against a Python float
+                if self.target_kl is not None and approx_kl.numpy() > 1.5 * self.target_kl:
                     continue_training = False
                     break
                 for p in params:  # optimizer.zero_grad()
@@ -156,14 +159,16 @@ class LeanPPO(PPO):
             if not continue_training:
                 break
 
-        def mean_of(values: list) -> float:
-            return float(np.mean(torch.stack(values).numpy())) if values else math.nan
+        def mean_of(values: list, dtype=np.float64) -> float:
+            # SB3 averages the losses as Python floats, the KL divergences as float32
+            return float(np.mean(torch.stack(values).numpy().astype(dtype))) if values \
+                else math.nan
 
         explained_var = explained_variance(buffer.values.flatten(), buffer.returns.flatten())
         self.logger.record("train/entropy_loss", mean_of(logs["entropy"]))
         self.logger.record("train/policy_gradient_loss", mean_of(logs["policy"]))
         self.logger.record("train/value_loss", mean_of(logs["value"]))
-        self.logger.record("train/approx_kl", mean_of(approx_kl_divs))
+        self.logger.record("train/approx_kl", mean_of(approx_kl_divs, np.float32))
         self.logger.record("train/clip_fraction", mean_of(logs["clip"]))
         self.logger.record("train/loss", loss.item())
         self.logger.record("train/explained_variance", explained_var)

@@ -771,12 +771,15 @@ def _comparable(config: dict[str, Any]) -> dict[str, Any]:
 
 @contextlib.contextmanager
 def _unchecked_distributions():
-    """torch.distributions without their argument checks while training: SB3 builds a
+    """torch.distributions without their argument checks while training. SB3 builds a
     Normal at every policy call and gradient step, and checking that its mean is real and
-    its scale positive costs 5% of a run (``benchmarks/agent_speed.py`` with the checks
-    switched off and on for the whole process: 14.7 s against 15.5 s). A non-finite policy
-    output is still refused, by the environment's action check. The previous default is
-    restored on the way out."""
+    its scale positive cost 5% of a run (``benchmarks/agent_speed.py`` with the checks
+    switched off and on for the whole process: 14.7 s against 15.5 s); the update
+    (:class:`~ac2mpc.agents.ppo.LeanPPO`) and the policies' forward
+    (:class:`~ac2mpc.agents.networks.NoiseGroupPolicy`) now build none, and the forward
+    takes its faster path only while the checks are off, so that a policy run outside a
+    training keeps SB3's checks. A non-finite policy output is still refused, by the
+    environment's action check. The previous default is restored on the way out."""
     from torch.distributions import Distribution
 
     previous = Distribution._validate_args
