@@ -20,7 +20,7 @@ the validations, and the rest (setup, files). For scale, the same PPO gradient
 step in plain PyTorch (the recipe's networks as ``nn.Module`` layers, torch's ``Normal``, the
 batch and losses, the smoothness loss's pairs, ``clip_grad_norm_`` and the fused Adam,
 without SB3 around it): LeanPPO's step, which also fetches its minibatch and pairs, came
-within 10-20% of it.
+within 10% of it (2.46-2.50 ms against 2.25-2.49 at one slow hour).
 """
 
 from __future__ import annotations
