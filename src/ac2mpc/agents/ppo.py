@@ -7,14 +7,15 @@ numbers in fewer Python steps, for the policies this package trains (a Gaussian
 actor-critic over a flat observation, separate actor and critic networks of ``Linear``
 layers and activations, on the CPU; anything else is refused). Its runs are SB3's bit for
 bit (tests train both and compare every parameter and Adam moment; the trained weights of
-20,000-step runs of both agents and both recipes hash as before). What it removes, around each gradient step of the recipes' small networks
-({8, 32, 16, 8}, batch 50): ``nn.Module`` calls layer by layer, a
-``torch.distributions.Normal`` built per step, ``clip_grad_norm_``'s grouping of the
-gradients by device, the minibatches copied out of numpy, four ``.item()`` calls for the
-logs. Here the layers run as ``F.linear`` and the activation on their own weights, the
-Gaussian's log-density and entropy are written out as ``Normal`` computes them, the clip
-is ``clip_grad_norm_``'s own arithmetic on the one group there is, the rollout becomes
-tensors once per update and the logs are reduced once per update. Measured by
+20,000-step runs of both agents and both recipes hash as before). What it removes, around
+each gradient step of the recipes' small networks ({8, 32, 16, 8}, batch 50):
+``nn.Module`` calls layer by layer, a ``torch.distributions.Normal`` built per step,
+``clip_grad_norm_``'s grouping of the gradients by device, the minibatches copied out of
+numpy, four ``.item()`` calls for the logs. Here the layers run as ``F.linear`` and the
+activation on their own weights, the Gaussian's log-density and entropy are written out as
+``Normal`` computes them, the clip is ``clip_grad_norm_``'s own arithmetic on the one
+group there is, the rollout becomes tensors once per update and the logs are reduced once
+per update. Measured by
 ``python benchmarks/agent_speed.py`` (two pairs run alternately with the revision before,
 at a slow hour): a gradient step of 2.46-2.50 ms against SB3's 2.84-3.28 ms, the updates of
 a 20,000-step AC2MPC run 9.9-10.0 s against 11.4-13.2 s, the whole run 21.1-21.4 s against
