@@ -6,8 +6,9 @@ passes over the rollout in minibatches) with one that computes the same floating
 numbers in fewer Python steps, for the policies this package trains (a Gaussian
 actor-critic over a flat observation, separate actor and critic networks of ``Linear``
 layers and activations, on the CPU; anything else is refused). Its runs are SB3's bit for
-bit (tests train both and compare every parameter and Adam moment; the trained weights of
-20,000-step runs of both agents and both recipes hash as before). What it removes, around
+bit (tests train both and compare every parameter and Adam moment; the trained weights
+hash as before: AC2MPC at 20,000 steps, seeds 0-3; AC, the paper recipe and the lateral
+mode at 6,000). What it removes, around
 each gradient step of the recipes' small networks ({8, 32, 16, 8}, batch 50):
 ``nn.Module`` calls layer by layer, a ``torch.distributions.Normal`` built per step,
 ``clip_grad_norm_``'s grouping of the gradients by device, the minibatches copied out of
