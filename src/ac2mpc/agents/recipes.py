@@ -239,6 +239,15 @@ sample then moves the vehicle, every rollout looks alike, and nothing is learned
   on seeds 0-39 and lower on 40-59 (1.104 against 1.512 m/s); its collapse rate stays small,
   not zero. With ``paper``'s constant rate the whole policy learns at 0.01 throughout.
 
+Fewer gradient steps, to make a run faster (half the update's time; tried with this
+recipe and not kept): ``python benchmarks/collapse_rate.py --recipe robust --seeds 20 --set
+n_epochs=5 [--set learning_rate=0.01]``, seeds 0-19. With 0.005: AC2MPC 0 collapsed, 0
+degraded, median final reward 177.1 (below ``paper``'s 182.7), AC 3 collapsed (seeds 5, 18,
+19) and 6 degraded, median 113.5, 4 of 20 reaching the MPC's training error; with 0.01 (the
+same step per rollout as 10 epochs at 0.005): AC2MPC 0 / 0, 180.9, AC 3 collapsed (9, 15,
+17), 4 degraded, 127.1, 4 of 20 (this recipe: AC2MPC 184.8; AC 0 collapsed, 158.6, 12 of
+20). Wall per run 15.2-17.0 s for AC2MPC against about 21 s at that hour.
+
 In-process environments change what one update sees (4 episodes of 75 steps in each
 300-step rollout instead of one and a half) and halve the wall time of the rollouts.
 """
