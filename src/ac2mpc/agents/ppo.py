@@ -53,6 +53,7 @@ from ac2mpc.agents.smoothness import TemporalSmoothness, actor_parameters, mean_
 BUFFER_FIELDS = ("observations", "actions", "values", "log_probs", "advantages", "returns")
 """The rollout buffer's arrays that SB3 flattens env-major before drawing minibatches."""
 
+
 class LeanPPO(PPO):
     """:class:`stable_baselines3.PPO` whose update is :meth:`train` (module docstring)."""
 
