@@ -64,6 +64,24 @@ def run_plan(plan: list[tuple[Any, tuple]], x):
     return x
 
 
+def actor_critic_plans(policy) -> tuple[list, list]:
+    """(actor, critic) layer plans of an SB3 actor-critic ``policy``: the actor's latent
+    network and output layer (its Gaussian mean), the critic's latent network and value
+    layer. Raises TypeError for a policy they cannot stand for: not a Gaussian (Box actions,
+    no gSDE) over a flat observation with one features extractor on the CPU, or with layers
+    other than ``Linear`` and activations."""
+    if not isinstance(policy.action_dist, DiagGaussianDistribution) or policy.use_sde:
+        raise TypeError("a layer plan runs Gaussian policies (Box actions, no gSDE)")
+    if (not isinstance(policy.features_extractor, FlattenExtractor)
+            or not policy.share_features_extractor):
+        raise TypeError("a layer plan runs policies over a flat observation, with one "
+                        "features extractor")
+    if policy.device.type != "cpu":
+        raise TypeError("a layer plan runs on the CPU (device='cpu')")
+    return (layer_plan(policy.mlp_extractor.policy_net) + layer_plan(policy.action_net),
+            layer_plan(policy.mlp_extractor.value_net) + layer_plan(policy.value_net))
+
+
 def gaussian_scale(mean, log_std):
     """The standard deviation per action, as SB3's ``DiagGaussianDistribution`` builds it."""
     return torch.ones_like(mean) * log_std.exp()
@@ -73,6 +91,17 @@ def gaussian_log_prob(actions, mean, scale):
     """Log-density of ``actions`` summed over the action's dimensions, as torch's ``Normal``
     and SB3 compute it (the same operations: the same floating-point result)."""
     return (-((actions - mean) ** 2) / (2 * scale ** 2) - scale.log() - HALF_LOG_2PI).sum(dim=1)
+
+
+def gaussian_entropy(scale):
+    """Entropy summed over the action's dimensions, as torch's ``Normal`` and SB3 compute
+    it."""
+    return (ENTROPY_CONSTANT + torch.log(scale)).sum(dim=1)
+
+
+def gaussian_sample(mean, scale):
+    """A draw as torch's ``Normal.rsample`` makes it (the same draws of torch's generator)."""
+    return mean + torch.empty(mean.shape, dtype=mean.dtype).normal_() * scale
 
 
 class NoiseGroupPolicy(ActorCriticPolicy):
@@ -107,15 +136,10 @@ class NoiseGroupPolicy(ActorCriticPolicy):
         if (cached is not None and len(cached[0]) == len(key)
                 and all(map(operator.is_, cached[0], key))):
             return cached[1]
-        plans = None
-        if (isinstance(self.action_dist, DiagGaussianDistribution) and not self.use_sde
-                and isinstance(self.features_extractor, FlattenExtractor)
-                and self.share_features_extractor and self.device.type == "cpu"):
-            try:
-                plans = (layer_plan(self.mlp_extractor.policy_net) + layer_plan(self.action_net),
-                         layer_plan(self.mlp_extractor.value_net) + layer_plan(self.value_net))
-            except TypeError:
-                plans = None
+        try:
+            plans = actor_critic_plans(self)
+        except TypeError:
+            plans = None
         self.__dict__["_plan_cache"] = (key, plans)
         return plans
 
@@ -147,10 +171,7 @@ class NoiseGroupPolicy(ActorCriticPolicy):
         values = run_plan(critic, features)
         mean = run_plan(actor, features)
         scale = gaussian_scale(mean, self.log_std)
-        if deterministic:
-            actions = mean
-        else:  # Normal.rsample
-            actions = mean + torch.empty(mean.shape, dtype=mean.dtype).normal_() * scale
+        actions = mean if deterministic else gaussian_sample(mean, scale)
         log_prob = gaussian_log_prob(actions, mean, scale)
         return actions.reshape((-1, *self.action_space.shape)), values, log_prob
 
@@ -161,8 +182,7 @@ class NoiseGroupPolicy(ActorCriticPolicy):
         mean = run_plan(plans[0], self._flat_features(observation))
         if deterministic:
             return mean
-        scale = gaussian_scale(mean, self.log_std)
-        return mean + torch.empty(mean.shape, dtype=mean.dtype).normal_() * scale
+        return gaussian_sample(mean, gaussian_scale(mean, self.log_std))
 
     def _build(self, lr_schedule) -> None:
         super()._build(lr_schedule)

@@ -36,16 +36,14 @@ import math
 import numpy as np
 import torch
 from stable_baselines3 import PPO
-from stable_baselines3.common.distributions import DiagGaussianDistribution
-from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.common.utils import explained_variance
 from torch.nn import functional as F
 
 from ac2mpc.agents.networks import (
-    ENTROPY_CONSTANT,
+    actor_critic_plans,
+    gaussian_entropy,
     gaussian_log_prob,
     gaussian_scale,
-    layer_plan,
     run_plan,
 )
 from ac2mpc.agents.smoothness import TemporalSmoothness, actor_parameters, mean_l1_change
@@ -64,21 +62,13 @@ class LeanPPO(PPO):
         # the loss's state is the training's, made again with the model (not saved in it)
         return [*super()._excluded_save_params(), "smoothness"]
 
-    def _check_supported(self) -> None:
-        policy = self.policy
-        if self.device.type != "cpu":
-            raise TypeError("LeanPPO trains on the CPU (device='cpu')")
-        if not isinstance(policy.action_dist, DiagGaussianDistribution) or self.use_sde:
-            raise TypeError("LeanPPO trains Gaussian policies (Box actions, no gSDE)")
-        if not isinstance(policy.features_extractor, FlattenExtractor):
-            raise TypeError("LeanPPO trains policies over a flat observation")
-        if not policy.share_features_extractor or self.clip_range_vf is not None:
-            raise TypeError("LeanPPO needs a shared features extractor and no value clip")
-
     def train(self) -> None:
         """One PPO update on the current rollout: SB3's ``PPO.train``, step for step."""
-        self._check_supported()
+        if self.use_sde or self.clip_range_vf is not None:
+            raise TypeError("LeanPPO trains without gSDE and without a value clip")
         policy = self.policy
+        # the policy's networks as functions; a policy they cannot stand for is refused
+        actor, critic = actor_critic_plans(policy)
         policy.set_training_mode(True)
         self._update_learning_rate(policy.optimizer)
         clip_range = self.clip_range(self._current_progress_remaining)
@@ -86,8 +76,6 @@ class LeanPPO(PPO):
         size = buffer.buffer_size * buffer.n_envs
         params = list(policy.parameters())
         actor_params = actor_parameters(policy)
-        actor = layer_plan(policy.mlp_extractor.policy_net) + layer_plan(policy.action_net)
-        critic = layer_plan(policy.mlp_extractor.value_net) + layer_plan(policy.value_net)
         log_std = policy.log_std
         smoothness = self.smoothness
         logs: dict[str, list] = {"entropy": [], "policy": [], "value": [], "clip": []}
@@ -123,7 +111,7 @@ class LeanPPO(PPO):
                 scale = gaussian_scale(mean, log_std)
                 log_prob = gaussian_log_prob(actions, mean, scale)
                 values = run_plan(critic, features[:n]).flatten()
-                entropy = (ENTROPY_CONSTANT + torch.log(scale)).sum(dim=1)
+                entropy = gaussian_entropy(scale)
                 smooth_grads = None
                 if drawn is not None:
                     loss_s = smoothness.weight * mean_l1_change(joint[n:n + m], joint[n + m:])
