@@ -26,6 +26,7 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.preprocessing import preprocess_obs
 from stable_baselines3.common.torch_layers import FlattenExtractor
 from torch import nn
+from torch.distributions import Distribution
 from torch.nn import functional as F
 
 NOISE_GROUP = "log_std"
@@ -127,8 +128,6 @@ class NoiseGroupPolicy(ActorCriticPolicy):
         observation with one features extractor. Made again whenever a module or a parameter
         of the policy is not the one they were made from (a replaced layer or parameter, a
         state loaded with ``assign=True``); modules' forward hooks are not run."""
-        from torch.distributions import Distribution
-
         if Distribution._validate_args:
             return None
         key = self._plan_key()
