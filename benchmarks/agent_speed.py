@@ -3,10 +3,12 @@ steps of AC2MPC training with the default recipe, on one core.
 
     python benchmarks/agent_speed.py [--train-steps 20000] [--repeats 3]
         [--action-smoothness W] [--compensate throttle|steering|both]
+        [--ppo-update kernel|torch]
 
 ``--action-smoothness`` overrides the recipe's weight of the smoothness loss (0: without it,
-to time what the loss costs). ``--compensate`` times the lateral modes' training instead
-(their own networks, curved paths and 20 s validations).
+to time what the loss costs). ``--ppo-update torch`` times SB3's arithmetic in torch instead
+of the compiled update (``TrainConfig.ppo_update``). ``--compensate`` times the lateral
+modes' training instead (their own networks, curved paths and 20 s validations).
 
 The one-time imports of a fresh process (torch, stable-baselines3, and torch's compiler
 stack that its optimisers import) are timed apart from the training, which includes
@@ -37,6 +39,7 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA
 import numpy as np  # noqa: E402
 
 from ac2mpc.agents.training import TrainConfig, train  # noqa: E402
+from ac2mpc.agents.update_kernel import PPO_UPDATES  # noqa: E402
 from ac2mpc.envs.speed_tracking import SpeedTrackingEnv  # noqa: E402
 
 
@@ -182,6 +185,7 @@ def main() -> None:
     ap.add_argument("--action-smoothness", type=float, default=None)
     ap.add_argument("--compensate", choices=("throttle", "steering", "both"),
                     default="throttle")
+    ap.add_argument("--ppo-update", choices=PPO_UPDATES, default="kernel")
     args = ap.parse_args()
     for mode in ("ac", "ac2mpc"):
         print(f"{mode:>7} environment: {env_rate(mode):.0f} steps/s (median of 3 x 2000, "
@@ -203,16 +207,16 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
             r = train(TrainConfig("ac2mpc", args.train_steps, seed=k,
-                                  compensate=args.compensate,
+                                  compensate=args.compensate, ppo_update=args.ppo_update,
                                   action_smoothness=args.action_smoothness), tmp)
             walls.append(time.perf_counter() - t0)
         parts.append(timers.parts(walls[-1]))
         steps.append(timers.steps)
     wall = statistics.median(walls)
-    cfg = TrainConfig("ac2mpc", 1, compensate=args.compensate,
+    cfg = TrainConfig("ac2mpc", 1, compensate=args.compensate, ppo_update=args.ppo_update,
                       action_smoothness=args.action_smoothness)
     print(f"AC2MPC training ({cfg.compensate}, recipe {cfg.recipe}, action smoothness "
-          f"{cfg.action_smoothness:g}), {r.steps} steps on one "
+          f"{cfg.action_smoothness:g}, update {cfg.ppo_update}), {r.steps} steps on one "
           f"core: {wall:.1f} s wall, median of {args.repeats} seeds "
           f"({', '.join(f'{w:.1f}' for w in walls)}); {r.steps / wall:.0f} steps/s, "
           "environments, validations and files included")

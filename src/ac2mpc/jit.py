@@ -37,7 +37,8 @@ from numba.core import config
 
 _PACKAGE = Path(__file__).resolve().parent
 KERNEL_SOURCES = ("jit.py", "soil/grid.py", "soil/contact.py", "soil/rig.py",
-                  "vehicle/dynamics.py", "control/reference.py", "control/mpc.py")
+                  "vehicle/dynamics.py", "control/reference.py", "control/mpc.py",
+                  "agents/update_kernel.py")
 
 
 def _kernel_digest() -> str:

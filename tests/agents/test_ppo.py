@@ -58,7 +58,7 @@ def test_the_training_is_sb3s_bit_for_bit(policies, policy_kwargs, env_kwargs, k
     tolerance: the same operations in the same order, the same draws of the generators)."""
     reference, ours = policies
     sb3 = _trained(PPO, reference, policy_kwargs, env_kwargs, **kwargs)
-    lean = _trained(LeanPPO, ours, policy_kwargs, env_kwargs, **kwargs)
+    lean = _trained(LeanPPO, ours, policy_kwargs, env_kwargs, update="torch", **kwargs)
     assert sb3._n_updates == lean._n_updates
     for a, b in zip(sb3.policy.parameters(), lean.policy.parameters(), strict=True):
         assert torch.equal(a, b)

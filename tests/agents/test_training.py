@@ -459,23 +459,39 @@ def test_the_recipe_sets_the_learning_rate_unless_given(tmp_path, monkeypatch):
     assert used == [pytest.approx(0.005 * 0.5), pytest.approx(0.0), pytest.approx(0.01)]
 
 
+@pytest.mark.parametrize("ppo_update", ["torch", "kernel"])
 def test_constant_noise_lr_keeps_the_noise_learning_while_the_rest_anneals(tmp_path,
-                                                                          monkeypatch):
+                                                                          monkeypatch,
+                                                                          ppo_update):
     """The robust schedule falls linearly to 0; with ``constant_noise_lr`` the noise's log
     std keeps the step-0 rate in every update, a resumed run's included, and the rest
-    follows the schedule. On a constant schedule the noise's own group changes nothing."""
+    follows the schedule, whichever way the update is computed. On a constant schedule the
+    noise's own group changes nothing."""
     import torch
 
     from ac2mpc.agents.networks import NOISE_GROUP
-    from ac2mpc.agents.ppo import LeanPPO
+    from ac2mpc.agents.ppo import LeanPPO, PackedPolicy
 
     seen = []
     real_train = LeanPPO.train
+    real_rates = PackedPolicy.learning_rates
+    rates = []
+
+    def kernel_rates(packed, optimizer):
+        # the compiled update's rate per parameter: the noise's and the rest's
+        out = real_rates(packed, optimizer)
+        rest = np.delete(out, packed.log_std)
+        assert np.all(rest == rest[0])
+        rates.append({None: rest[0], NOISE_GROUP: out[packed.log_std]})
+        return out
+
+    monkeypatch.setattr(PackedPolicy, "learning_rates", kernel_rates)
 
     def recording(self):
-        # the rates each of the update's Adam steps used (a pre-hook runs inside the real
-        # step, after the wrappers), and which parameters the update moved
-        rates = []
+        # the rates each of the update's Adam steps used (torch: a pre-hook runs inside the
+        # real step, after the wrappers; the kernel takes them once per update), and which
+        # parameters the update moved
+        rates.clear()
         hook = self.policy.optimizer.register_step_pre_hook(
             lambda opt, _args, _kwargs: rates.append(
                 {g.get("name"): g["lr"] for g in opt.param_groups}))
@@ -486,11 +502,13 @@ def test_constant_noise_lr_keeps_the_noise_learning_while_the_rest_anneals(tmp_p
         moved = {p is self.policy.log_std: False for p in after}
         for a, b in zip(before, after, strict=True):
             moved[b is self.policy.log_std] |= not torch.equal(a, b)
-        assert len(rates) == 60 and all(r == rates[0] for r in rates)  # 10 epochs x 6
+        # torch: 10 epochs x 6 steps
+        assert len(rates) == (60 if ppo_update == "torch" else 1)
+        assert all(r == rates[0] for r in rates)
         seen.append((rates[0], moved[True], moved[False]))
 
     monkeypatch.setattr(LeanPPO, "train", recording)
-    cfg = dict(seed=3, constant_noise_lr=True, **SMALL)
+    cfg = dict(seed=3, constant_noise_lr=True, ppo_update=ppo_update, **SMALL)
     train(TrainConfig("ac", 600, **cfg), tmp_path / "held")
     # extended to 900 steps: resumed from the checkpoint at 600 (steps may change)
     resumed = train(TrainConfig("ac", 900, **cfg), tmp_path / "held")
@@ -505,7 +523,7 @@ def test_constant_noise_lr_keeps_the_noise_learning_while_the_rest_anneals(tmp_p
     meta = read_metadata(tmp_path / "held" / "policy_final.zip")
     assert meta["constant_noise_lr"] is True
     # on a constant schedule the group alone changes nothing: the same weights, bit for bit
-    flat = dict(seed=3, lr_schedule="constant", **SMALL)
+    flat = dict(seed=3, lr_schedule="constant", ppo_update=ppo_update, **SMALL)
     train(TrainConfig("ac", 600, constant_noise_lr=False, **flat), tmp_path / "one")
     train(TrainConfig("ac", 600, constant_noise_lr=True, **flat), tmp_path / "two")
     one = LeanPPO.load(str(tmp_path / "one" / "policy_last.zip"), device="cpu")

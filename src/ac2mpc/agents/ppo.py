@@ -1,32 +1,36 @@
-"""SB3's PPO with a leaner update, the same arithmetic (imports torch and stable-baselines3;
-loaded only to train).
+"""SB3's PPO with a faster update (imports torch and stable-baselines3; loaded only to
+train).
 
 :class:`LeanPPO` replaces :meth:`stable_baselines3.PPO.train` (one PPO update: ``n_epochs``
-passes over the rollout in minibatches) with one that computes the same floating-point
-numbers in fewer Python steps, for the policies this package trains (a Gaussian
+passes over the rollout in minibatches), for the policies this package trains (a Gaussian
 actor-critic over a flat observation, separate actor and critic networks of ``Linear``
-layers and activations, on the CPU; anything else is refused). Its runs are SB3's bit for
-bit (tests train both and compare every parameter and Adam moment; the trained weights
-hash as before: AC2MPC at 20,000 steps, seeds 0-3; AC, the paper recipe and the lateral
-mode at 6,000). What it removes, around
-each gradient step of the recipes' small networks ({8, 32, 16, 8}, batch 50):
-``nn.Module`` calls layer by layer, a ``torch.distributions.Normal`` built per step,
-``clip_grad_norm_``'s grouping of the gradients by device, the minibatches copied out of
-numpy, four ``.item()`` calls for the logs. Here the layers run as ``F.linear`` and the
-activation on their own weights, the Gaussian's log-density and entropy are written out as
-``Normal`` computes them, the clip is ``clip_grad_norm_``'s own arithmetic on the one
-group there is, the rollout becomes tensors once per update and the logs are reduced once
-per update. Measured by
-``python benchmarks/agent_speed.py`` (two pairs run alternately with the revision before,
-at a slow hour): a gradient step of 2.46-2.50 ms against SB3's 2.84-3.28 ms, the updates of
-a 20,000-step AC2MPC run 9.9-10.0 s against 11.4-13.2 s, the whole run 21.1-21.4 s against
-22.7-26.0 s (with the policy's faster forward,
-:class:`~ac2mpc.agents.networks.NoiseGroupPolicy`).
+layers and activations, on the CPU; anything else is refused), in one of two ways
+(``update``, :data:`~ac2mpc.agents.update_kernel.PPO_UPDATES`):
 
-It also carries the temporal action-smoothness loss (:mod:`ac2mpc.agents.smoothness`):
-with ``smoothness`` set, every gradient step draws its pairs, passes minibatch and pairs
-through the actor in one forward, takes the loss's gradient with respect to the actor's
-parameters and adds it to the PPO gradient after the clip, before Adam's step.
+* ``kernel`` (the default): the compiled update of :mod:`ac2mpc.agents.update_kernel` on
+  the parameters and Adam's moments packed into float64 vectors (:class:`PackedPolicy`),
+  written back into the policy and its optimiser after each update, so that saving,
+  loading and rollbacks work as before. The same algorithm; float64 instead of float32,
+  12 times faster per gradient step (0.20 ms against 2.47).
+* ``torch``: SB3's floating-point numbers bit for bit in fewer Python steps (tests train
+  both and compare every parameter and Adam moment). What it removes, around each
+  gradient step of the recipes' small networks ({8, 32, 16, 8}, batch 50): ``nn.Module``
+  calls layer by layer, a ``torch.distributions.Normal`` built per step,
+  ``clip_grad_norm_``'s grouping of the gradients by device, the minibatches copied out of
+  numpy, four ``.item()`` calls for the logs. Here the layers run as ``F.linear`` and the
+  activation on their own weights, the Gaussian's log-density and entropy are written out
+  as ``Normal`` computes them, the clip is ``clip_grad_norm_``'s own arithmetic on the one
+  group there is, the rollout becomes tensors once per update and the logs are reduced
+  once per update. Measured by ``python benchmarks/agent_speed.py`` (two pairs run
+  alternately with the revision before, at a slow hour): a gradient step of 2.46-2.50 ms
+  against SB3's 2.84-3.28 ms, the updates of a 20,000-step AC2MPC run 9.9-10.0 s against
+  11.4-13.2 s (with the policy's faster forward,
+  :class:`~ac2mpc.agents.networks.NoiseGroupPolicy`).
+
+Both carry the temporal action-smoothness loss (:mod:`ac2mpc.agents.smoothness`): with
+``smoothness`` set, every gradient step draws its pairs, passes them through the actor,
+takes the loss's gradient with respect to the actor's parameters and adds it to the PPO
+gradient after the clip, before Adam's step.
 """
 
 from __future__ import annotations
@@ -46,10 +50,151 @@ from ac2mpc.agents.networks import (
     gaussian_scale,
     run_plan,
 )
-from ac2mpc.agents.smoothness import TemporalSmoothness, actor_parameters, mean_l1_change
+from ac2mpc.agents.smoothness import (
+    TemporalSmoothness,
+    actor_parameters,
+    episode_pairs,
+    mean_l1_change,
+)
+from ac2mpc.agents.update_kernel import (
+    ACT_LEAKY,
+    ACT_NONE,
+    ACT_RELU,
+    ACT_TANH,
+    LOG,
+    NET,
+    PPO_UPDATES,
+    H,
+    ppo_epoch,
+)
 
 BUFFER_FIELDS = ("observations", "actions", "values", "log_probs", "advantages", "returns")
 """The rollout buffer's arrays that SB3 flattens env-major before drawing minibatches."""
+
+
+ACTIVATION_CODES = {torch.relu: ACT_RELU, torch.tanh: ACT_TANH}
+
+
+class PackedPolicy:
+    """An actor-critic policy's parameters as one float64 vector and its networks as the
+    layer tables of :mod:`ac2mpc.agents.update_kernel` (what the compiled update works on).
+    Raises TypeError for a policy it cannot stand for (:func:`actor_critic_plans`'s, and
+    layers other than ``Linear`` with a bias and ReLU / tanh / leaky-ReLU activations)."""
+
+    def __init__(self, policy) -> None:
+        actor, critic = actor_critic_plans(policy)
+        self.params = list(policy.parameters())
+        self.offsets: dict[int, int] = {}
+        offset = 0
+        for p in self.params:
+            self.offsets[id(p)] = offset
+            offset += p.numel()
+        self.size = offset
+        self.log_std = self.offsets[id(policy.log_std)]
+        self.actor = self._table(actor, "actor")
+        self.critic = self._table(critic, "critic")
+        n_act = policy.log_std.numel()
+        if int(self.actor[-1, NET.OUT]) != n_act or self.actor[-1, NET.ACT] not in (ACT_NONE,
+                                                                                  ACT_TANH):
+            raise TypeError("the actor must end in a Linear layer of one output per action "
+                            "(optionally tanh)")
+        if int(self.critic[-1, NET.OUT]) != 1 or self.critic[-1, NET.ACT] != ACT_NONE:
+            raise TypeError("the critic must end in a Linear layer of one output")
+        used = {self.log_std} | {int(r[c]) for t in (self.actor, self.critic) for r in t
+                                 for c in (NET.W, NET.B)}
+        if used != set(self.offsets.values()):
+            raise TypeError("the policy has parameters outside its actor, critic and log std")
+
+    def _table(self, plan: list, name: str) -> np.ndarray:
+        rows: list[list[float]] = []
+        for function, args in plan:
+            if function is F.linear:
+                weight, bias = args
+                if bias is None:
+                    raise TypeError(f"the {name}'s Linear layers need a bias")
+                rows.append([weight.shape[1], weight.shape[0], self.offsets[id(weight)],
+                             self.offsets[id(bias)], ACT_NONE, 0.0])
+                continue
+            if isinstance(function, torch.nn.LeakyReLU):
+                code, slope = ACT_LEAKY, float(function.negative_slope)
+            elif function in ACTIVATION_CODES:
+                code, slope = ACTIVATION_CODES[function], 0.0
+            else:
+                raise TypeError(f"the compiled update runs ReLU, tanh and leaky ReLU, not "
+                                f"{function!r}")
+            if not rows or rows[-1][NET.ACT] != ACT_NONE:
+                raise TypeError(f"the {name} needs a Linear layer before each activation")
+            rows[-1][NET.ACT], rows[-1][NET.SLOPE] = code, slope
+        table = np.array(rows, dtype=np.float64).reshape(-1, NET.SIZE)
+        if not len(table):
+            raise TypeError(f"the {name} has no Linear layer")
+        return table
+
+    def gather(self, tensors: list | None = None) -> np.ndarray:
+        """The parameters (or ``tensors`` of their shapes, in their order: gradients, Adam's
+        moments) as one float64 vector."""
+        tensors = self.params if tensors is None else tensors
+        return np.concatenate([t.detach().numpy().ravel() for t in tensors]).astype(
+            np.float64)
+
+    def scatter(self, theta: np.ndarray, tensors: list | None = None) -> None:
+        """Write the vector ``theta`` back into the parameters (or ``tensors`` of their
+        shapes, in their order), rounded to their dtype."""
+        tensors = self.params if tensors is None else tensors
+        with torch.no_grad():
+            for p, t in zip(self.params, tensors, strict=True):
+                start = self.offsets[id(p)]
+                t.copy_(torch.from_numpy(theta[start:start + p.numel()].reshape(p.shape)))
+
+    def adam_state(self, optimizer) -> tuple[np.ndarray, np.ndarray, float]:
+        """(first moments, second moments, steps taken) of the torch Adam ``optimizer`` over
+        these parameters, zeros before its first step. Raises TypeError for an optimiser the
+        compiled update does not compute (not Adam; weight decay, AMSGrad, maximize,
+        different betas or eps per group)."""
+        if type(optimizer) is not torch.optim.Adam:
+            raise TypeError("the compiled update computes torch's Adam, not "
+                            f"{type(optimizer).__name__}")
+        settings = {(tuple(g["betas"]), g["eps"], g["weight_decay"], g["amsgrad"],
+                     g["maximize"]) for g in optimizer.param_groups}
+        if len(settings) != 1 or next(iter(settings))[2:] != (0, False, False):
+            raise TypeError("the compiled update computes Adam without weight decay, AMSGrad "
+                            "or maximize, with one betas and eps for all groups")
+        steps = {float(optimizer.state[p]["step"]) if p in optimizer.state else 0.0
+                 for p in self.params}
+        if len(steps) != 1:
+            raise TypeError("the compiled update steps all parameters together")
+        if not optimizer.state:
+            return np.zeros(self.size), np.zeros(self.size), 0.0
+        return (*(self.gather([optimizer.state[p][key] for p in self.params])
+                  for key in ("exp_avg", "exp_avg_sq")), steps.pop())
+
+    def set_adam_state(self, optimizer, first: np.ndarray, second: np.ndarray,
+                       steps: float) -> None:
+        """Write the moments and the step count into the torch ``optimizer``'s state, as its
+        own steps would leave them (so that saving, loading and a rollback work as with
+        SB3's update)."""
+        for p in self.params:
+            state = optimizer.state[p]
+            if not state:
+                state["step"] = torch.tensor(0.0, dtype=torch.float32)
+                state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+                state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+            state["step"].fill_(steps)
+        for key, values in (("exp_avg", first), ("exp_avg_sq", second)):
+            self.scatter(values, [optimizer.state[p][key] for p in self.params])
+
+    def learning_rates(self, optimizer) -> np.ndarray:
+        """Each parameter's learning rate for this update: its group's, or the rate
+        ``optimizer.held_rates`` holds for the group's name
+        (:func:`ac2mpc.agents.training.hold_noise_learning_rate`)."""
+        held = getattr(optimizer, "held_rates", {})
+        rates = np.zeros(self.size)
+        for group in optimizer.param_groups:
+            rate = held.get(group.get("name"), group["lr"])
+            for p in group["params"]:
+                start = self.offsets[id(p)]
+                rates[start:start + p.numel()] = rate
+        return rates
 
 
 class LeanPPO(PPO):
@@ -57,15 +202,29 @@ class LeanPPO(PPO):
 
     smoothness: TemporalSmoothness | None = None
     """The temporal action-smoothness loss of every gradient step, or None for none."""
+    update: str = "kernel"
+    """How an update is computed, one of
+    :data:`~ac2mpc.agents.update_kernel.PPO_UPDATES`."""
+
+    def __init__(self, *args, update: str = "kernel", **kwargs) -> None:
+        self.update = update
+        super().__init__(*args, **kwargs)
 
     def _excluded_save_params(self) -> list[str]:
-        # the loss's state is the training's, made again with the model (not saved in it)
-        return [*super()._excluded_save_params(), "smoothness"]
+        # the training's settings, made again with the model (not saved in it)
+        return [*super()._excluded_save_params(), "smoothness", "update"]
 
     def train(self) -> None:
-        """One PPO update on the current rollout: SB3's ``PPO.train``, step for step."""
+        """One PPO update on the current rollout: SB3's ``PPO.train``, computed by the
+        compiled kernel or, with ``update = "torch"``, step for step as SB3 does."""
         if self.use_sde or self.clip_range_vf is not None:
             raise TypeError("LeanPPO trains without gSDE and without a value clip")
+        if self.update not in PPO_UPDATES:
+            raise ValueError(f"update = {self.update!r}; choose one of "
+                             f"{', '.join(PPO_UPDATES)}")
+        if self.update == "kernel":
+            self._train_kernel()
+            return
         policy = self.policy
         # the policy's networks as functions; a policy they cannot stand for is refused
         actor, critic = actor_critic_plans(policy)
@@ -158,17 +317,107 @@ class LeanPPO(PPO):
             return float(np.mean(torch.stack(values).numpy().astype(dtype))) if values \
                 else math.nan
 
+        self._record({"entropy_loss": mean_of(logs["entropy"]),
+                      "policy_gradient_loss": mean_of(logs["policy"]),
+                      "value_loss": mean_of(logs["value"]),
+                      "approx_kl": mean_of(approx_kl_divs, np.float32),
+                      "clip_fraction": mean_of(logs["clip"]), "loss": loss.item()}, clip_range)
+
+    def _record(self, losses: dict[str, float], clip_range: float) -> None:
+        """SB3's log of an update: ``losses`` (its means over the minibatches), then what
+        the buffer and the policy tell."""
+        buffer = self.rollout_buffer
         explained_var = explained_variance(buffer.values.flatten(), buffer.returns.flatten())
-        self.logger.record("train/entropy_loss", mean_of(logs["entropy"]))
-        self.logger.record("train/policy_gradient_loss", mean_of(logs["policy"]))
-        self.logger.record("train/value_loss", mean_of(logs["value"]))
-        self.logger.record("train/approx_kl", mean_of(approx_kl_divs, np.float32))
-        self.logger.record("train/clip_fraction", mean_of(logs["clip"]))
-        self.logger.record("train/loss", loss.item())
+        for name, value in losses.items():
+            self.logger.record(f"train/{name}", value)
         self.logger.record("train/explained_variance", explained_var)
-        self.logger.record("train/std", torch.exp(log_std).mean().item())
+        self.logger.record("train/std", torch.exp(self.policy.log_std).mean().item())
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/clip_range", clip_range)
+
+    def _train_kernel(self) -> None:
+        """The update by :func:`ac2mpc.agents.update_kernel.ppo_epoch`: the parameters and
+        Adam's moments packed once, the epochs compiled, the result written back."""
+        policy = self.policy
+        packed = PackedPolicy(policy)
+        optimizer = policy.optimizer
+        first, second, steps = packed.adam_state(optimizer)
+        policy.set_training_mode(True)
+        self._update_learning_rate(optimizer)
+        clip_range = self.clip_range(self._current_progress_remaining)
+        buffer = self.rollout_buffer
+        size = buffer.buffer_size * buffer.n_envs
+        if not buffer.generator_ready:
+            for name in BUFFER_FIELDS:
+                buffer.__dict__[name] = buffer.swap_and_flatten(buffer.__dict__[name])
+            buffer.generator_ready = True
+        obs = np.ascontiguousarray(buffer.observations.reshape(size, -1), dtype=np.float64)
+        actions = np.ascontiguousarray(buffer.actions.reshape(size, -1), dtype=np.float64)
+        old_log_prob, advantages, returns = (
+            buffer.__dict__[name].flatten().astype(np.float64)
+            for name in ("log_probs", "advantages", "returns"))
+        smoothness = self.smoothness
+        batch = self.batch_size
+        n_batches = -(-size // batch)
+        n_pairs = smoothness.batch if smoothness is not None else 0
+        beta1, beta2 = optimizer.param_groups[0]["betas"]
+        hyper = np.zeros(H.SIZE)
+        hyper[H.CLIP] = clip_range
+        hyper[H.ENT_COEF] = self.ent_coef
+        hyper[H.VF_COEF] = self.vf_coef
+        hyper[H.MAX_GRAD_NORM] = self.max_grad_norm
+        hyper[H.TARGET_KL] = -1.0 if self.target_kl is None else self.target_kl
+        hyper[H.BETA1], hyper[H.BETA2] = beta1, beta2
+        hyper[H.ADAM_EPS] = optimizer.param_groups[0]["eps"]
+        hyper[H.SMOOTHNESS] = smoothness.weight if smoothness is not None else 0.0
+        hyper[H.NORMALIZE] = float(self.normalize_advantage)
+        hyper[H.LOG_STD] = packed.log_std
+        theta = packed.gather()
+        rates = packed.learning_rates(optimizer)
+        step = np.array([steps])
+        grad, grad_s = np.zeros(packed.size), np.zeros(packed.size)
+        width = int(max(packed.actor[:, :2].max(), packed.critic[:, :2].max()))
+        rows_max = max(batch, 2 * n_pairs)
+        rows = np.zeros(batch + 2 * n_pairs, dtype=np.int64)
+        inputs = np.zeros((2, obs.shape[1], rows_max))
+        # feature-major (update_kernel._forward); 0: the minibatch, 1: the pairs
+        out_a = np.zeros((2, len(packed.actor), width, rows_max))
+        out_c = np.zeros((len(packed.critic), width, batch))
+        delta, spare = np.zeros((2, width, rows_max)), np.zeros((width, rows_max))
+        pairs = np.zeros((n_batches, 2, max(n_pairs, 1)), dtype=np.int64)
+        counts = np.zeros(n_batches, dtype=np.int64)
+        logs = np.zeros((self.n_epochs, n_batches, LOG.SIZE))
+        logged = np.zeros(self.n_epochs, dtype=np.int64)
+        epochs = 0
+        for epoch in range(self.n_epochs):
+            indices = np.random.permutation(size)  # noqa: NPY002 (SB3 draws from this stream)
+            if smoothness is not None:
+                starts = buffer.episode_starts
+                for b in range(n_batches):
+                    t, k = episode_pairs(starts, smoothness.rng, n_pairs)
+                    counts[b] = len(t)
+                    pairs[b, 0, :len(t)] = k * starts.shape[0] + t
+                    pairs[b, 1, :len(t)] = k * starts.shape[0] + t + 1
+            done, stopped = ppo_epoch(theta, first, second, rates, step, grad, grad_s,
+                                      packed.actor, packed.critic, hyper, obs, actions,
+                                      old_log_prob, advantages, returns, indices, batch, pairs,
+                                      counts, rows, inputs, out_a, out_c, delta, spare,
+                                      logs[epoch])
+            logged[epoch] = done
+            epochs += 1
+            self._n_updates += 1
+            if stopped:
+                break
+        packed.scatter(theta)
+        packed.set_adam_state(optimizer, first, second, float(step[0]))
+        every = np.concatenate([logs[e, :logged[e]] for e in range(epochs)])
+        last = logs[epochs - 1, :logged[epochs - 1]]
+        self._record({"entropy_loss": float(every[:, LOG.ENTROPY].mean()),
+                      "policy_gradient_loss": float(every[:, LOG.POLICY].mean()),
+                      "value_loss": float(every[:, LOG.VALUE].mean()),
+                      "approx_kl": float(last[:, LOG.APPROX_KL].mean()),
+                      "clip_fraction": float(every[:, LOG.CLIP_FRACTION].mean()),
+                      "loss": float(last[-1, LOG.LOSS])}, clip_range)
 
 
 __all__ = ["LeanPPO"]

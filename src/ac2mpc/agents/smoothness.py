@@ -32,11 +32,12 @@ command's change per step after the launch in 1A 0.0039 (0.0028), ``ac2mpc repro
 ``python benchmarks/jerk_split.py OUT``. Asking the correction to cancel the MPC's changes
 makes it move more.
 
-How: :class:`~ac2mpc.agents.ppo.LeanPPO`'s update (SB3's, step for step) passes the
-minibatch and the pairs through the actor in one forward on every gradient step, takes
-this loss's gradient with respect to the actor's parameters (``torch.autograd.grad``,
-keeping the graph for PPO's backward) and adds it to the clipped PPO gradient before
-Adam's step; :class:`TemporalSmoothness` draws the pairs.
+How: :class:`~ac2mpc.agents.ppo.LeanPPO`'s update, on every gradient step, passes the
+pairs through the actor, takes this loss's gradient with respect to the actor's parameters
+(the compiled update by hand, :mod:`ac2mpc.agents.update_kernel`; the torch one with
+``torch.autograd.grad`` in one forward with the minibatch, keeping the graph for PPO's
+backward) and adds it to the clipped PPO gradient before Adam's step;
+:class:`TemporalSmoothness` draws the pairs.
 """
 
 from __future__ import annotations

@@ -46,6 +46,7 @@ from ac2mpc.agents.policy import (
     save_policy,
 )
 from ac2mpc.agents.recipes import LR_SCHEDULES, RECIPE_FIELDS, RECIPES
+from ac2mpc.agents.update_kernel import PPO_UPDATES
 from ac2mpc.control.bases import BASE_INPUT, DEFAULT_BASE, check_base
 from ac2mpc.control.reference import SpeedProfile
 from ac2mpc.envs.observations import ObservationBuilder, check_agent, check_compensate
@@ -259,10 +260,18 @@ class TrainConfig:
     """The exploration noise's log std learned at the step-0 learning rate throughout
     (:class:`~ac2mpc.agents.recipes.Recipe`); None: the recipe's."""
     reward_weights: RewardWeights = field(default_factory=RewardWeights)
+    ppo_update: str = "kernel"
+    """How each PPO update is computed (:data:`~ac2mpc.agents.update_kernel.PPO_UPDATES`):
+    ``kernel``, compiled by :mod:`ac2mpc.agents.update_kernel` (the same algorithm, float64,
+    several times faster); ``torch``, SB3's own arithmetic, bit for bit (a run's weights as
+    SB3's PPO would train them; the runs before 2026-12-18 were trained this way)."""
     tensorboard: str | None = None
     progress_bar: bool = False
 
     def __post_init__(self) -> None:
+        if self.ppo_update not in PPO_UPDATES:
+            raise ParameterError(f"ppo_update = {self.ppo_update!r}; choose one of "
+                                 f"{', '.join(PPO_UPDATES)}")
         check_agent(self.agent)
         check_base(self.base)
         check_compensate(self.agent, self.compensate)
@@ -723,12 +732,14 @@ def hold_noise_learning_rate(model: Any, rate: float) -> None:
         raise ParameterError("constant_noise_lr = true needs a policy whose optimiser holds "
                              "the noise in a group of its own (NoiseGroupPolicy)")
     step = optimizer.step
+    # read by LeanPPO's compiled update too, which takes Adam's step without optimizer.step
+    optimizer.held_rates = {NOISE_GROUP: rate}
 
     def step_at_noise_rate(closure=None):
         # looked up at each step: loading a state (a rollback) replaces the group dicts
         for group in optimizer.param_groups:
-            if group.get("name") == NOISE_GROUP:
-                group["lr"] = rate
+            if group.get("name") in optimizer.held_rates:
+                group["lr"] = optimizer.held_rates[group.get("name")]
         return step(closure)
 
     optimizer.step = step_at_noise_rate
@@ -741,10 +752,10 @@ def _with_new_defaults(stored: dict[str, Any]) -> dict[str, Any]:
     defaults = json.loads(json.dumps(TrainConfig("ac", 1).to_dict()))
     out = dict(stored)
     # what a run from before each field had: the defaults, no rollback, no smoothness loss,
-    # ReLUs, the environment's 10 m departure limit
+    # ReLUs, SB3's arithmetic, the environment's 10 m departure limit
     absent = {"compensate": defaults["compensate"], "base": defaults["base"],
               "rollback": None, "action_smoothness": 0.0, "constant_noise_lr": False,
-              "activation": "relu",
+              "activation": "relu", "ppo_update": "torch",
               "max_lateral_error": DEFAULT_MAX_LATERAL_ERROR}
     for key, value in absent.items():
         out.setdefault(key, value)
@@ -917,6 +928,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
                            "optimizer_kwargs": {"fused": True}})
         rows = []
 
+    model.update = cfg.ppo_update
     if cfg.action_smoothness > 0.0:  # its pairs' stream starts again on a resumption
         model.smoothness = TemporalSmoothness(cfg.action_smoothness, cfg.batch_size, cfg.seed)
     if cfg.constant_noise_lr:
