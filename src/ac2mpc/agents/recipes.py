@@ -250,6 +250,14 @@ same step per rollout as 10 epochs at 0.005): AC2MPC 0 / 0, 180.9, AC 3 collapse
 
 In-process environments change what one update sees (4 episodes of 75 steps in each
 300-step rollout instead of one and a half) and halve the wall time of the rollouts.
+
+Every measurement above was made with SB3's update arithmetic (float32, torch). With the
+compiled update (``TrainConfig.ppo_update = "kernel"``, the default since 2026-12-18; the
+same algorithm in float64, so each seed's run is another sample of the same training), the
+same sweep (``--out out/collapse_kernel``): ``robust`` AC2MPC 0 collapsed and 0 degraded in
+seeds 0-19, median final reward 185.3; AC 2 collapsed (seeds 5 and 19, runs that never
+learned well) and 3 degraded, median 151.4, and 0 / 0 in seeds 20-39 (median 161.4);
+``paper`` AC2MPC 1 collapsed (seed 3), median 181.4, AC 13 collapsed, median 90.7.
 """
 
 
