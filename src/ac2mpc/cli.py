@@ -15,6 +15,7 @@ from pathlib import Path
 
 from ac2mpc.agents.policy import policy_base, policy_metadata
 from ac2mpc.agents.recipes import RECIPES
+from ac2mpc.agents.update_kernel import PPO_UPDATES
 from ac2mpc.agents.training import (
     CURVE_FILE,
     FINAL_POLICY,
@@ -248,7 +249,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                                    ("log_std_init", args.log_std_init)) if v is not None}
     cfg = TrainConfig(agent=args.controller, steps=args.steps, seed=args.seed, recipe=args.recipe,
                       base=args.base, compensate=args.compensate, terrain=args.terrain,
-                      envs=args.envs,
+                      envs=args.envs, ppo_update=args.ppo_update,
                       tensorboard=args.tensorboard, progress_bar=not args.no_progress,
                       **overrides)
     r = train(cfg, args.out)
@@ -424,6 +425,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--epochs", type=_count("--epochs"), help="epochs per update [default 10]")
     tr.add_argument("--log-std-init", type=_finite("--log-std-init", -5.0, 2.0),
                     help="initial log std of the policy's exploration noise [default -0.5]")
+    tr.add_argument("--ppo-update", choices=PPO_UPDATES, default="kernel",
+                    help="how each PPO update is computed: compiled (kernel) or SB3's own "
+                         "arithmetic bit for bit (torch) [default kernel]")
     tr.add_argument("--tensorboard", help="write TensorBoard logs here (needs tensorboard)")
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     tr.set_defaults(func=cmd_train)

@@ -394,10 +394,12 @@ def test_a_best_policy_that_is_not_the_listed_best_is_refused_on_resume(tmp_path
 
 @pytest.mark.parametrize("recipe", list(RECIPES))
 def test_recipe_round_trips_into_policy_metadata(tmp_path, recipe, capsys):
+    """The recipe and (here with the paper's, SB3's own arithmetic) the PPO update."""
     from ac2mpc.cli import main
 
+    update = ["--ppo-update", "torch"] if recipe == "paper" else []
     assert main(["train", "--controller", "ac2mpc", "--steps", "300", "--seed", "2",
-                 "--recipe", recipe, "--out", str(tmp_path), "--no-progress"]) == 0
+                 "--recipe", recipe, "--out", str(tmp_path), "--no-progress", *update]) == 0
     closing = capsys.readouterr().out.splitlines()
     assert f"recipe {recipe}" in closing[0] and closing[2].startswith("training ")
     # keeping the best, a 300-step compensator delivers its untrained self and says so
@@ -406,7 +408,7 @@ def test_recipe_round_trips_into_policy_metadata(tmp_path, recipe, capsys):
     assert closing[0].endswith("90% of the final reward not judged (too few episodes)")
     # run again: nothing to train, and it says so instead of "resumed" and "wrote"
     assert main(["train", "--controller", "ac2mpc", "--steps", "300", "--seed", "2",
-                 "--recipe", recipe, "--out", str(tmp_path), "--no-progress"]) == 0
+                 "--recipe", recipe, "--out", str(tmp_path), "--no-progress", *update]) == 0
     again = capsys.readouterr().out.splitlines()
     assert "already trained to 300 steps" in again[0] and again[1].startswith("holds ")
     want = RECIPES[recipe]
@@ -418,6 +420,7 @@ def test_recipe_round_trips_into_policy_metadata(tmp_path, recipe, capsys):
         assert meta["bounded_mean"] == want.bounded_mean
         assert meta["action_smoothness"] == want.action_smoothness
         assert meta["constant_noise_lr"] == want.constant_noise_lr
+        assert meta["ppo_update"] == ("torch" if update else "kernel")
     summary = json.loads((tmp_path / "training_summary.json").read_text())
     assert summary["recipe"] == recipe and summary["steps"] == 300
     model, _ = load_policy(tmp_path / "policy_final.zip", "ac2mpc")

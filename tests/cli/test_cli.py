@@ -64,6 +64,8 @@ def test_wheel_test_json(capsys):
          "--seed = -1 is outside the allowed range [0, 2147483647]"),
         (["train", "--controller", "ac", "--steps", "10", "--recipe", "fast"],
          "--recipe: invalid choice: 'fast'"),
+        (["train", "--controller", "ac", "--steps", "10", "--ppo-update", "jax"],
+         "--ppo-update: invalid choice: 'jax'"),
         (["simulate", "--plant", "kinematic", "--controller", "bogus", "--duration", "1"],
          "--controller: invalid choice: 'bogus'"),
         (["simulate", "--plant", "kinematic", "--controller", "mpc", "--duration", "1",

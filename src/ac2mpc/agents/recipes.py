@@ -255,8 +255,9 @@ Every measurement above was made with SB3's update arithmetic (float32, torch). 
 compiled update (``TrainConfig.ppo_update = "kernel"``, the default since 2026-12-18; the
 same algorithm in float64, so each seed's run is another sample of the same training), the
 same sweep (``--out out/collapse_kernel``): ``robust`` AC2MPC 0 collapsed and 0 degraded in
-seeds 0-19, median final reward 185.3; AC 2 collapsed (seeds 5 and 19, runs that never
-learned well) and 3 degraded, median 151.4, and 0 / 0 in seeds 20-39 (median 161.4);
+seeds 0-19 and in 20-39, median final reward 185.3 and 185.1; AC 2 collapsed (seeds 5 and
+19, runs that never learned well) and 3 degraded in 0-19, median 151.4, 0 / 0 in 20-39
+(median 161.4) and 0 / 1 in 40-59 (162.2);
 ``paper`` AC2MPC 1 collapsed (seed 3), median 181.4, AC 13 collapsed, median 90.7.
 """
 

@@ -873,7 +873,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
             **({"base": cfg.base, "base_input": BASE_INPUT} if cfg.agent == "ac2mpc" else {}),
             **{name: getattr(cfg, name) for name in RECIPE_FIELDS},
             "net_arch": list(cfg.net_arch), "activation": cfg.activation,
-            "reward_weights": cfg.reward_weights.to_dict()}
+            "ppo_update": cfg.ppo_update, "reward_weights": cfg.reward_weights.to_dict()}
     rows = _read_curve(curve_file)
     validation: list[list[float]] = []
     rollbacks: list[int] = []
