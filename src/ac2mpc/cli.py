@@ -15,7 +15,6 @@ from pathlib import Path
 
 from ac2mpc.agents.policy import policy_base, policy_metadata
 from ac2mpc.agents.recipes import RECIPES
-from ac2mpc.agents.update_kernel import PPO_UPDATES
 from ac2mpc.agents.training import (
     CURVE_FILE,
     FINAL_POLICY,
@@ -29,6 +28,7 @@ from ac2mpc.agents.training import (
     steps_to_fraction,
     train,
 )
+from ac2mpc.agents.update_kernel import PPO_UPDATES
 from ac2mpc.control.bases import BASES, DEFAULT_BASE
 from ac2mpc.control.mpc import MODES as MPC_MODES
 from ac2mpc.control.mpc import QP_SOLVERS, MPCConfig
