@@ -29,13 +29,17 @@ CASES = [
      {"target_kl": 0.002}),
     (NoiseGroupPolicy, {"net_arch": [16], "activation_fn": torch.nn.Tanh}, {"agent": "ac"},
      0.0, {}),
+    # minibatches of 64 of 300 (the last of 44), advantages not normalised, 50 pairs each
+    (NoiseGroupPolicy, {"net_arch": [8, 8]}, {"agent": "ac"}, 0.01,
+     {"batch_size": 64, "normalize_advantage": False}),
 ]
 
 
 def _model(update, policy, policy_kwargs, env_kwargs, smoothness, **kwargs):
     env = DummyVecEnv([lambda: SpeedTrackingEnv(**env_kwargs)] * 4)
-    model = LeanPPO(policy, env, n_steps=75, batch_size=50, n_epochs=10, learning_rate=5e-3,
-                    seed=5, device="cpu", policy_kwargs=policy_kwargs, update=update, **kwargs)
+    kwargs = {"batch_size": 50, **kwargs}
+    model = LeanPPO(policy, env, n_steps=75, n_epochs=10, learning_rate=5e-3, seed=5,
+                    device="cpu", policy_kwargs=policy_kwargs, update=update, **kwargs)
     model.set_logger(Logger(folder=None, output_formats=[]))
     if smoothness:
         model.smoothness = TemporalSmoothness(smoothness, 50, 5)
@@ -83,7 +87,7 @@ def _both_updates(model):
 def test_an_update_agrees_with_sb3s_arithmetic(policy, policy_kwargs, env_kwargs, smoothness,
                                                kwargs):
     """The first update (Adam's state made) and the second (Adam's state read), 10 epochs of
-    6 minibatches each, computed by the kernel and by SB3's arithmetic in torch from the same
+    minibatches each, computed by the kernel and by SB3's arithmetic in torch from the same
     state: the parameters agree to 2e-6 where the update moves them by 0.02-0.4, Adam's
     moments to 1e-4 of their largest, the step counts and epochs exactly. The two differ by
     float32's rounding per operation (about 6e-8 relative; measured: at most 4e-7 after an
