@@ -143,14 +143,11 @@ def test_the_minibatch_gradient_is_autograds(policy, policy_kwargs, env_kwargs, 
     hyper[H.CLIP], hyper[H.VF_COEF], hyper[H.ENT_COEF] = 0.2, 0.5, 0.01
     hyper[H.SMOOTHNESS], hyper[H.NORMALIZE], hyper[H.LOG_STD] = 0.3, 1.0, packed.log_std
     grad, grad_s = np.zeros(packed.size), np.zeros(packed.size)
-    width = int(max(packed.actor[:, :2].max(), packed.critic[:, :2].max()))
+    _, inputs, out_a, out_c, delta, spare = packed.workspace(obs.shape[1], n, m)
     log = np.zeros(LOG.SIZE)
     minibatch_gradient(packed.gather(), grad, grad_s, packed.actor, packed.critic, hyper, obs,
-                       actions, old_log_prob, advantages, returns, rows, n, m,
-                       np.zeros((2, obs.shape[1], 2 * m)),
-                       np.zeros((2, len(packed.actor), width, 2 * m)),
-                       np.zeros((len(packed.critic), width, n)), np.zeros((2, width, 2 * m)),
-                       np.zeros((width, 2 * m)), log)
+                       actions, old_log_prob, advantages, returns, rows, n, m, inputs, out_a,
+                       out_c, delta, spare, log)
     assert 0.2 < log[LOG.CLIP_FRACTION] < 0.8  # both branches of the clip are exercised
     # the reference: SB3's loss on the same rows, torch's autograd
     t = torch.as_tensor

@@ -50,12 +50,7 @@ from ac2mpc.agents.networks import (
     gaussian_scale,
     run_plan,
 )
-from ac2mpc.agents.smoothness import (
-    TemporalSmoothness,
-    actor_parameters,
-    episode_pairs,
-    mean_l1_change,
-)
+from ac2mpc.agents.smoothness import TemporalSmoothness, actor_parameters, mean_l1_change
 from ac2mpc.agents.update_kernel import (
     ACT_LEAKY,
     ACT_NONE,
@@ -70,6 +65,15 @@ from ac2mpc.agents.update_kernel import (
 
 BUFFER_FIELDS = ("observations", "actions", "values", "log_probs", "advantages", "returns")
 """The rollout buffer's arrays that SB3 flattens env-major before drawing minibatches."""
+
+
+def flatten_rollout(buffer) -> None:
+    """Flatten SB3's rollout ``buffer`` env-major, once, as ``RolloutBuffer.get`` does before
+    its first minibatch."""
+    if not buffer.generator_ready:
+        for name in BUFFER_FIELDS:
+            buffer.__dict__[name] = buffer.swap_and_flatten(buffer.__dict__[name])
+        buffer.generator_ready = True
 
 
 ACTIVATION_CODES = {torch.relu: ACT_RELU, torch.tanh: ACT_TANH}
@@ -129,6 +133,20 @@ class PackedPolicy:
         if not len(table):
             raise TypeError(f"the {name} has no Linear layer")
         return table
+
+    def workspace(self, obs_size: int, batch: int, pairs: int) -> tuple[np.ndarray, ...]:
+        """The arrays :func:`~ac2mpc.agents.update_kernel.ppo_epoch` and
+        ``minibatch_gradient`` work in, for minibatches of up to ``batch`` rows of
+        ``obs_size`` observations and up to ``pairs`` smoothness pairs: (rows, inputs, actor
+        outputs, critic outputs, delta, spare), feature-major (``update_kernel._forward``),
+        the first axis 0 for the minibatch and 1 for the pairs."""
+        width = int(max(self.actor[:, :2].max(), self.critic[:, :2].max()))
+        rows_max = max(batch, 2 * pairs)
+        return (np.zeros(batch + 2 * pairs, dtype=np.int64),
+                np.zeros((2, obs_size, rows_max)),
+                np.zeros((2, len(self.actor), width, rows_max)),
+                np.zeros((len(self.critic), width, batch)),
+                np.zeros((2, width, rows_max)), np.zeros((width, rows_max)))
 
     def gather(self, tensors: list | None = None) -> np.ndarray:
         """The parameters (or ``tensors`` of their shapes, in their order: gradients, Adam's
@@ -244,10 +262,7 @@ class LeanPPO(PPO):
             approx_kl_divs = []
             # RolloutBuffer.get: a permutation per epoch, then the arrays flattened once
             indices = np.random.permutation(size)  # noqa: NPY002 (SB3 draws from this stream)
-            if not buffer.generator_ready:
-                for name in BUFFER_FIELDS:
-                    buffer.__dict__[name] = buffer.swap_and_flatten(buffer.__dict__[name])
-                buffer.generator_ready = True
+            flatten_rollout(buffer)
             if tensors is None:
                 tensors = (torch.tensor(buffer.observations),
                            torch.tensor(buffer.actions.astype(np.float32, copy=False)),
@@ -347,10 +362,7 @@ class LeanPPO(PPO):
         clip_range = self.clip_range(self._current_progress_remaining)
         buffer = self.rollout_buffer
         size = buffer.buffer_size * buffer.n_envs
-        if not buffer.generator_ready:
-            for name in BUFFER_FIELDS:
-                buffer.__dict__[name] = buffer.swap_and_flatten(buffer.__dict__[name])
-            buffer.generator_ready = True
+        flatten_rollout(buffer)
         obs = np.ascontiguousarray(buffer.observations.reshape(size, -1), dtype=np.float64)
         actions = np.ascontiguousarray(buffer.actions.reshape(size, -1), dtype=np.float64)
         old_log_prob, advantages, returns = (
@@ -376,14 +388,7 @@ class LeanPPO(PPO):
         rates = packed.learning_rates(optimizer)
         step = np.array([steps])
         grad, grad_s = np.zeros(packed.size), np.zeros(packed.size)
-        width = int(max(packed.actor[:, :2].max(), packed.critic[:, :2].max()))
-        rows_max = max(batch, 2 * n_pairs)
-        rows = np.zeros(batch + 2 * n_pairs, dtype=np.int64)
-        inputs = np.zeros((2, obs.shape[1], rows_max))
-        # feature-major (update_kernel._forward); 0: the minibatch, 1: the pairs
-        out_a = np.zeros((2, len(packed.actor), width, rows_max))
-        out_c = np.zeros((len(packed.critic), width, batch))
-        delta, spare = np.zeros((2, width, rows_max)), np.zeros((width, rows_max))
+        rows, inputs, out_a, out_c, delta, spare = packed.workspace(obs.shape[1], batch, n_pairs)
         pairs = np.zeros((n_batches, 2, max(n_pairs, 1)), dtype=np.int64)
         counts = np.zeros(n_batches, dtype=np.int64)
         logs = np.zeros((self.n_epochs, n_batches, LOG.SIZE))
@@ -392,12 +397,11 @@ class LeanPPO(PPO):
         for epoch in range(self.n_epochs):
             indices = np.random.permutation(size)  # noqa: NPY002 (SB3 draws from this stream)
             if smoothness is not None:
-                starts = buffer.episode_starts
                 for b in range(n_batches):
-                    t, k = episode_pairs(starts, smoothness.rng, n_pairs)
-                    counts[b] = len(t)
-                    pairs[b, 0, :len(t)] = k * starts.shape[0] + t
-                    pairs[b, 1, :len(t)] = k * starts.shape[0] + t + 1
+                    first_rows, second_rows = smoothness.pair_rows(buffer)
+                    counts[b] = len(first_rows)
+                    pairs[b, 0, :counts[b]] = first_rows
+                    pairs[b, 1, :counts[b]] = second_rows
             done, stopped = ppo_epoch(theta, first, second, rates, step, grad, grad_s,
                                       packed.actor, packed.critic, hyper, obs, actions,
                                       old_log_prob, advantages, returns, indices, batch, pairs,

@@ -63,13 +63,20 @@ def episode_pairs(starts: np.ndarray, rng: np.random.Generator,
     return t[keep], k[keep]
 
 
+def pair_rows(t: np.ndarray, k: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """The rows of the pairs (t, k) and (t + 1, k) in a rollout buffer flattened env-major
+    (``k * steps + t``), as SB3 flattens it before drawing minibatches."""
+    return k * steps + t, k * steps + t + 1
+
+
 def pair_observations(observations: np.ndarray, t: np.ndarray, k: np.ndarray,
                       steps: int) -> tuple[np.ndarray, np.ndarray]:
     """The observations at (t, k) and (t + 1, k) of a rollout buffer, stored as steps x envs
-    x size while collecting, or flattened env-major (``k * steps + t``) once SB3 has started
+    x size while collecting, or flattened env-major (:func:`pair_rows`) once SB3 has started
     drawing minibatches from it."""
     if observations.ndim == 2:
-        return observations[k * steps + t], observations[k * steps + t + 1]
+        first, second = pair_rows(t, k, steps)
+        return observations[first], observations[second]
     return observations[t, k], observations[t + 1, k]
 
 
@@ -108,6 +115,13 @@ class TemporalSmoothness:
         self.batch = batch
         self.rng = np.random.default_rng([seed, 0xCA95])
 
+    def pair_rows(self, buffer: Any) -> tuple[np.ndarray, np.ndarray]:
+        """(first, second) row indices of this step's pairs in SB3's rollout ``buffer``, once
+        flattened (:func:`pair_rows`); empty when it holds no pair within one episode."""
+        starts = buffer.episode_starts
+        t, k = episode_pairs(starts, self.rng, self.batch)
+        return pair_rows(t, k, starts.shape[0])
+
     def pairs(self, buffer: Any) -> tuple[np.ndarray, np.ndarray] | None:
         """(first, second) observations of this step's pairs from SB3's rollout ``buffer``,
         or None when it holds no pair within one episode."""
@@ -119,4 +133,4 @@ class TemporalSmoothness:
 
 
 __all__ = ["TemporalSmoothness", "actor_parameters", "episode_pairs", "mean_l1_change",
-           "pair_observations", "temporal_smoothness_loss"]
+           "pair_observations", "pair_rows", "temporal_smoothness_loss"]

@@ -69,6 +69,15 @@ the activation after it and a leaky ReLU's slope."""
 
 
 @inline_kernel
+def _layer(net, layer):
+    """A layer's row of its network's table (:data:`NET`): (input width, output width, the
+    weight's and the bias's first index, the activation, a leaky ReLU's slope)."""
+    row = net[layer]
+    return (int(row[NET.IN]), int(row[NET.OUT]), int(row[NET.W]), int(row[NET.B]),
+            int(row[NET.ACT]), row[NET.SLOPE])
+
+
+@inline_kernel
 def _forward(theta, net, inputs, count, out):
     """Outputs of every layer of ``net`` for the first ``count`` columns of ``inputs``
     (features x rows): ``out[l, :width, r]``. Feature-major, so that the inner loops run
@@ -76,12 +85,7 @@ def _forward(theta, net, inputs, count, out):
     for layer in range(net.shape[0]):
         x = inputs if layer == 0 else out[layer - 1]
         y = out[layer]
-        n_in = int(net[layer, NET.IN])
-        n_out = int(net[layer, NET.OUT])
-        w0 = int(net[layer, NET.W])
-        b0 = int(net[layer, NET.B])
-        act = int(net[layer, NET.ACT])
-        slope = net[layer, NET.SLOPE]
+        n_in, n_out, w0, b0, act, slope = _layer(net, layer)
         for j in range(n_out):
             yj = y[j]
             bias = theta[b0 + j]
@@ -114,12 +118,7 @@ def _backward(theta, grad, net, inputs, count, out, delta, spare):
     for layer in range(net.shape[0] - 1, -1, -1):
         x = inputs if layer == 0 else out[layer - 1]
         y = out[layer]
-        n_in = int(net[layer, NET.IN])
-        n_out = int(net[layer, NET.OUT])
-        w0 = int(net[layer, NET.W])
-        b0 = int(net[layer, NET.B])
-        act = int(net[layer, NET.ACT])
-        slope = net[layer, NET.SLOPE]
+        n_in, n_out, w0, b0, act, slope = _layer(net, layer)
         for j in range(n_out):
             dj = delta[j]
             yj = y[j]
