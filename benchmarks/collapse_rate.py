@@ -10,18 +10,18 @@ terrain-1, two trainings at a time (one core each). Resumable: re-run with the s
 (an experiment, e.g. ``--set target_kl=0.05`` or ``--set keep_best=false``); its runs go
 to a folder named after it.
 
-Prints, per agent: collapsed (final mean training reward < 80% of the best, on the moving
-average of ``ac2mpc.agents.training.health_window``: 10 episodes for 20,000 steps), degraded
-(< 90%), both judged on the stored curves by this revision's detector; median and minimum
-final reward; from the deterministic validations (every 2,500 steps, four constant speeds on
-the straight path): runs whose last policy scores < 90% of their best validation ("last <
-90%"), and the speed error of the policy each run delivers as policy_final.zip (the best-
-validated one for a recipe that keeps it, else the last), median and worst; median steps
-until the 5-episode mean training speed error falls below the MPC's own on the training
-references (the data-efficiency yardstick; runs that never get there are counted apart); the
-median over the runs of the exploration noise's standard deviation at the end (the last
-policy's, averaged over its action dimensions: the reward's smoothness terms price it in
-every training episode); median wall time per run.
+Prints, per agent: collapsed (final 5-episode mean training reward < 80% of the best
+5-episode mean), degraded (< 90%), both judged on the stored curves by this revision's
+detector (``ac2mpc.agents.training.curve_health``), median and minimum final reward; from
+the deterministic validations (every 2,500 steps, four constant speeds on the straight
+path): runs whose last policy scores < 90% of their best validation ("last < 90%"), and the
+speed error of the policy each run delivers as policy_final.zip (the best-validated one for
+a recipe that keeps it, else the last), median and worst; median steps until the 5-episode
+mean training speed error falls below the MPC's own on the training references (the data-
+efficiency yardstick; runs that never get there are counted apart); the median over the runs
+of the exploration noise's standard deviation at the end (the last policy's, averaged over
+its action dimensions: the reward's smoothness terms price it in every training episode);
+median wall time per run.
 """
 
 from __future__ import annotations
@@ -39,7 +39,6 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA
 
 from ac2mpc.agents.recipes import RECIPES  # noqa: E402
 from ac2mpc.agents.training import (  # noqa: E402
-    COLLAPSE_WINDOW,
     DEGRADED_FRACTION,
     FINAL_POLICY,
     LAST_POLICY,
@@ -111,8 +110,7 @@ def main() -> None:
         # a run of too few episodes has no final reward (not judged)
         finals = [r["final_reward"] for r in runs if r["final_reward"] is not None]
         if not finals:
-            print(f"| {a} | runs too short to judge (fewer than {COLLAPSE_WINDOW} episodes "
-                  "each): more --steps "
+            print(f"| {a} | runs too short to judge (fewer than 5 episodes each): more --steps "
                   "|" + " |" * 8)
             continue
         reach = [steps_below(_read_curve(root / f"{a}_seed{s}" / "training_curve.csv"),

@@ -568,18 +568,16 @@ def test_collapse_and_degradation_are_flagged():
 
     steady = [100.0 + 0.8 * k for k in range(100)]  # learns, ends at its best
     healthy = curve_health(curve(steady))
-    # judged on 10-episode means (training.COLLAPSE_WINDOW)
-    assert healthy["window_episodes"] == 10
-    assert healthy["best_reward"] == pytest.approx(np.mean(steady[-10:]))
+    assert healthy["best_reward"] == pytest.approx(np.mean(steady[-5:]))
     assert healthy["final_over_best"] == pytest.approx(1.0)
     assert not healthy["collapsed"] and not healthy["degraded"]
-    # learns to ~160 (episodes 71-80), then falls to 50: 50/160 = 31%
+    # learns to ~164 (episodes 76-80), then falls to 50: 50/164 = 30%
     collapse = curve_health(curve(steady[:80] + [50.0] * 20))
-    assert collapse["best_reward"] == pytest.approx(100.0 + 0.8 * 74.5)
+    assert collapse["best_reward"] == pytest.approx(100.0 + 0.8 * 77)
     assert collapse["final_reward"] == pytest.approx(50.0)
     assert collapse["collapsed"] and collapse["degraded"]
     # loses 15% of its best: degraded, not collapsed
-    sag = curve_health(curve(steady[:80] + [0.85 * (100.0 + 0.8 * 74.5)] * 20))
+    sag = curve_health(curve(steady[:80] + [0.85 * (100.0 + 0.8 * 77)] * 20))
     assert sag["degraded"] and not sag["collapsed"]
     assert sag["final_over_best"] == pytest.approx(0.85)
     # too short to judge: no flag
@@ -590,10 +588,10 @@ def test_long_runs_judge_collapse_on_five_percent_of_their_episodes():
     """A 300-episode run (a lateral one's 60,000 steps) is judged on a 15-episode mean: a
     plateau at 300 whose last 5 episodes happen to be low draws (a hard curved path each,
     200) is not a collapse, as it would be on 5 (200 / 300 < 80%); a fall to 150 that lasts
-    its last 15 episodes is. Shorter runs are judged on 10 (100 episodes: 20,000 steps)."""
+    its last 15 episodes is. 100 episodes (20,000 steps) keep 5."""
     from ac2mpc.agents.training import health_window
 
-    assert [health_window(n) for n in (2, 96, 100, 296, 400)] == [10, 10, 10, 15, 20]
+    assert [health_window(n) for n in (2, 96, 100, 296, 400)] == [5, 5, 5, 15, 20]
 
     def curve(rewards):
         return [[k + 1, 202 * (k + 1), r, 0.5, 3.0] for k, r in enumerate(rewards)]
@@ -616,22 +614,22 @@ def test_collapse_is_flagged_in_the_training_summary(tmp_path, monkeypatch):
     calls = {"n": 0}
 
     def falling(*args, **kwargs):
-        calls["n"] += 1  # 1 per step for 300 steps (10 episodes of 30 steps), then 0.1
-        return {"tracking": 1.0 if calls["n"] <= 300 else 0.1}
+        calls["n"] += 1  # 1 per step for 150 steps (5 episodes of 30 steps), then 0.1
+        return {"tracking": 1.0 if calls["n"] <= 150 else 0.1}
 
     monkeypatch.setattr(speed_tracking, "reward_terms", falling)
     _without_terrain_check(monkeypatch)  # its steps would count
-    r = train(TrainConfig("ac", 600, envs=1, **SMALL), tmp_path)
+    r = train(TrainConfig("ac", 300, envs=1, **SMALL), tmp_path)
     summary = json.loads((tmp_path / "training_summary.json").read_text())
-    # best 10-episode mean 30, final 3 (the flags' window: training.COLLAPSE_WINDOW)
+    # best 5-episode mean 30, final 3
     assert summary["best_reward"] == pytest.approx(30.0)
     assert summary["final_reward"] == pytest.approx(3.0)
     assert summary["collapsed"] and summary["degraded"]
     assert read_metadata(tmp_path / "policy_final.zip")["health"]["collapsed"]
     # one validation (at the end): the last policy is the best validated one
-    # (and a 600-step AC does not drive yet: its validation error is a standstill's)
+    # (and a 300-step AC does not drive yet: its validation error is a standstill's)
     assert health_text(r.health) == (
-        "COLLAPSED: final 10-episode mean reward 3.0, best 30.0 (10%); the last policy "
+        "COLLAPSED: final 5-episode mean reward 3.0, best 30.0 (10%); the last policy "
         "validates at 100% of the best; STALLED: the delivered policy barely drives "
         f"(validation speed error {r.health['validation_error_final']:.2f} m/s)")
     assert r.health["stalled"] and r.health["validation_error_final"] > 2.0
@@ -644,7 +642,7 @@ def test_collapse_is_flagged_in_the_training_summary(tmp_path, monkeypatch):
     assert health_text(healthy).startswith("healthy") and "validates" not in health_text(healthy)
     # rewards below 0 throughout (every episode ended early): no ratio to show, not "0%"
     negative = curve_health([[k + 1, 24 * (k + 1), -196.0, 1.0, 3.0] for k in range(50)])
-    assert health_text(negative) == ("COLLAPSED: final 10-episode mean reward -196.0, best "
+    assert health_text(negative) == ("COLLAPSED: final 5-episode mean reward -196.0, best "
                                      "-196.0 (no positive best)")
 
 

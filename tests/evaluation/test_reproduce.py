@@ -270,10 +270,9 @@ def test_late_collapse_of_a_training_run_is_reported(tmp_path):
                      for k, r in enumerate(rewards)], tmp_path / name / "training_curve.csv")
     eff = training_efficiency(tmp_path, mpc_error=0.5)
     by_seed = {e["seed"]: e for e in eff}
-    # the best 10-episode mean (the flags' window): episodes 71-80 of the collapsing run, the
-    # last 10 of the other
-    assert by_seed[0]["best_reward"] == pytest.approx(100.0 + 0.8 * 74.5, rel=1e-5)
-    assert by_seed[1]["best_reward"] == pytest.approx(100.0 + 0.8 * 94.5, rel=1e-5)
+    # the best 5-episode mean: episodes 76-80 of the collapsing run, the last 5 of the other
+    assert by_seed[0]["best_reward"] == pytest.approx(100.0 + 0.8 * 77, rel=1e-5)
+    assert by_seed[1]["best_reward"] == pytest.approx(100.0 + 0.8 * 97, rel=1e-5)
     # the 5-episode mean error (1 - 0.01 (k - 2) for episodes k-4..k) first falls below
     # 0.5 m/s at the episode index k = 53, which ended at step 202 * 54
     assert by_seed[0]["steps_to_mpc"] == by_seed[1]["steps_to_mpc"] == 202 * 54
@@ -303,8 +302,8 @@ def test_late_collapse_of_a_training_run_is_reported(tmp_path):
 
 
 def test_the_summary_names_the_collapse_windows_the_runs_were_judged_on(tmp_path):
-    """5% of a run's episodes, at least 10: 100-episode runs on 10, a 300-episode lateral run
-    on 15, and a quick reproduction's short runs on 10 too (not the default runs' 15)."""
+    """5% of a run's episodes, at least 5: 100-episode runs on 5, a 300-episode lateral run
+    on 15, and a quick reproduction's short runs on 5 too (not the default runs' 15)."""
     from ac2mpc.agents.training import write_curve
     from ac2mpc.evaluation.reproduce import health_windows, training_efficiency
 
@@ -314,9 +313,9 @@ def test_the_summary_names_the_collapse_windows_the_runs_were_judged_on(tmp_path
         write_curve([[k + 1, 202 * (k + 1), 100.0, 0.5, 3.0] for k in range(episodes)],
                     tmp_path / name / "training_curve.csv")
     eff = training_efficiency(tmp_path, mpc_error=0.5)
-    assert health_windows(eff) == "10 episodes for AC, AC²MPC; 15 for AC²MPC (both)"
+    assert health_windows(eff) == "5 episodes for AC, AC²MPC; 15 for AC²MPC (both)"
     short = [e for e in eff if e["agent"] != "ac2mpc-both"]
-    assert health_windows(short) == "10 episodes for AC, AC²MPC"
+    assert health_windows(short) == "5 episodes for AC, AC²MPC"
 
 
 def test_lateral_policies_worse_than_the_base_at_a_validation_speed_are_counted(tmp_path):

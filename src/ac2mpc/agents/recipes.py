@@ -68,11 +68,9 @@ RECIPES: dict[str, Recipe] = {
 """``robust`` departs from ``paper`` in eight settings, chosen by experiment for both agents
 alike (``python benchmarks/collapse_rate.py --recipe R --seeds 20``: seeds 0-19 of both
 agents, 20,000 steps on terrain-1; collapsed: final 5-episode mean training reward below 80%
-of its best, degraded: below 90%; every figure below was judged on 5 episodes, as measured,
-except the last paragraph's, on the 10 of ``ac2mpc.agents.training.COLLAPSE_WINDOW``).
-With ``paper``, AC2MPC collapsed in 2 of 20 seeds and AC in 6 (on a plant that differed at
-rounding level, before the vehicle kernel was split: 4 and 10 — which seeds collapse is
-luck). Every collapse of AC2MPC seen was the same: the policy
+of its best, degraded: below 90%). With ``paper``, AC2MPC collapsed in 2 of 20 seeds and AC
+in 6 (on a plant that differed at rounding level, before the vehicle kernel was split: 4 and
+10 — which seeds collapse is luck). Every collapse of AC2MPC seen was the same: the policy
 learns to brake against the MPC and the vehicle stays in its settling hole, where the
 reward's low-speed term (W23: a positive correction below 1 m/s costs 0.5) makes every
 exploratory positive correction cost and a negative one free, and the exploration noise (std
@@ -260,11 +258,7 @@ same sweep (``--out out/collapse_kernel``): ``robust`` AC2MPC 0 collapsed and 0 
 seeds 0-19 and in 20-39, median final reward 185.3 and 185.1; AC 2 collapsed (seeds 5 and
 19, runs that never learned well) and 3 degraded in 0-19, median 151.4, 0 / 0 in 20-39
 (median 161.4) and 0 / 1 in 40-59 (162.2);
-``paper`` AC2MPC 1 collapsed (seed 3), median 181.4, AC 13 collapsed, median 90.7. Judged
-again on the 10-episode window (``COLLAPSE_WINDOW``, which a 5-episode window's 10.6% false
-flags on AC's trend-free curves called for): ``robust`` AC2MPC 0 / 0 in both sets, median
-final reward 184.4 and 184.4; AC 0 collapsed in 60 (seed 5 degraded, 87% of its best),
-medians 149.6, 159.4 and 160.5; ``paper`` AC2MPC 1 (seed 3), median 181.2, AC 11.
+``paper`` AC2MPC 1 collapsed (seed 3), median 181.4, AC 13 collapsed, median 90.7.
 """
 
 

@@ -114,33 +114,30 @@ rollouts, 4 gave 8 of 10 in 6 of 6 and one run flagged (seeds 0-9, one reproduct
 CURVE_COLUMNS = ["episode", "steps", "episode_reward", "episode_v_rms_mps", "reference_speed_mps"]
 HEALTH_WINDOW = 5
 """Episodes in the moving average of the training reward for the steps to 90% of the final
-reward and of the training speed error for the steps to the MPC's error."""
-COLLAPSE_WINDOW = 10
-"""At least this many episodes in the moving average the collapse flags judge
-(:func:`health_window`). 5 before (:data:`HEALTH_WINDOW`), which read AC's noise as
-collapse: with each curve's second half shuffled (no trend left; 100 shuffles per run; the
-60 AC runs of ``robust``'s sweep, seeds 0-59, ``out/collapse_kernel``), a 5-episode window
-flagged 10.6% of the shuffled curves collapsed, 10 episodes 3.0%, 15 1.5% (the throttle
-compensator's 40 runs: 0% on every window). At 10.6% a sweep of 20 AC runs with no
-collapse in it shows two flags on average, and it showed two (seeds 5 and 19, both rising
-to their best validation at the end: runs that learned slowly, not runs that fell; the
-sweep reports them in its other columns). A longer window dilutes a late fall: one that
-halves the reward over the last 5 of 100 episodes is still flagged on 10 (75%), and
-``paper``'s sweep keeps AC2MPC's one flag (seed 3) and flags 11 AC runs instead of 13: two
-more (seed 0 at 34% of its best on 10, 80.2% on 5: its last 5 episodes were good draws; 13
-at 79%) and four fewer (6, 10, 15 and 18, at 81-93% on 10). On 10 episodes ``robust``'s seed
-5 is degraded (87%), 19 healthy (98%)."""
+reward, and at least as many for the collapse flags (:func:`health_window`)."""
 HEALTH_FRACTION = 0.05
 """The collapse flags' moving average spans this fraction of a run's episodes (at least
-:data:`COLLAPSE_WINDOW`): 10 for the 100 episodes of 20,000 steps, 15 for the 300 of a
-lateral run's 60,000. So the flags judge every run on a similar share of its training, and
-the lateral runs' noisier curves (each episode draws its own curved path and speed) are not
-read as collapse. Measured with each curve's second half shuffled (no trend left; 200
-shuffles per run; a throw-away script over the reproductions' ``training_curve.csv``): on
-the ``both`` runs of 11 reproductions (10 each, seeds 0-9, 100-109 or 200-209, four training
-variants) a 5-episode window flagged 8-18% of the shuffles per set of 10, a 15-episode one
-0-3%; on the throttle compensator's 20,000-step runs 5 episodes flag none (seeds 0-9,
-100-109, 200-209), on AC's 9-15% (seeds 0-9, 100-109; hence :data:`COLLAPSE_WINDOW`)."""
+:data:`HEALTH_WINDOW`): 5 for the 100 episodes of 20,000 steps, 15 for the 300 of a lateral
+run's 60,000. So the flags judge every run on the same share of its training, and the lateral
+runs' noisier curves (each episode draws its own curved path and speed) are not read as
+collapse. Measured with each curve's second half shuffled (no trend left; 200 shuffles per
+run; a throw-away script over the reproductions' ``training_curve.csv``): on the ``both``
+runs of 11 reproductions (10 each, seeds 0-9, 100-109 or 200-209, four training variants)
+a 5-episode window flagged 8-18% of the shuffles per set of 10, a 15-episode one 0-3%; on
+the throttle compensator's 20,000-step runs 5 episodes flag none (seeds 0-9, 100-109,
+200-209), on AC's 9-15% (seeds 0-9, 100-109: AC's collapse flags are partly noise).
+
+A longer window for the 20,000-step runs too (at least 10 episodes) was measured and not
+kept. It flags fewer trend-free AC curves (the 60 AC runs of ``robust``'s sweep, seeds
+0-59, each curve's second half shuffled 100 times: 10.6% on 5 episodes, 3.0% on 10, 1.5% on
+15; the throttle compensator's 40 runs 0% on each), but it misses more real falls. Judged
+against the validation's verdict (the last policy below 80% of the run's best validation
+score: the same episodes every time) over the 240 AC runs of the sweeps kept in ``out/``
+(``paper`` and ``robust``, several revisions; a throw-away script), the flags agree with it in 19
+runs on 5 episodes, flag 11 runs the validation does not and miss 4; on 10: 14, 6 and 9; on
+15: 12, 4 and 11 (the compensator's 240: 4, 1, 1 on 5 and 10). So 5 is kept, and every flag
+is reported with the last policy's validation beside it (:func:`health_text`,
+``reproduce.health_counts``)."""
 COLLAPSE_FRACTION = 0.8
 """A run whose final moving-average reward is below this fraction of its best collapsed."""
 DEGRADED_FRACTION = 0.9
@@ -571,8 +568,8 @@ class TrainResult:
 
 def health_window(episodes: int) -> int:
     """Episodes in the moving average the collapse flags of a run of ``episodes`` episodes
-    are judged on (:data:`HEALTH_FRACTION` of them, at least :data:`COLLAPSE_WINDOW`)."""
-    return max(COLLAPSE_WINDOW, round(HEALTH_FRACTION * episodes))
+    are judged on (:data:`HEALTH_FRACTION` of them, at least :data:`HEALTH_WINDOW`)."""
+    return max(HEALTH_WINDOW, round(HEALTH_FRACTION * episodes))
 
 
 def curve_health(rows: list[list[float]], window: int | None = None) -> dict[str, Any]:

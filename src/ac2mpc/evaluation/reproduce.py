@@ -26,7 +26,6 @@ from ac2mpc.agents.policy import (
 from ac2mpc.agents.recipes import RECIPES
 from ac2mpc.agents.training import (
     COLLAPSE_FRACTION,
-    COLLAPSE_WINDOW,
     DEGRADED_FRACTION,
     FINAL_POLICY,
     HEALTH_FRACTION,
@@ -356,7 +355,7 @@ def health_counts(eff: list[dict], agent: str) -> str:
 
 def health_windows(eff: list[dict]) -> str:
     """The moving-average windows the runs' collapse flags were judged on, per agent:
-    '10 episodes for AC, AC²MPC; 15 for AC²MPC (both)'."""
+    '5 episodes for AC, AC²MPC; 15 for AC²MPC (both)'."""
     agents: dict[int, list[str]] = {}
     for e in eff:
         names = agents.setdefault(e["window_episodes"], [])
@@ -574,7 +573,7 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
         f"the {HEALTH_WINDOW}-episode mean training speed error first falls below the MPC's "
         f"own on the training references, {mpc_error:.3f} m/s (the same yardstick for both "
         "agents; — never). Best and final: the moving-average reward over "
-        f"{HEALTH_FRACTION:.0%} of the run's episodes (at least {COLLAPSE_WINDOW}; here "
+        f"{HEALTH_FRACTION:.0%} of the run's episodes (at least {HEALTH_WINDOW}; here "
         f"{health_windows(eff)}), best over the run and at its end; "
         f"collapsed: final < {COLLAPSE_FRACTION:.0%} of best (or no positive best: a run "
         "that never tracked), "
