@@ -3,6 +3,7 @@ algorithm as SB3's update in torch, to float32's rounding."""
 
 import copy
 
+import gymnasium
 import numpy as np
 import pytest
 import torch
@@ -18,11 +19,13 @@ from ac2mpc.envs.speed_tracking import SpeedTrackingEnv
 
 CASES = [
     # the paper recipe's policy, ReLU, 4 environments, an entropy bonus
-    (NoiseGroupPolicy, {"net_arch": [8, 32, 16, 8]}, {"agent": "ac2mpc"}, 0.0,
-     {"ent_coef": 0.01}),
-    # robust's: the bounded mean, the noise's own group, the fused Adam, the smoothness loss
-    (BoundedMeanPolicy, {"net_arch": [8, 32, 16, 8], "noise_group": True,
-                         "optimizer_kwargs": {"fused": True}}, {"agent": "ac2mpc"}, 0.01, {}),
+    (NoiseGroupPolicy, {"net_arch": [8, 32, 16, 8], "activation_fn": torch.nn.ReLU},
+     {"agent": "ac2mpc"}, 0.0, {"ent_coef": 0.01}),
+    # robust's: ReLU, the bounded mean, the noise's own group, the fused Adam, the smoothness
+    # loss
+    (BoundedMeanPolicy, {"net_arch": [8, 32, 16, 8], "activation_fn": torch.nn.ReLU,
+                         "noise_group": True, "optimizer_kwargs": {"fused": True}},
+     {"agent": "ac2mpc"}, 0.01, {}),
     # two actions, leaky ReLU, tanh, an early stop on the KL divergence
     (NoiseGroupPolicy, {"net_arch": [16, 8], "activation_fn": torch.nn.LeakyReLU},
      {"agent": "ac2mpc", "compensate": "both", "path": "s-curve"}, 0.01,
@@ -90,7 +93,7 @@ def test_an_update_agrees_with_sb3s_arithmetic(policy, policy_kwargs, env_kwargs
     minibatches each, computed by the kernel and by SB3's arithmetic in torch from the same
     state: the parameters agree to 2e-6 where the update moves them by 0.02-0.4, Adam's
     moments to 1e-4 of their largest, the step counts and epochs exactly. The two differ by
-    float32's rounding per operation (about 6e-8 relative; measured: at most 4e-7 after an
+    float32's rounding per operation (about 6e-8 relative; measured: at most 6e-7 after an
     update); a wrong term of the gradient (a sign, a factor, a branch of the clip) moves them
     by up to the learning rate per step, 5e-3. (Trained apart, the two would drift: the
     second rollout of policies 1e-7 apart is another, the MPC's active set and the episodes'
@@ -111,13 +114,32 @@ def test_an_update_agrees_with_sb3s_arithmetic(policy, policy_kwargs, env_kwargs
             assert epochs < 10
 
 
+def _assert_blocks_agree(packed, params, grad, expected):
+    """Each parameter's gradient within 1e-5 of its own largest component, plus 1e-6 of the
+    whole vector's: the actor's hidden layers' gradients are 1e-4 to 1e-3 where the critic's
+    reach 1, so one tolerance for the whole vector would let a wrong actor gradient through
+    (a hidden layer's gradient scaled by 0.9 passed 1e-4 of the vector's largest). float32
+    against float64: measured at most 6e-7 of a block's largest, except where a block's
+    terms cancel (the smoothness gradient of the bounded mean's bias: 1e-6 from terms of
+    1e-2, 6e-9 apart, float32's rounding of the terms); the absolute part covers those."""
+    floor = 1e-6 * np.abs(expected).max()
+    for p in params:
+        start = packed.offsets[id(p)]
+        block = slice(start, start + p.numel())
+        scale = np.abs(expected[block]).max()  # 0 for an unbounded mean's output bias in
+        # the smoothness gradient: the change of the mean does not depend on it
+        assert np.abs(grad[block] - expected[block]).max() <= 1e-5 * scale + floor, \
+            tuple(p.shape)
+
+
 @pytest.mark.parametrize("policy, policy_kwargs, env_kwargs, smoothness, kwargs", CASES[1:3])
 def test_the_minibatch_gradient_is_autograds(policy, policy_kwargs, env_kwargs, smoothness,
                                              kwargs):
     """One minibatch's PPO gradient and smoothness gradient against torch's autograd of SB3's
     loss (evaluate_actions) on the same rows, with the policy moved off the one that
     collected the rollout so that about half the ratios fall outside the clip: every
-    component within 1e-4 of the largest (float32 against float64)."""
+    parameter's gradient within 1e-5 of its own largest component (float32 against
+    float64; :func:`_assert_blocks_agree`)."""
     model = _model("kernel", policy, policy_kwargs, env_kwargs, smoothness, **kwargs)
     model.train = lambda: None
     with _unchecked_distributions():
@@ -162,7 +184,7 @@ def test_the_minibatch_gradient_is_autograds(policy, policy_kwargs, env_kwargs, 
             - 0.01 * entropy.mean())
     expected = _flat(torch.autograd.grad(loss, list(policy.parameters())))
     assert log[LOG.LOSS] == pytest.approx(float(loss), rel=1e-5)
-    assert np.abs(grad - expected.numpy()).max() <= 1e-4 * np.abs(expected.numpy()).max()
+    _assert_blocks_agree(packed, policy.parameters(), grad, expected.numpy())
     first, second = (policy.get_distribution(t(obs[rows[n + k * m:n + (k + 1) * m]]).float())
                      .distribution.mean for k in (0, 1))
     actor = actor_parameters(policy)
@@ -172,7 +194,7 @@ def test_the_minibatch_gradient_is_autograds(policy, policy_kwargs, env_kwargs, 
         start = packed.offsets[id(p)]
         expected_s[start:start + p.numel()] = g.double().flatten().numpy()
     assert np.abs(expected_s).max() > 0
-    assert np.abs(grad_s - expected_s).max() <= 1e-4 * np.abs(expected_s).max()
+    _assert_blocks_agree(packed, actor, grad_s, expected_s)
 
 
 def test_packing_round_trips_and_refuses_what_it_does_not_compute():
@@ -200,6 +222,11 @@ def test_packing_round_trips_and_refuses_what_it_does_not_compute():
     odd.mlp_extractor.policy_net[1] = torch.nn.ELU()
     with pytest.raises(TypeError, match="not ELU"):
         PackedPolicy(odd)
+    # an observation SB3 one-hot encodes (the buffer holds one number): not the input
+    discrete = NoiseGroupPolicy(gymnasium.spaces.Discrete(5), policy.action_space,
+                                lambda _: 1e-3, net_arch=[8])
+    with pytest.raises(TypeError, match="flat Box observation"):
+        PackedPolicy(discrete)
 
 
 def test_an_unknown_update_is_a_clear_error():

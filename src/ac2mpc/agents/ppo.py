@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 
+import gymnasium
 import numpy as np
 import torch
 from stable_baselines3 import PPO
@@ -104,6 +105,15 @@ class PackedPolicy:
                             "(optionally tanh)")
         if int(self.critic[-1, NET.OUT]) != 1 or self.critic[-1, NET.ACT] != ACT_NONE:
             raise TypeError("the critic must end in a Linear layer of one output")
+        # the kernel reads the rollout's observations as the networks' inputs: a flat Box,
+        # as wide as both first layers (SB3 one-hot encodes a Discrete observation, which
+        # the buffer stores as one number)
+        space = policy.observation_space
+        if (not isinstance(space, gymnasium.spaces.Box) or len(space.shape) != 1
+                or not int(self.actor[0, NET.IN]) == int(self.critic[0, NET.IN])
+                == space.shape[0]):
+            raise TypeError(f"the compiled update reads a flat Box observation as the "
+                            f"networks' input, not {space!r}")
         used = {self.log_std} | {int(r[c]) for t in (self.actor, self.critic) for r in t
                                  for c in (NET.W, NET.B)}
         if used != set(self.offsets.values()):
@@ -397,6 +407,10 @@ class LeanPPO(PPO):
         for epoch in range(self.n_epochs):
             indices = np.random.permutation(size)  # noqa: NPY002 (SB3 draws from this stream)
             if smoothness is not None:
+                # an epoch's pairs drawn before its minibatches: after a KL early stop the
+                # pairs' stream has moved on by the minibatches not taken (the torch path
+                # draws only those it takes), so the next update's pairs differ from its;
+                # without an early stop (neither recipe has one) the streams are the same
                 for b in range(n_batches):
                     first_rows, second_rows = smoothness.pair_rows(buffer)
                     counts[b] = len(first_rows)

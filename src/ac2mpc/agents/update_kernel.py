@@ -15,7 +15,7 @@ gradient step against 2.47 ms, the updates of a 20,000-step AC2MPC training 0.8 
 
 It is not SB3's arithmetic bit for bit (torch computes in float32 and sums in another
 order): from the same state, an update's parameters agree with SB3's to float32's rounding
-(at most 4e-7 where the update moves them by 0.02-0.4; tests, with the gradients against
+(at most 6e-7 where the update moves them by 0.02-0.4; tests, with the gradients against
 torch's autograd). Trained apart, two runs drift: the next rollout of policies 1e-7 apart
 is another one (the MPC's active set and the episodes' ends are discrete), so a run
 trained by the kernel is another sample of the same training, not SB3's run. The torch
