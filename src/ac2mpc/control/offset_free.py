@@ -143,6 +143,15 @@ class ObserverConfig:
     10-80; the standard MPC handle on jerk) made both worse here (0.419-0.827 m/s, jerk
     2.75-5.51): the slower command and the observer ring. On this plant the PID and the
     offset-free MPC sit on one error-jerk trade-off, a few tenths of a percent apart.
+
+    The model's authority, measured the same way (a throw-away patch of
+    ``ac2mpc.bicycle.ACCEL_GAIN`` for this controller's model, feedforward and filter): the
+    launch's real acceleration at full pedal on soil is about 3 m/s^2, not the model's 5, so
+    a model that knows its weaker push should hold the pedal longer, as the PID does. Gains
+    2.5 / 3 / 3.5 / 4 / 4.5 / 6 m/s^2 per unit of pedal with walks 0.001-0.005: the best
+    within the jerk cap 0.4105 m/s (3.5, walk 0.001, jerk 3.12 m/s^3) and 0.4115 (4, walk
+    0.002, 3.04); 2.5 and 3 were over the cap at every walk (3.42-4.79). Above the PID's
+    0.4035 at every gain: not adopted, and the plain MPC keeps the paper's 5.
     """
 
     speed_noise: float = 0.02
