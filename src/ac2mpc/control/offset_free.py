@@ -151,7 +151,13 @@ class ObserverConfig:
     2.5 / 3 / 3.5 / 4 / 4.5 / 6 m/s^2 per unit of pedal with walks 0.001-0.005: the best
     within the jerk cap 0.4105 m/s (3.5, walk 0.001, jerk 3.12 m/s^3) and 0.4115 (4, walk
     0.002, 3.04); 2.5 and 3 were over the cap at every walk (3.42-4.79). Above the PID's
-    0.4035 at every gain: not adopted, and the plain MPC keeps the paper's 5.
+    0.4035 at every gain. With the 20 stages above (acceleration weight 1-8, walk
+    0.001-0.002, gains 3.5-4.5): one setting within the cap below the PID on the tuning data
+    (4.5, weight 8, walk 0.001: 0.4011 m/s, jerk 3.20), and on the six scenarios it, like the
+    other three tried there (5 / 6, 4 / 8, 4.5 / 4), is below the PID in 3-4 of 6: 1A and 2A,
+    the constant references' launches, stay above it (0.3475-0.3492 and 0.3683-0.3691
+    against 0.3466 and 0.3679), its median solve 0.12-0.24 ms. Not adopted; the plain MPC
+    keeps the paper's 5.
     """
 
     speed_noise: float = 0.02
