@@ -26,6 +26,9 @@ def test_mean_ci_and_paired_test():
 def test_iqm_by_hand():
     # 8 values: 2 cut at each end, mean of 3, 4, 5, 6
     assert iqm([8, 1, 7, 2, 6, 3, 5, 4]) == 4.5
+    # skewed, so that neither the median (6.5) nor another trim (1 cut at each end: 11)
+    # gives the same: mean of 2, 3, 10, 20
+    assert iqm([40, 0, 30, 1, 20, 2, 10, 3]) == pytest.approx(8.75)
     # an outlier among 10 runs (a collapsed one) does not move it: mean of the middle 6
     runs = [0.30, 0.31, 0.32, 0.33, 0.34, 0.35, 0.36, 0.37, 0.38, 3.0]
     assert iqm(runs) == pytest.approx(np.mean(runs[2:8]))

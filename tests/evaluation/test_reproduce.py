@@ -489,6 +489,27 @@ def test_runs_too_short_or_never_positive_are_not_called_healthy_or_counted_as_j
     assert "AC never (0 of 2)" in text
 
 
+def test_the_ci_counts_take_only_intervals_wholly_on_one_side():
+    """Below 0 counts the scenarios whose whole interval of the IQM difference is below 0,
+    above 0 those whose whole interval is above it; one that straddles 0 is neither."""
+    from ac2mpc.evaluation.report import _ci_count, improvement_table
+
+    sc = ["1A", "1B", "1C"]
+    seeds = range(8)
+    # 1A: ours 0.30-0.37 against 0.50-0.57 (below); 1B: the same runs each (straddles 0);
+    # 1C: ours 0.60-0.67 against 0.40-0.47 (above)
+    ours = {"1A": 0.30, "1B": 0.40, "1C": 0.60}
+    theirs = {"1A": 0.50, "1B": 0.40, "1C": 0.40}
+    rows = [{"scenario": s, "controller": c, "seed": k,
+             "v_rms_error_mps": base[s] + 0.01 * k}
+            for s in sc for c, base in (("ac2mpc", ours), ("mpc", theirs)) for k in seeds]
+    _, imp = improvement_table(rows, "v_rms_error_mps", "ac2mpc", ["mpc"], sc)
+    lo, hi = imp[("1B", "mpc")]["difference"][1:]
+    assert lo < 0 < hi
+    assert _ci_count(imp, sc, "mpc", below=True) == 1
+    assert _ci_count(imp, sc, "mpc", below=False) == 1
+
+
 def test_with_one_seed_no_interval_is_printed_or_counted():
     from ac2mpc.evaluation.report import claims_text, improvement_table, iqm_table
 

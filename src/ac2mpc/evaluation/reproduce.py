@@ -491,7 +491,8 @@ def write_summary(out: Path, rows: list[dict], motivating: dict, training: list[
         "",
         "## Across seeds (Agarwal et al. 2021)",
         "",
-        "Interquartile mean (IQM, the mean of the middle 50% of the seeds) with its 95% "
+        "Interquartile mean (IQM: the mean of the seeds left when a quarter is cut at each "
+        "end, rliable's; the middle 6 of 10, and of 3 or fewer seeds their mean) with its 95% "
         "percentile bootstrap confidence interval; over all scenarios the bootstrap is "
         "stratified (seeds resampled within each scenario). **Bold**: lowest IQM per row.",
         "",
