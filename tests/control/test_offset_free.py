@@ -1,12 +1,14 @@
 """The offset-free MPC: its disturbance observer, offset removal on a plant with a known
 resistance, and its real-time iteration against a converged solve of the augmented problem."""
 
+import math
+
 import numpy as np
 import pytest
 
 from ac2mpc.bicycle import ACCEL_GAIN
 from ac2mpc.control.bases import BASES, make_base
-from ac2mpc.control.mpc import ConvergedReference, MPCController
+from ac2mpc.control.mpc import BicycleMPC, ConvergedReference, MPCConfig, MPCController
 from ac2mpc.control.offset_free import DisturbanceObserver, ObserverConfig, OffsetFreeMPCController
 from ac2mpc.control.reference import ReferencePath, SpeedProfile
 from ac2mpc.errors import ParameterError
@@ -27,6 +29,42 @@ def test_observer_converges_to_a_constant_injected_acceleration_bias():
         d = obs.update(v)
     assert d == pytest.approx(bias, abs=1e-6)
     assert obs.bandwidth() > 0.0
+
+
+def test_the_observer_gain_is_the_kalman_filters():
+    # the steady-state gain of the filter on [v, d] (speed measured, the disturbance a
+    # random walk) is the limit of the time-varying Kalman filter's gain: iterate it
+    cfg = ObserverConfig()
+    obs = DisturbanceObserver(cfg, period=0.1)
+    a = np.array([[1.0, 0.1], [0.0, 1.0]])
+    c = np.array([[1.0, 0.0]])
+    q = np.diag([0.0, cfg.disturbance_walk ** 2])
+    p = np.eye(2)
+    for _ in range(5000):
+        p = a @ p @ a.T + q  # predict
+        gain = p @ c.T / (c @ p @ c.T + cfg.speed_noise ** 2)
+        p = (np.eye(2) - gain @ c) @ p  # correct
+    assert obs.gain == pytest.approx((gain[0, 0], gain[1, 0]), rel=1e-6)
+
+
+def test_a_lost_speed_reading_is_predicted_through():
+    # the model itself with a bias; one reading lost (NaN) while the vehicle accelerates:
+    # the speed is predicted on over that step, so the next reading adds no false
+    # disturbance (compared one step late, the step's speed change of 0.17 m/s would be)
+    def run(lost: int | None) -> float:
+        obs = DisturbanceObserver(ObserverConfig(), period=0.1)
+        v, bias = 0.0, -0.8
+        obs.update(v)
+        for k in range(30):
+            obs.sent(0.5)
+            v += 0.1 * (ACCEL_GAIN * 0.5 + bias)
+            d = obs.update(math.nan if k == lost else v)
+        return d
+
+    clean, lost = run(None), run(10)
+    # the lost step only lacks one correction: 0.008 m/s^2 apart 20 steps later (measured),
+    # against 0.073 with the stale speed compared one step late
+    assert abs(lost - clean) < 0.02
 
 
 def test_observer_does_not_wind_up_against_a_saturated_command():
@@ -122,6 +160,24 @@ def test_rti_of_the_augmented_problem_matches_a_converged_solve():
     assert max(devs) < 1e-3
 
 
+@pytest.mark.parametrize("offset", [-0.3, 0.3])
+def test_the_acceleration_bounds_move_with_the_offset(offset):
+    # from 0.5 m/s towards 4 m/s the first controls sit on the bound |a| <= 1: solved in the
+    # shifted input a' = a + offset, the bound on a' must be 1 + offset, so that the plant's
+    # a stays within 1; against the converged solve with the disturbance in its dynamics
+    path = ReferencePath.straight()
+    ctl = OffsetFreeMPCController(path, SpeedProfile.constant(4.0))
+    reference = ConvergedReference(ctl.config)
+    x0 = np.array([0.0, 0.0, 0.0, 0.0, 0.5])
+    refs = ctl.references(0.0, 0.0)
+    mpc = BicycleMPC(MPCConfig(mode="sqp"))
+    sol = mpc.solve(x0, refs.states, refs.controls, accel_offset=offset)
+    conv = reference.solve(x0, refs.states, refs.controls, accel_offset=offset)
+    assert sol.ok and conv.ok
+    assert sol.u0[0] == pytest.approx(1.0, abs=1e-6)  # on the plant's bound
+    assert np.max(np.abs(sol.controls - conv.controls)) < 1e-5
+
+
 def test_observer_settings_are_checked():
     with pytest.raises(ParameterError, match="disturbance_walk"):
         ObserverConfig(disturbance_walk=0.0)
@@ -166,4 +222,6 @@ def test_steering_gain_is_estimated_and_removes_the_understeer_error():
     of = OffsetFreeMPCController(path, profile)
     errors = lateral_errors(of, KinematicPlant(steer_gain=0.8), path, 300)
     assert of.steer_gains[-1] == pytest.approx(0.8, rel=0.01)
-    assert np.max(errors[100:]) < 0.5 * np.max(plain[100:])
+    # measured 0.016 m against the plain MPC's 0.28; with the steering rate's factor left
+    # at 1 it is 0.076 m
+    assert np.max(errors[100:]) < min(0.03, 0.5 * np.max(plain[100:]))

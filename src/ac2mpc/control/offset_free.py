@@ -206,14 +206,19 @@ class DisturbanceObserver:
 
     def update(self, speed: float) -> float:
         """Correct with the speed measured at the end of a control step; returns the
-        disturbance estimate [m/s^2]. The first call only initialises the speed."""
-        if not math.isfinite(speed):
-            return self.disturbance
+        disturbance estimate [m/s^2]. The first call only initialises the speed. A
+        non-finite reading (a lost measurement) is a step without a correction: the speed
+        is predicted on, so that the next reading is compared with a prediction of its own
+        step (not read, one step late, as a disturbance)."""
         if self.speed is None:
-            self.speed = float(speed)
+            if math.isfinite(speed):
+                self.speed = float(speed)
             return self.disturbance
         predicted = self.speed + self.period * (self.accel_gain * self._command
                                                 + self.disturbance)
+        if not math.isfinite(speed):
+            self.speed = predicted
+            return self.disturbance
         innovation = speed - predicted
         self.speed = predicted + self.gain[0] * innovation
         step = self.gain[1] * innovation
