@@ -646,6 +646,34 @@ def test_collapse_is_flagged_in_the_training_summary(tmp_path, monkeypatch):
                                      "-196.0 (no positive best)")
 
 
+def test_a_damaged_run_is_refused_not_replayed(tmp_path):
+    """A run folder damaged outside ac2mpc (whose writes are atomic) is a clear error when
+    the run is resumed (here: extended), never a silent start from step 0 or a curve with
+    episodes missing: a curve that is not numbers, a curve shorter than its checkpoint
+    counted, a state whose checkpoint is gone."""
+    from ac2mpc.agents.training import CHECKPOINT, CURVE_FILE
+
+    def finished(name):
+        out = tmp_path / name
+        train(TrainConfig("ac", 300, envs=1, **SMALL), out)
+        return out
+
+    out = finished("garbled")
+    curve = out / CURVE_FILE
+    curve.write_text(curve.read_text()[:-12] + "x\n")
+    with pytest.raises(ParameterError, match="training_curve.csv is corrupt"):
+        train(TrainConfig("ac", 600, envs=1, **SMALL), out)
+    out = finished("emptied")
+    (out / CURVE_FILE).write_text((out / CURVE_FILE).read_text().splitlines()[0] + "\n")
+    with pytest.raises(ParameterError, match="has 0 episodes up to step 300, its checkpoint "
+                                             "counted 10"):
+        train(TrainConfig("ac", 600, envs=1, **SMALL), out)
+    out = finished("no_checkpoint")
+    (out / CHECKPOINT).unlink()
+    with pytest.raises(ParameterError, match="checkpoint.zip is missing"):
+        train(TrainConfig("ac", 600, envs=1, **SMALL), out)
+
+
 def test_resume_keeps_the_recipe_and_its_learning_rate_schedule(tmp_path, monkeypatch):
     from ac2mpc.agents.ppo import LeanPPO
     from ac2mpc.envs import speed_tracking

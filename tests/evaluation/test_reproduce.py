@@ -839,3 +839,27 @@ def _with_func(parser, func):
         for sub in action.choices.values():
             sub.set_defaults(func=func)
     return parser
+
+
+def test_a_damaged_evaluation_run_is_run_again_or_refused(tmp_path):
+    """An evaluation run whose metrics file was damaged outside ac2mpc (its writes are
+    atomic) is run again, not read; a damaged trace is a clear error that names it."""
+    from ac2mpc.errors import ParameterError
+    from ac2mpc.evaluation.runs import eval_job, run_done
+    from ac2mpc.evaluation.trace import read_trace_csv
+
+    out = tmp_path / "pid_seed0.json"
+    first = eval_job("1A", "pid", 0, "terrain-1", "constant", "s-curve", 2.0, None, str(out))
+    assert run_done(out)
+    out.write_text(out.read_text()[:20])  # cut short
+    assert not run_done(out)
+    again = eval_job("1A", "pid", 0, "terrain-1", "constant", "s-curve", 2.0, None, str(out))
+    assert again["v_rms_error_mps"] == first["v_rms_error_mps"] and run_done(out)
+    trace = out.with_suffix(".csv")
+    lines = trace.read_text().splitlines()
+    trace.write_text("\n".join(lines[:5]) + "\n" + lines[5][:7] + "\n")  # a row cut short
+    with pytest.raises(ParameterError, match="pid_seed0.csv' is corrupt"):
+        read_trace_csv(trace)
+    trace.write_text(lines[0] + "\n")  # the header alone
+    with pytest.raises(ParameterError, match="no data rows"):
+        read_trace_csv(trace)

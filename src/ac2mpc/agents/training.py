@@ -395,7 +395,15 @@ def _read_curve(path: Path) -> list[list[float]]:
         return []
     with path.open() as fh:
         rows = list(csv.reader(fh))
-    return [[float(x) for x in r] for r in rows[1:]]
+    try:
+        curve = [[float(x) for x in r] for r in rows[1:]]
+    except ValueError as exc:  # damaged outside ac2mpc: its writes are atomic
+        raise ParameterError(f"{path} is corrupt ({exc}); remove {path.parent} to start "
+                             "again") from None
+    if any(len(r) != len(CURVE_COLUMNS) for r in curve):
+        raise ParameterError(f"{path} is corrupt (rows of other than {len(CURVE_COLUMNS)} "
+                             f"values); remove {path.parent} to start again")
+    return curve
 
 
 def write_curve(rows: list[list[float]], path: Path) -> None:
@@ -904,6 +912,12 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
         rows = [r for r in rows if r[1] <= resumed_from]  # episodes after it are replayed
         listed = read_metadata(checkpoint)  # written with the checkpoint, so they agree
         check_policy_base_input(listed, checkpoint)
+        # the curve is written before the checkpoint, so it holds every episode the
+        # checkpoint counted (checkpoints of earlier versions did not count them)
+        if listed.get("episodes", 0) > len(rows):
+            raise ParameterError(f"{curve_file} has {len(rows)} episodes up to step "
+                                 f"{resumed_from}, its checkpoint counted {listed['episodes']}: "
+                                 f"the curve was damaged; remove {out} to start again")
         validation = [v for v in listed.get("validation", state.get("validation", []))
                       if v[0] <= resumed_from]
         rollbacks = [k for k in listed.get("rollbacks", state.get("rollbacks", []))
@@ -917,8 +931,14 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
                                        and resumed_from < cfg.undertrained_steps):
                 undertrained.unlink()
     else:
-        # a run interrupted before its first checkpoint is replayed whole: its pending best
-        # and its under-trained policy are made again
+        if state_file.exists():
+            # the state is written only after a checkpoint: this one's is gone
+            raise ParameterError(f"{state_file} lists a checkpoint at step "
+                                 f"{state.get('steps')} but {checkpoint} is missing; remove "
+                                 f"{out} to start again")
+        # a run interrupted before its first checkpoint (or between the first checkpoint and
+        # its state) is replayed whole: its pending best and its under-trained policy are made
+        # again
         pending_file.unlink(missing_ok=True)
         undertrained.unlink(missing_ok=True)
         from ac2mpc.agents.networks import BoundedMeanPolicy, NoiseGroupPolicy
@@ -972,7 +992,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
         leaves files that a resumption reconciles (_resume_best)."""
         write_curve(rows, curve_file)
         save_policy(model, checkpoint, {**meta, "steps": steps, "validation": validation,
-                                        "rollbacks": rollbacks})
+                                        "rollbacks": rollbacks, "episodes": len(rows)})
         if pending_file.exists():
             os.replace(pending_file, best_file)
         save_state(steps, False)

@@ -108,8 +108,14 @@ def yardstick_job(out_json: str, terrain: str = "terrain-1") -> dict:
 
 def run_done(out_json: Path) -> bool:
     """Whether an evaluation run (``eval_job``, ``motivating_job``) is done: its metrics
-    and its trace are both written (the figures read the trace)."""
-    return out_json.exists() and out_json.with_suffix(".csv").exists()
+    and its trace are both written (the figures read the trace), the metrics readable (a
+    file damaged outside ac2mpc, whose writes are atomic, is run again)."""
+    if not (out_json.exists() and out_json.with_suffix(".csv").exists()):
+        return False
+    try:
+        return isinstance(json.loads(out_json.read_text()), dict)
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        return False
 
 
 def lateral_metrics(trace) -> dict[str, float]:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ac2mpc.errors import ParameterError
 from ac2mpc.files import write_atomic
 from ac2mpc.signals import Command, Measurement
 from ac2mpc.vehicle.plant import WHEELS, Internals
@@ -82,10 +83,16 @@ def read_trace_csv(path: str | Path) -> dict[str, np.ndarray]:
     """The columns of a trace file: numbers as float arrays, the soil names as str arrays."""
     with Path(path).open() as fh:
         rows = list(csv.reader(fh))
-    header = rows[0]
-    body = np.array(rows[1:], dtype=object).reshape(-1, len(header))
-    return {c: body[:, i].astype(str if c in TEXT_COLUMNS else float)
-            for i, c in enumerate(header)}
+    try:
+        if len(rows) < 2 or any(len(r) != len(rows[0]) for r in rows):
+            raise ValueError("no data rows" if len(rows) < 2 else "rows of unequal length")
+        header = rows[0]
+        body = np.array(rows[1:], dtype=object)
+        return {c: body[:, i].astype(str if c in TEXT_COLUMNS else float)
+                for i, c in enumerate(header)}
+    except ValueError as exc:  # damaged outside ac2mpc: its writes are atomic
+        raise ParameterError(f"trace {str(path)!r} is corrupt ({exc}); remove it and its "
+                             ".json to run it again") from None
 
 
 def path_length(x: np.ndarray, y: np.ndarray) -> float:
