@@ -964,6 +964,41 @@ def test_a_fallen_validation_rolls_back_to_the_best_policy_where_the_recipe_says
         assert r.health["rollbacks"] == [] and loaded == []
 
 
+def test_no_rollback_is_decided_where_no_rollout_follows(tmp_path, monkeypatch):
+    """A rollback is carried out when the next rollout starts; a validation that falls in
+    the last rollout (1,000 steps run to 1,200 with rollouts of 300) has none after it, so
+    none is decided or recorded there."""
+    from stable_baselines3 import PPO
+
+    from ac2mpc.agents import training
+
+    scores = iter([5.0, 4.9, 4.8, 1.0, 1.1])  # after 240, 480, 720, 960 and at the end
+    monkeypatch.setattr(training, "validate", lambda model, env: (next(scores), 0.5, [0.0]))
+    loaded = []
+    original = PPO.set_parameters
+
+    def record(self, load_path_or_dict, *args, **kwargs):
+        if isinstance(load_path_or_dict, str):
+            loaded.append(int(self.num_timesteps))
+        return original(self, load_path_or_dict, *args, **kwargs)
+
+    monkeypatch.setattr(PPO, "set_parameters", record)
+    r = train(TrainConfig("ac", 1000, seed=6, validate_every=240, **SMALL), tmp_path)
+    assert [v[:2] for v in r.validation] == [[240, 5.0], [480, 4.9], [720, 4.8], [960, 1.0],
+                                             [1200, 1.1]]
+    assert r.health["rollbacks"] == [] and loaded == []
+
+
+def test_the_linear_schedule_stops_at_zero():
+    """SB3's progress remaining falls below 0 in the rollout it runs past ``steps``: the
+    learning rate is 0 there, not negative (a negative one climbs the loss)."""
+    from ac2mpc.agents.training import LinearSchedule
+
+    schedule = LinearSchedule(0.005)
+    assert schedule(1.0) == 0.005 and schedule(0.5) == 0.0025
+    assert schedule(-0.005) == 0.0
+
+
 def test_rollback_needs_the_best_policy_kept():
     with pytest.raises(ParameterError, match="rollback = true needs keep_best"):
         TrainConfig("ac", 100, recipe="paper", rollback=True)

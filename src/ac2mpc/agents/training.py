@@ -145,13 +145,16 @@ DEGRADED_FRACTION = 0.9
 
 
 class LinearSchedule:
-    """Learning rate ``initial * progress_remaining`` (picklable, so checkpoints keep it)."""
+    """Learning rate ``initial * progress_remaining``, never below 0 (picklable, so
+    checkpoints keep it). SB3 runs to the next whole rollout past ``steps`` (20,100 for
+    20,000 steps of 300), where its progress remaining is below 0: unclamped, that last
+    update climbed the loss at -2.5e-5 (the revisions before this one)."""
 
     def __init__(self, initial: float) -> None:
         self.initial = float(initial)
 
     def __call__(self, progress_remaining: float) -> float:
-        return self.initial * progress_remaining
+        return self.initial * max(progress_remaining, 0.0)
 
 
 @dataclass(frozen=True)
@@ -975,8 +978,13 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
             save_policy(model, pending_file, {**meta, "steps": steps,
                                               "validation_score": score})
         validation.append([steps, score, error, lateral])
-        if cfg.rollback and not last and 0.0 < best and score < COLLAPSE_FRACTION * best:
-            rollbacks.append(steps)  # carried out when the next rollout starts
+        # carried out when the next rollout starts, so none is decided in the last one
+        # (SB3's rollouts end on the grid of rollout_steps; a run stops at the first end at
+        # or past cfg.steps)
+        next_rollout = -(-steps // cfg.rollout_steps) * cfg.rollout_steps
+        if (cfg.rollback and not last and next_rollout < cfg.steps and 0.0 < best
+                and score < COLLAPSE_FRACTION * best):
+            rollbacks.append(steps)
 
     def save_state(steps: int, finished: bool, wall: float | None = None) -> None:
         write_json(state_file, {"config": config_dict, "terrain_key": terrain_id,
