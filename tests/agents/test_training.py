@@ -1,9 +1,11 @@
+import copy
 import json
 import math
 import os
 
 import numpy as np
 import pytest
+import torch
 
 from ac2mpc.agents.controllers import AC2MPCController, ACController
 from ac2mpc.agents.policy import load_policy, read_metadata
@@ -962,6 +964,73 @@ def test_a_fallen_validation_rolls_back_to_the_best_policy_where_the_recipe_says
         assert read_metadata(tmp_path / "policy_final.zip")["rollback"] is True
     else:
         assert r.health["rollbacks"] == [] and loaded == []
+
+
+def test_a_rollback_restores_the_best_policys_optimiser_state_too(tmp_path, monkeypatch):
+    """A rollback goes on from the best-validated policy's weights and Adam's moments, as
+    saved with it: the first update after it starts from the saved optimiser state."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    from ac2mpc.agents import training
+    from ac2mpc.agents.ppo import LeanPPO
+
+    # after 300, 600, 900, 1200 steps: the best at 600 (after an update: Adam's moments are
+    # there), 900 falls below 80% of it
+    scores = iter([1.0, 5.0, 1.0, 4.5])
+    monkeypatch.setattr(training, "validate", lambda model, env: (next(scores), 0.5, [0.0]))
+    saved, seen = [], []
+    original_set, original_train = PPO.set_parameters, LeanPPO.train
+
+    def record(self, load_path_or_dict, *args, **kwargs):
+        if isinstance(load_path_or_dict, str):  # a rollback (PPO.load passes a dict)
+            _, params, _ = load_from_zip_file(load_path_or_dict, device="cpu")
+            saved.append(params["policy.optimizer"])
+        return original_set(self, load_path_or_dict, *args, **kwargs)
+
+    def update(self):
+        if saved and not seen:  # the first update after the rollback, as it starts
+            # a copy: the live state's tensors move on with the update's Adam steps
+            seen.append(copy.deepcopy(self.policy.optimizer.state_dict()))
+        return original_train(self)
+
+    monkeypatch.setattr(PPO, "set_parameters", record)
+    monkeypatch.setattr(LeanPPO, "train", update)
+    train(TrainConfig("ac", 1200, seed=6, validate_every=300, **SMALL), tmp_path)
+    assert len(saved) == 1 and len(seen) == 1
+    live, best = seen[0], saved[0]
+    assert live["state"].keys() == best["state"].keys() and best["state"]
+    for k, entry in best["state"].items():
+        for name in ("exp_avg", "exp_avg_sq"):
+            assert torch.equal(live["state"][k][name], entry[name])
+        assert float(live["state"][k]["step"]) == float(entry["step"])
+
+
+def test_a_resume_replays_the_episodes_after_its_checkpoint_once(tmp_path, monkeypatch):
+    """Interrupted after the curve is written and before the checkpoint (the curve goes
+    first), a run resumes from the checkpoint before: the curve's episodes after it are
+    dropped and replayed, so the finished curve counts each episode once, in order."""
+    from ac2mpc.agents import training
+    from ac2mpc.agents.training import CURVE_FILE, _read_curve
+
+    original = training.save_policy
+
+    def interrupted(model, path, metadata):
+        if path.name == training.CHECKPOINT and metadata["steps"] >= 600:
+            raise KeyboardInterrupt  # the curve of 600 steps is written, its checkpoint not
+        return original(model, path, metadata)
+
+    monkeypatch.setattr(training, "save_policy", interrupted)
+    cfg = TrainConfig("ac", 900, envs=1, **SMALL)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, tmp_path)
+    assert _read_curve(tmp_path / CURVE_FILE)[-1][1] >= 600  # episodes past the checkpoint
+    monkeypatch.setattr(training, "save_policy", original)
+    r = train(cfg, tmp_path)
+    rows = _read_curve(tmp_path / CURVE_FILE)
+    assert [int(x[0]) for x in rows] == list(range(1, len(rows) + 1))
+    assert all(a[1] < b[1] for a, b in zip(rows, rows[1:], strict=False))
+    assert len(rows) == r.episodes == 30  # 900 steps of 30-step episodes
 
 
 def test_no_rollback_is_decided_where_no_rollout_follows(tmp_path, monkeypatch):
