@@ -79,3 +79,18 @@ def check_seed(name: str, value: object) -> int:
         raise ParameterError(f"{name} = {value!r} must be an integer in [0, 2^31)")
     return int(value)
 
+
+
+def settings_differences(stored: dict, asked: dict) -> tuple[list[str], str]:
+    """The settings whose value in a run folder (``stored``) is not the one asked for, by
+    name, and a phrase that shows both values of each (long values shortened): for the
+    error that refuses to resume a folder with other settings."""
+
+    def shown(value: object) -> str:
+        text = repr(value)
+        return text if len(text) <= 40 else text[:37] + "..."
+
+    names = sorted(k for k in set(stored) | set(asked) if stored.get(k) != asked.get(k))
+    phrase = "; ".join(f"{k} = {shown(stored.get(k))} in the folder, {shown(asked.get(k))} "
+                       "asked" for k in names)
+    return names, phrase

@@ -190,6 +190,10 @@ def test_interrupted_training_resumes_from_its_last_checkpoint(tmp_path, monkeyp
     assert train(cfg, tmp_path).wall_seconds == 0.0
     with pytest.raises(ParameterError, match="other settings.*learning_rate"):
         train(TrainConfig("ac", 900, seed=1, learning_rate=0.001, **SMALL), tmp_path)
+    # the message shows both values of what differs
+    with pytest.raises(ParameterError, match=r"other settings \(seed\): seed = 1 in the "
+                                             r"folder, 3 asked"):
+        train(TrainConfig("ac", 900, seed=3, **SMALL), tmp_path)
 
 
 @pytest.mark.parametrize(("where", "resumed", "best"),

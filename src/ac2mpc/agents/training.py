@@ -52,7 +52,13 @@ from ac2mpc.control.reference import SpeedProfile
 from ac2mpc.envs.observations import ObservationBuilder, check_agent, check_compensate
 from ac2mpc.envs.rewards import RewardWeights
 from ac2mpc.envs.speed_tracking import DEFAULT_MAX_LATERAL_ERROR, SpeedTrackingEnv
-from ac2mpc.errors import DivergenceError, ParameterError, check_range, check_seed
+from ac2mpc.errors import (
+    DivergenceError,
+    ParameterError,
+    check_range,
+    check_seed,
+    settings_differences,
+)
 from ac2mpc.files import claim_output, release_output, write_atomic, write_json
 from ac2mpc.plotting import pyplot, save_figure
 from ac2mpc.scenarios import validation_path
@@ -873,9 +879,10 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
         if "terrain_key" in state:  # runs before it compared the terrain as written
             stored["terrain"], fixed["terrain"] = state["terrain_key"], terrain_id
         if stored != fixed:
-            diff = sorted(k for k in fixed if stored.get(k) != fixed[k])
+            diff, values = settings_differences(stored, fixed)
             raise ParameterError(f"{out} holds a training run with other settings "
-                                 f"({', '.join(diff)}); use a new --out or remove it")
+                                 f"({', '.join(diff)}): {values}; use a new --out or remove "
+                                 "it")
         if state.get("finished") and final.exists() and state["steps"] >= cfg.steps:
             listed = read_metadata(final)
             check_policy_base_input(listed, final)

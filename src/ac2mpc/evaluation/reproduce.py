@@ -40,7 +40,7 @@ from ac2mpc.agents.training import (
     steps_below,
     steps_to_fraction,
 )
-from ac2mpc.errors import ParameterError
+from ac2mpc.errors import ParameterError, settings_differences
 from ac2mpc.evaluation.executors import check_workers, make_executor
 from ac2mpc.evaluation.report import (
     LABEL,
@@ -183,8 +183,10 @@ def reproduce(cfg: ReproduceConfig, out: str | Path) -> dict:
             raise ParameterError(f"{stored} is corrupt ({exc}); remove {out} to start "
                                  "again") from None
         if prev.get("config") and prev["config"] != asdict(cfg):
-            raise ParameterError(f"{out} holds a reproduction with other settings; use a new "
-                                 "--out or remove it")
+            diff, values = settings_differences(prev["config"], asdict(cfg))
+            raise ParameterError(f"{out} holds a reproduction with other settings "
+                                 f"({', '.join(diff)}): {values}; use a new --out or remove "
+                                 "it")
     # time of earlier, interrupted sessions (a finished run re-run only rewrites the report)
     before = float(prev.get("wall_seconds", 0.0))
     finished_before = bool(prev.get("finished"))
@@ -691,10 +693,11 @@ def _check_evaluation_settings(out: Path, settings: dict, policies: dict[str, st
             prev = None  # type: ignore[assignment]
         if not isinstance(prev, dict) or not isinstance(prev.get("policies", {}), dict):
             raise ParameterError(f"{stored} is corrupt; remove {out} to start again")
-        diff = sorted(k for k in settings if prev.get(k) != settings[k])
+        diff, values = settings_differences({k: prev.get(k) for k in settings}, settings)
         if diff:
             raise ParameterError(f"{out} holds an evaluation with other settings "
-                                 f"({', '.join(diff)}); use a new --out or remove it")
+                                 f"({', '.join(diff)}): {values}; use a new --out or remove "
+                                 "it")
     elif (out / "runs").exists():
         raise ParameterError(f"{out} holds runs without {EVALUATION_FILE} (an older version's): "
                              "use a new --out or remove it")
