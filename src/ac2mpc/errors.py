@@ -80,7 +80,6 @@ def check_seed(name: str, value: object) -> int:
     return int(value)
 
 
-
 def settings_differences(stored: dict, asked: dict) -> tuple[list[str], str]:
     """The settings whose value in a run folder (``stored``) is not the one asked for, by
     name, and a phrase that shows both values of each (long values shortened): for the

@@ -938,24 +938,36 @@ def test_a_corrupt_state_or_truncated_checkpoint_is_a_clear_error(tmp_path):
         train(TrainConfig("ac", 600, envs=1, **SMALL), tmp_path)
 
 
-@pytest.mark.parametrize("recipe", ["robust", "paper"])
-def test_a_fallen_validation_rolls_back_to_the_best_policy_where_the_recipe_says(
-        tmp_path, monkeypatch, recipe):
+def _scripted_rollbacks(monkeypatch, scores: list[float]) -> list[tuple]:
+    """Validations that score ``scores`` in turn; returns the list that records each rollback
+    as it is carried out: (step, the policy file it goes on from, that file's optimiser
+    state)."""
     from stable_baselines3 import PPO
+    from stable_baselines3.common.save_util import load_from_zip_file
 
     from ac2mpc.agents import training
 
-    scores = iter([5.0, 1.0, 4.5])  # after 300, 600, 900 steps: 600 is below 80% of 5.0
-    monkeypatch.setattr(training, "validate", lambda model, env: (next(scores), 0.5, [0.0]))
-    loaded = []
+    scripted = iter(scores)
+    monkeypatch.setattr(training, "validate", lambda model, env: (next(scripted), 0.5, [0.0]))
+    loaded: list[tuple] = []
     original = PPO.set_parameters
 
     def record(self, load_path_or_dict, *args, **kwargs):
         if isinstance(load_path_or_dict, str):  # PPO.load passes a dict: not a rollback
-            loaded.append((int(self.num_timesteps), load_path_or_dict))
+            _, params, _ = load_from_zip_file(load_path_or_dict, device="cpu")
+            loaded.append((int(self.num_timesteps), load_path_or_dict,
+                           params["policy.optimizer"]))
         return original(self, load_path_or_dict, *args, **kwargs)
 
     monkeypatch.setattr(PPO, "set_parameters", record)
+    return loaded
+
+
+@pytest.mark.parametrize("recipe", ["robust", "paper"])
+def test_a_fallen_validation_rolls_back_to_the_best_policy_where_the_recipe_says(
+        tmp_path, monkeypatch, recipe):
+    # after 300, 600, 900 steps: 600 is below 80% of 5.0
+    loaded = _scripted_rollbacks(monkeypatch, [5.0, 1.0, 4.5])
     cfg = TrainConfig("ac", 900, seed=6, recipe=recipe, validate_every=300, **SMALL)
     r = train(cfg, tmp_path)
     summary = json.loads((tmp_path / "training_summary.json").read_text())
@@ -973,36 +985,24 @@ def test_a_fallen_validation_rolls_back_to_the_best_policy_where_the_recipe_says
 def test_a_rollback_restores_the_best_policys_optimiser_state_too(tmp_path, monkeypatch):
     """A rollback goes on from the best-validated policy's weights and Adam's moments, as
     saved with it: the first update after it starts from the saved optimiser state."""
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.save_util import load_from_zip_file
-
-    from ac2mpc.agents import training
     from ac2mpc.agents.ppo import LeanPPO
 
     # after 300, 600, 900, 1200 steps: the best at 600 (after an update: Adam's moments are
     # there), 900 falls below 80% of it
-    scores = iter([1.0, 5.0, 1.0, 4.5])
-    monkeypatch.setattr(training, "validate", lambda model, env: (next(scores), 0.5, [0.0]))
-    saved, seen = [], []
-    original_set, original_train = PPO.set_parameters, LeanPPO.train
-
-    def record(self, load_path_or_dict, *args, **kwargs):
-        if isinstance(load_path_or_dict, str):  # a rollback (PPO.load passes a dict)
-            _, params, _ = load_from_zip_file(load_path_or_dict, device="cpu")
-            saved.append(params["policy.optimizer"])
-        return original_set(self, load_path_or_dict, *args, **kwargs)
+    loaded = _scripted_rollbacks(monkeypatch, [1.0, 5.0, 1.0, 4.5])
+    seen = []
+    original = LeanPPO.train
 
     def update(self):
-        if saved and not seen:  # the first update after the rollback, as it starts
+        if loaded and not seen:  # the first update after the rollback, as it starts
             # a copy: the live state's tensors move on with the update's Adam steps
             seen.append(copy.deepcopy(self.policy.optimizer.state_dict()))
-        return original_train(self)
+        return original(self)
 
-    monkeypatch.setattr(PPO, "set_parameters", record)
     monkeypatch.setattr(LeanPPO, "train", update)
     train(TrainConfig("ac", 1200, seed=6, validate_every=300, **SMALL), tmp_path)
-    assert len(saved) == 1 and len(seen) == 1
-    live, best = seen[0], saved[0]
+    assert len(loaded) == 1 and len(seen) == 1
+    live, best = seen[0], loaded[0][2]
     assert live["state"].keys() == best["state"].keys() and best["state"]
     for k, entry in best["state"].items():
         for name in ("exp_avg", "exp_avg_sq"):
@@ -1041,21 +1041,8 @@ def test_no_rollback_is_decided_where_no_rollout_follows(tmp_path, monkeypatch):
     """A rollback is carried out when the next rollout starts; a validation that falls in
     the last rollout (1,000 steps run to 1,200 with rollouts of 300) has none after it, so
     none is decided or recorded there."""
-    from stable_baselines3 import PPO
-
-    from ac2mpc.agents import training
-
-    scores = iter([5.0, 4.9, 4.8, 1.0, 1.1])  # after 240, 480, 720, 960 and at the end
-    monkeypatch.setattr(training, "validate", lambda model, env: (next(scores), 0.5, [0.0]))
-    loaded = []
-    original = PPO.set_parameters
-
-    def record(self, load_path_or_dict, *args, **kwargs):
-        if isinstance(load_path_or_dict, str):
-            loaded.append(int(self.num_timesteps))
-        return original(self, load_path_or_dict, *args, **kwargs)
-
-    monkeypatch.setattr(PPO, "set_parameters", record)
+    # after 240, 480, 720, 960 and at the end
+    loaded = _scripted_rollbacks(monkeypatch, [5.0, 4.9, 4.8, 1.0, 1.1])
     r = train(TrainConfig("ac", 1000, seed=6, validate_every=240, **SMALL), tmp_path)
     assert [v[:2] for v in r.validation] == [[240, 5.0], [480, 4.9], [720, 4.8], [960, 1.0],
                                              [1200, 1.1]]
