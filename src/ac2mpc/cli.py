@@ -13,6 +13,7 @@ import threading
 from collections.abc import Sequence
 from pathlib import Path
 
+from ac2mpc import __version__
 from ac2mpc.agents.policy import policy_base, policy_metadata
 from ac2mpc.agents.recipes import RECIPES
 from ac2mpc.agents.training import (
@@ -239,6 +240,22 @@ def cmd_wheel_test(args: argparse.Namespace) -> int:
     return 0
 
 
+TRAIN_OPTIONS = {"learning_rate": "--learning-rate", "clip_range": "--clip-range",
+                 "batch_size": "--batch-size", "rollout_steps": "--rollout-steps",
+                 "n_epochs": "--epochs", "log_std_init": "--log-std-init", "envs": "--envs"}
+"""``train``'s options by the :class:`TrainConfig` field each sets: its errors name the
+option the user gave (or whose default is in effect), not the field."""
+
+
+def _train_config(**fields) -> TrainConfig:
+    try:
+        return TrainConfig(**fields)
+    except ParameterError as exc:
+        names = re.compile(r"\b(" + "|".join(TRAIN_OPTIONS) + r")\b")
+        raise ParameterError(names.sub(lambda m: TRAIN_OPTIONS[m.group(1)], str(exc))) \
+            from None
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     resolve_terrain(args.terrain)  # fail early on a bad terrain
     overrides = {k: v for k, v in (("learning_rate", args.learning_rate),
@@ -247,11 +264,11 @@ def cmd_train(args: argparse.Namespace) -> int:
                                    ("rollout_steps", args.rollout_steps),
                                    ("n_epochs", args.epochs),
                                    ("log_std_init", args.log_std_init)) if v is not None}
-    cfg = TrainConfig(agent=args.controller, steps=args.steps, seed=args.seed, recipe=args.recipe,
-                      base=args.base, compensate=args.compensate, terrain=args.terrain,
-                      envs=args.envs, ppo_update=args.ppo_update,
-                      tensorboard=args.tensorboard, progress_bar=not args.no_progress,
-                      **overrides)
+    cfg = _train_config(agent=args.controller, steps=args.steps, seed=args.seed,
+                        recipe=args.recipe, base=args.base, compensate=args.compensate,
+                        terrain=args.terrain, envs=args.envs, ppo_update=args.ppo_update,
+                        tensorboard=args.tensorboard, progress_bar=not args.no_progress,
+                        **overrides)
     r = train(cfg, args.out)
     s90, _ = steps_to_fraction(r.curve)
     out = Path(args.out)
@@ -351,6 +368,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(
         prog="ac2mpc",
         description="Learning-compensated MPC of an off-road vehicle on deformable soil.")
+    ap.add_argument("--version", action="version", version=f"ac2mpc {__version__}")
     sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     sim = sub.add_parser("simulate", help="run a controller on the plant, write trace and figure")
@@ -447,7 +465,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--quick", action="store_true",
                     help="2 seeds, 5,000 training steps, 20 s runs: every output in minutes")
     rp.add_argument("--workers", type=_count("--workers", 1, MAX_WORKERS),
-                    help="parallel jobs [default 2]")
+                    help="parallel jobs, at most the CPUs with --executor process [default "
+                         "2, 1 on a one-CPU machine]; a resumption may use another count")
     rp.add_argument("--executor", choices=EXECUTORS, help="where jobs run [default process]")
     rp.add_argument("--out", type=_folder("--out"), required=True,
                     help="output folder (re-use it to resume)")
@@ -468,8 +487,8 @@ def build_parser() -> argparse.ArgumentParser:
                       "--policies]")
     ev.add_argument("--duration", type=_finite("--duration", 0.0, 3600.0, low_open=True,
                                                 unit="s"), default=30.0)
-    ev.add_argument("--workers", type=_count("--workers", 1, MAX_WORKERS), default=2,
-                    help="parallel runs")
+    ev.add_argument("--workers", type=_count("--workers", 1, MAX_WORKERS),
+                    help="parallel runs, at most the CPUs [default 2, 1 on a one-CPU machine]")
     ev.add_argument("--out", type=_folder("--out"), required=True,
                     help="output folder (re-use it to resume, or to add controllers; other "
                          "settings are refused)")

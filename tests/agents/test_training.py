@@ -1,7 +1,10 @@
 import copy
+import io
 import json
 import math
 import os
+import time
+import zipfile
 
 import numpy as np
 import pytest
@@ -183,9 +186,18 @@ def test_interrupted_training_resumes_from_its_last_checkpoint(tmp_path, monkeyp
     assert state["steps"] == 600 and not state["finished"]  # the last checkpoint
     assert not (tmp_path / "policy_final.zip").exists()
     monkeypatch.setattr(speed_tracking.SpeedTrackingEnv, "step", real_step)
+    kept = read_metadata(tmp_path / "checkpoint.zip")["wall_seconds"]  # the first 600 steps'
+    t0 = time.perf_counter()
     r = train(cfg, tmp_path)
+    leg = time.perf_counter() - t0
     assert r.resumed_from == 600 and r.steps == 900
     assert read_metadata(tmp_path / "policy_final.zip")["steps"] == 900
+    # the run's time is the whole run's, the first session's up to its checkpoint included
+    # (it was the last session's alone, beside the whole run's episodes); the first term
+    # alone, 600 of the 900 steps, is more than half the second session's
+    assert kept > 0.5 * leg and kept < r.wall_seconds <= kept + leg
+    summary = json.loads((tmp_path / "training_summary.json").read_text())
+    assert summary["wall_seconds"] == r.wall_seconds
     # a finished run is not redone; other settings in the same folder are refused
     assert train(cfg, tmp_path).wall_seconds == 0.0
     with pytest.raises(ParameterError, match="other settings.*learning_rate"):
@@ -1008,6 +1020,56 @@ def test_a_rollback_restores_the_best_policys_optimiser_state_too(tmp_path, monk
         for name in ("exp_avg", "exp_avg_sq"):
             assert torch.equal(live["state"][k][name], entry[name])
         assert float(live["state"][k]["step"]) == float(entry["step"])
+
+
+def test_a_rollback_goes_on_from_a_best_policy_no_checkpoint_has_listed_yet(tmp_path,
+                                                                            monkeypatch):
+    """A new best policy stays pending until a checkpoint lists its validation; a fall
+    before that checkpoint rolls back to it, not to the older best the last checkpoint
+    listed."""
+    # validations at 152, 300, 452, 600, 752, 900, 1052 steps and the last; checkpoints at
+    # 600 and 1200: the best of 452 is listed at 600, the better one of 752 is pending at the
+    # fall of 900
+    loaded = _scripted_rollbacks(monkeypatch, [1.0, 0.9, 5.0, 4.9, 6.0, 1.0, 5.5, 5.5])
+    r = train(TrainConfig("ac", 1200, seed=6, validate_every=150, checkpoint_every=600,
+                          episode_seconds=3.0, undertrained_steps=300), tmp_path)
+    assert r.health["rollbacks"] == [900]
+    assert len(loaded) == 1 and loaded[0][1].endswith("policy_best.pending.zip")
+    assert read_metadata(tmp_path / "policy_final.zip")["steps"] == 752
+
+
+def test_an_interrupt_between_the_checkpoint_and_the_best_policys_promotion(tmp_path,
+                                                                           monkeypatch):
+    """Interrupted after the checkpoint that lists a new best validation and before its
+    pending policy becomes the best, a run resumes with that policy as the best (not
+    thrown away as one of the steps it replays), and delivers it."""
+    from ac2mpc.agents import training
+
+    # validations at 300 and 600 steps (a new best) and the last
+    _scripted_rollbacks(monkeypatch, [5.0, 6.0, 5.0, 5.0])
+    original = training.save_policy
+
+    def interrupted(model, path, metadata):
+        original(model, path, metadata)
+        if path.name == training.CHECKPOINT and metadata["steps"] == 600:
+            raise KeyboardInterrupt  # the checkpoint of 600 steps is written, nothing after
+
+    monkeypatch.setattr(training, "save_policy", interrupted)
+    cfg = TrainConfig("ac", 900, seed=6, validate_every=300, **SMALL)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, tmp_path)
+    pending = tmp_path / training.PENDING_BEST_POLICY
+    assert pending.exists() and read_metadata(pending)["steps"] == 600
+    assert read_metadata(tmp_path / training.BEST_POLICY)["steps"] == 300
+    weights = torch.load(io.BytesIO(zipfile.ZipFile(pending).read("policy.pth")))
+    monkeypatch.setattr(training, "save_policy", original)
+    r = train(cfg, tmp_path)
+    assert r.resumed_from == 600 and r.health["final_policy_steps"] == 600
+    final = tmp_path / "policy_final.zip"
+    assert read_metadata(final)["steps"] == 600 and not pending.exists()
+    delivered = torch.load(io.BytesIO(zipfile.ZipFile(final).read("policy.pth")))
+    assert delivered.keys() == weights.keys()
+    assert all(torch.equal(delivered[k], weights[k]) for k in weights)
 
 
 def test_a_resume_replays_the_episodes_after_its_checkpoint_once(tmp_path, monkeypatch):

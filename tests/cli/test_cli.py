@@ -184,6 +184,16 @@ def _files(tmp_path):
         (["evaluate", "--policies", "{d}", "--terrain", "rigid", "--controllers", "mpc",
           "--workers", "100000", "--out", "{d}/o"],
          "--workers = 100000 is outside the allowed range [1, 256]"),
+        # more processes than CPUs (this test assumes fewer than 256 CPUs) and a row asked
+        # twice were accepted once: the first ran 4.5 times slower, the second gave its rows
+        # twice
+        (["reproduce", "--quick", "--workers", "256", "--out", "{d}/o"],
+         "workers = 256 is more than the"),
+        (["evaluate", "--policies", "{d}", "--terrain", "rigid", "--controllers",
+          "mpc,pid,mpc", "--out", "{d}/o"], "controllers: mpc given more than once"),
+        # the options' names, not the settings' fields (batch_size, rollout_steps)
+        (["train", "--controller", "ac", "--steps", "300", "--batch-size", "7", "--out",
+          "{d}/o"], "--batch-size = 7 must divide --rollout-steps = 300"),
         (["simulate", "--terrain", "rigid", "--duration", "1", "--out", ""],
          "--out = '' is empty"),
         (["simulate", "--terrain", "rigid", "--duration", "1", "--controller", "ac",
@@ -331,6 +341,15 @@ def test_help_shows_defaults_ranges_and_choices():
                  "(default: constant:3.0)",
                  "allowed integers in [0, 2147483647] (default: 0)"):
         assert part in text, part
+
+
+def test_version_is_the_installed_distributions():
+    from importlib.metadata import version
+
+    res = run_cli("--version")
+    assert res.returncode == 0
+    # pyproject.toml and ac2mpc.__version__ both state it: they must agree
+    assert res.stdout.strip() == f"ac2mpc {version('ac2mpc')}"
 
 
 def test_the_command_line_starts_without_the_heavy_libraries():

@@ -17,7 +17,7 @@ from ac2mpc.evaluation.reproduce import ReproduceConfig, evaluate, reproduce
 from ac2mpc.evaluation.runs import REPRODUCED
 from ac2mpc.scenarios import SCENARIOS
 
-TINY = ReproduceConfig(seeds=1, train_steps=2000, eval_seconds=3.0, workers=2)
+TINY = ReproduceConfig(seeds=1, train_steps=2000, eval_seconds=3.0)
 
 
 @pytest.fixture(scope="module")
@@ -66,6 +66,9 @@ def test_rerun_skips_finished_work_and_changes_nothing(tiny_run):
     t0 = time.perf_counter()
     reproduce(TINY, out)
     assert time.perf_counter() - t0 < 0.5 * first
+    assert (out / "results.csv").read_text() == before
+    # where the jobs run is not a setting of the results: another worker count resumes
+    reproduce(ReproduceConfig(seeds=1, train_steps=2000, eval_seconds=3.0, workers=1), out)
     assert (out / "results.csv").read_text() == before
 
 

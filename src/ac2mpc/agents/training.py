@@ -576,6 +576,8 @@ class TrainResult:
     episodes: int
     resumed_from: int
     wall_seconds: float
+    """[s] The whole run's time: the last session's, and the earlier ones' up to the
+    checkpoint it resumed from (0 for a run found finished)."""
     curve: list[list[float]]
     health: dict[str, Any]
     validation: list[list[float]]
@@ -908,6 +910,13 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
     validation: list[list[float]] = []
     rollbacks: list[int] = []
     resumed_from = 0
+    wall_before = 0.0
+    """[s] The run's time up to the checkpoint it resumes from (the earlier sessions' work
+    that it keeps; what they did after that checkpoint is done again, and counted, here)."""
+
+    def spent() -> float:
+        return wall_before + time.perf_counter() - t_start
+
     schedule = cfg.learning_rate_schedule()
     best_file, last_file = out / BEST_POLICY, out / LAST_POLICY
     pending_file = out / PENDING_BEST_POLICY
@@ -921,6 +930,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
         resumed_from = int(model.num_timesteps)
         rows = [r for r in rows if r[1] <= resumed_from]  # episodes after it are replayed
         listed = read_metadata(checkpoint)  # written with the checkpoint, so they agree
+        wall_before = float(listed.get("wall_seconds") or 0.0)  # none before 2026-12-18
         check_policy_base_input(listed, checkpoint)
         # the curve is written before the checkpoint, so it holds every episode the
         # checkpoint counted (checkpoints of earlier versions did not count them)
@@ -1007,7 +1017,8 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
         leaves files that a resumption reconciles (_resume_best)."""
         write_curve(rows, curve_file)
         save_policy(model, checkpoint, {**meta, "steps": steps, "validation": validation,
-                                        "rollbacks": rollbacks, "episodes": len(rows)})
+                                        "rollbacks": rollbacks, "episodes": len(rows),
+                                        "wall_seconds": spent()})
         if pending_file.exists():
             os.replace(pending_file, best_file)
         save_state(steps, False)
@@ -1095,7 +1106,7 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
                                   "trained_steps": steps, "health": health})
     else:
         save_policy(model, final, {**meta, "steps": steps, "health": health})
-    wall = time.perf_counter() - t_start
+    wall = spent()
     _write_summary(summary_file, cfg, steps, len(rows), resumed_from, wall, health, validation)
     plot_curve(rows, out / "training_curve.png",
                f"{cfg.agent.upper()} on {cfg.terrain}, seed {cfg.seed}, "

@@ -176,15 +176,38 @@ class RayExecutor:
             self.ray.shutdown()
 
 
-def check_workers(workers: int) -> int:
+def usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity mask where the system has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def default_workers() -> int:
+    """Two workers, the machine the figures were measured on, or one where only one CPU is
+    usable."""
+    return min(2, usable_cpus())
+
+
+def check_workers(workers: int, executor: str = "process") -> int:
+    """``workers`` for ``executor``: an integer in [1, MAX_WORKERS], and for the local
+    process pool at most :func:`usable_cpus`. More processes than CPUs finish no sooner (each
+    job is one core's work) and each holds its own imports and models: 200 workers on 2 CPUs
+    took a quick reproduction 4.5 min instead of 1. Ray's workers may be a cluster's."""
     if isinstance(workers, bool) or not isinstance(workers, int) \
             or not 1 <= workers <= MAX_WORKERS:
         raise ParameterError(f"workers = {workers!r} must be an integer in [1, {MAX_WORKERS}]")
+    cpus = usable_cpus()
+    if executor == "process" and workers > cpus:
+        raise ParameterError(f"workers = {workers} is more than the {cpus} CPUs this machine "
+                             f"gives the process: allowed [1, {cpus}] with the process "
+                             "executor (the ray executor may spread over a cluster)")
     return workers
 
 
 def make_executor(kind: str, workers: int):
-    check_workers(workers)
+    check_workers(workers, kind)
     if kind == "process":
         return ProcessExecutor(workers)
     if kind == "ray":

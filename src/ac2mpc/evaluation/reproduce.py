@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from ac2mpc.agents.policy import (
@@ -41,7 +41,7 @@ from ac2mpc.agents.training import (
     steps_to_fraction,
 )
 from ac2mpc.errors import ParameterError, settings_differences
-from ac2mpc.evaluation.executors import check_workers, make_executor
+from ac2mpc.evaluation.executors import check_workers, default_workers, make_executor
 from ac2mpc.evaluation.report import (
     LABEL,
     base_claims_text,
@@ -90,6 +90,9 @@ from ac2mpc.vehicle.plant import CONTROL_PERIOD
 
 SUMMARY_CONTROLLERS = ["mpc", "offset-free-mpc", "pid", "ac", "ac2mpc", "ac2mpc-of",
                        "ac2mpc-both", "u-ac", "u-ac2mpc"]
+WHERE_JOBS_RUN = ("workers", "executor")
+"""The settings of a reproduction that say where its jobs run, not what they compute: a
+folder's reproduction resumes with others."""
 
 
 @dataclass(frozen=True)
@@ -100,7 +103,7 @@ class ReproduceConfig:
     train_steps: int = 20000
     eval_seconds: float = 30.0
     path: str = "s-curve"
-    workers: int = 2
+    workers: int = field(default_factory=default_workers)
     executor: str = "process"
 
     @classmethod
@@ -114,7 +117,7 @@ class ReproduceConfig:
         if self.seeds < 1 or self.train_steps < 2000:
             raise ParameterError(f"seeds = {self.seeds} >= 1, train_steps = "
                                  f"{self.train_steps} >= 2000")
-        check_workers(self.workers)
+        check_workers(self.workers, self.executor)
         if not 0 <= self.first_seed <= 2**31 - self.seeds:
             raise ParameterError(f"first_seed = {self.first_seed} is outside the allowed "
                                  f"range [0, {2**31 - self.seeds}] (with seeds = "
@@ -182,8 +185,11 @@ def reproduce(cfg: ReproduceConfig, out: str | Path) -> dict:
         except json.JSONDecodeError as exc:
             raise ParameterError(f"{stored} is corrupt ({exc}); remove {out} to start "
                                  "again") from None
-        if prev.get("config") and prev["config"] != asdict(cfg):
-            diff, values = settings_differences(prev["config"], asdict(cfg))
+        # where the jobs run does not change what they compute: a resumption may use others
+        ran = {k: v for k, v in (prev.get("config") or {}).items() if k not in WHERE_JOBS_RUN}
+        asked = {k: v for k, v in asdict(cfg).items() if k not in WHERE_JOBS_RUN}
+        if ran and ran != asked:
+            diff, values = settings_differences(ran, asked)
             raise ParameterError(f"{out} holds a reproduction with other settings "
                                  f"({', '.join(diff)}): {values}; use a new --out or remove "
                                  "it")
@@ -711,7 +717,7 @@ def _check_evaluation_settings(out: Path, settings: dict, policies: dict[str, st
 
 def evaluate(policies: str | Path, terrain: str, profile: str, path: str,
              controllers: list[str] | None, seconds: float, out: str | Path,
-             workers: int = 2) -> list[dict]:
+             workers: int | None = None) -> list[dict]:
     """Evaluate controllers on a user's terrain and profile (scenario ``custom``).
     ``controllers`` None: MPC, PID and every learned controller found under ``policies``."""
     settings = _evaluation_settings(terrain, profile, path, seconds)  # checks them, once
@@ -724,6 +730,9 @@ def evaluate(policies: str | Path, terrain: str, profile: str, path: str,
             raise ParameterError(f"controller {c!r}; choose from {', '.join(EVALUATED)}")
     if not controllers:
         raise ParameterError(f"controllers: none given; choose from {', '.join(EVALUATED)}")
+    twice = sorted({c for c in controllers if controllers.count(c) > 1})
+    if twice:
+        raise ParameterError(f"controllers: {', '.join(twice)} given more than once")
     if found is None:  # not looked for yet
         found = find_policies(Path(policies)) if any(c in LEARNED for c in controllers) else {}
     missing = [c for c in controllers if c in LEARNED and c not in found]
@@ -731,7 +740,7 @@ def evaluate(policies: str | Path, terrain: str, profile: str, path: str,
         why = (" (a run of at most its under-trained policy's steps has none beside its final "
                "one)" if missing[0].startswith("u-") else "")
         raise ParameterError(f"no {missing[0]} policies under {str(policies)!r}{why}")
-    check_workers(workers)
+    workers = default_workers() if workers is None else check_workers(workers)
     out = claim_output(out)  # after every check of the input
     jobs = []
     used: dict[str, str] = {}
