@@ -45,12 +45,15 @@ from ac2mpc.evaluation.simulation import (
     SHORTFALL_SPEED,
     SHORTFALL_WARNING,
     SimulationSetup,
+    beyond_ends_warning,
     check_controller_inputs,
     check_path_start,
+    course_warnings,
     end_warning,
     fallback_warning,
     flagged_runs,
     off_path_warning,
+    profile_end_warning,
     shortfall_warning,
     simulate,
     slow_solve_warning,
@@ -198,12 +201,16 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.controller != "open-loop":
         for warning in start_warnings(setup.path, setup.profile):
             print(f"ac2mpc: {warning}", file=sys.stderr)
+    if args.plant == "vehicle":
+        for warning in course_warnings(setup.terrain):
+            print(f"ac2mpc: {warning}", file=sys.stderr)
     summary = simulate(setup, args.out)
     out = Path(args.out)
     tracking = args.controller != "open-loop"
     short = shortfall_warning(summary) if tracking else None
     for warning in (fallback_warning(summary), slow_solve_warning(summary, CONTROL_PERIOD),
-                    end_warning(summary), off_path_warning(summary) if tracking else None,
+                    end_warning(summary), profile_end_warning(summary) if tracking else None,
+                    off_path_warning(summary) if tracking else None,
                     short,
                     stall_warning(summary) if tracking and short is None else None):
         if warning:
@@ -324,7 +331,10 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     controllers = (None if args.controllers is None
                    else [c.strip() for c in args.controllers.split(",") if c.strip()])
-    for warning in start_warnings(resolve_path(args.path), resolve_profile(args.profile)):
+    path = resolve_path(args.path)
+    check_path_start(path)  # before the warnings: a refusal is the only line
+    for warning in (*start_warnings(path, resolve_profile(args.profile)),
+                    *course_warnings(resolve_terrain(args.terrain))):
         print(f"ac2mpc: {warning}", file=sys.stderr)
     rows = evaluate(args.policies, args.terrain, args.profile, args.path, controllers,
                     args.duration, args.out, workers=args.workers)
@@ -341,6 +351,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         print(f"ac2mpc: warning: {len(off)} of {len(rows)} runs left the path (largest lateral "
               f"error above {OFF_PATH_M:g} m: {', '.join(off[:4])}{more}): their speed errors "
               "are not those of following it", file=sys.stderr)
+    beyond = beyond_ends_warning(rows, path.name, resolve_profile(args.profile).name)
+    if beyond:
+        print(f"ac2mpc: {beyond}", file=sys.stderr)
     out = Path(args.out)
     print(f"{len(rows)} runs: {out / 'results.csv'}, {out / 'summary.md'}, "
           f"{out / 'figures' / 'custom.png'}")

@@ -150,6 +150,10 @@ def _files(tmp_path):
     (tmp_path / "a_dir.toml").mkdir()
     (tmp_path / "file").write_text("not a folder")
     (tmp_path / "nan.csv").write_text("s_m,v_mps\n0,2\n10,nan\n")
+    (tmp_path / "far.csv").write_text("x_m,y_m\n0,1000\n100,1000\n")
+    (tmp_path / "twice.csv").write_text("s_m,v_mps,v_mps\n0,2,9\n100,2,9\n")
+    (tmp_path / "back.csv").write_text("s_m,v_mps\n0,2\n20,3\n10,4\n")
+    (tmp_path / "huge.csv").write_text("x_m,y_m\n-1.5e308,0\n1.5e308,0\n")
     import zipfile
     with zipfile.ZipFile(tmp_path / "listmeta.zip", "w") as zf:  # metadata not an object
         zf.writestr("ac2mpc.json", "[1]")
@@ -209,6 +213,17 @@ def _files(tmp_path):
           "--policy", "{d}/listmeta.zip", "--out", "{d}/o"], "is corrupt"),
         (["simulate", "--terrain", "rigid", "--duration", "1", "--profile", "{d}/nan.csv",
           "--out", "{d}/o"], "point 2 is (s_m, v_mps) = (10, nan)"),
+        # accepted once: evaluate ran a path 1 km away (simulate refused it), a repeated
+        # column's last copy was read, coordinates of 1e308 gave NaN lateral errors
+        (["evaluate", "--policies", "{d}", "--terrain", "rigid", "--controllers", "mpc",
+          "--path", "{d}/far.csv", "--out", "{d}/o"],
+         "path 'far' passes 1e+03 m from the vehicle's start"),
+        (["simulate", "--terrain", "rigid", "--duration", "1", "--profile", "{d}/twice.csv",
+          "--out", "{d}/o"], "has the column v_mps more than once in its header"),
+        (["simulate", "--terrain", "rigid", "--duration", "1", "--profile", "{d}/back.csv",
+          "--out", "{d}/o"], "s_m must increase strictly; point 3 has s_m = 10 after 20"),
+        (["simulate", "--terrain", "rigid", "--duration", "1", "--path", "{d}/huge.csv",
+          "--out", "{d}/o"], "outside the allowed range [-1e+07, 1e+07] m"),
     ],
 )
 def test_bad_files_and_folders_exit_2_with_one_line_before_any_work(tmp_path, args, expected):
@@ -498,6 +513,56 @@ def test_a_run_past_its_paths_end_says_so(tmp_path, capsys):
                  "--out", str(tmp_path / "p"), "--json"]) == 0
     captured = capsys.readouterr()
     assert json.loads(captured.out)["path_end_s"] is None and "warning" not in captured.err
+    # a profile of the first 5 m holds its last speed beyond (silent once), and evaluate
+    # named neither end (its rows record both)
+    profile = tmp_path / "first5.csv"
+    profile.write_text("s_m,v_mps\n0,1\n5,3\n")
+    assert main(["simulate", "--controller", "pid", "--terrain", "rigid", "--path", str(path),
+                 "--profile", str(profile), "--duration", "20", "--out",
+                 str(tmp_path / "q"), "--json"]) == 0
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out)
+    assert summary["profile_end_s"] < summary["path_end_s"]  # 5 m before 30 m
+    assert "passed the last point of profile 'first5' at t = " in captured.err
+    assert main(["evaluate", "--policies", str(tmp_path), "--controllers", "mpc,pid",
+                 "--terrain", "rigid", "--path", str(path), "--profile", str(profile),
+                 "--duration", "20", "--out", str(tmp_path / "e")]) == 0
+    err = capsys.readouterr().err
+    assert "2 of 2 runs passed the end of path 'short' (the first at t = " in err
+    assert "2 of 2 runs passed the last point of profile 'first5'" in err
+
+
+def test_paths_and_courses_the_model_reads_otherwise_are_warned_of(tmp_path):
+    """Allowed and once silent: a path whose first point lies far ahead on the line of its
+    first segment (the vehicle drove 27 m of that line in 10 s, lateral error 0), a corner
+    between long segments (a reversal between 30 m segments reads as a turn of radius 9.5 m,
+    which passed the turning check), a course with a crease of 45 deg (the plant pitches
+    over it at once); and a file name in capitals (refused as not .csv)."""
+    ahead = tmp_path / "AHEAD.CSV"
+    ahead.write_text("x_m,y_m\n200,0\n300,0\n300,100\n")
+    res = run_cli("simulate", "--controller", "mpc", "--plant", "kinematic", "--path",
+                  str(ahead), "--duration", "1", "--out", str(tmp_path / "a"))
+    assert res.returncode == 0, res.stderr[-500:]
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 2, lines
+    assert "path 'AHEAD' begins 200 m ahead of the vehicle" in lines[0]
+    assert "turns by 90 deg at its point 2 (300, 0), s = 100 m: a corner" in lines[1]
+    back = tmp_path / "back.csv"
+    back.write_text("x_m,y_m\n0,0\n30,0\n10,0\n100,0\n")
+    res = run_cli("simulate", "--controller", "mpc", "--plant", "kinematic", "--path",
+                  str(back), "--duration", "1", "--out", str(tmp_path / "b"))
+    assert res.returncode == 0 and "turns by 180 deg at its point 2" in res.stderr
+    crease = tmp_path / "crease.toml"
+    crease.write_text('[[segment]]\nx_m = -10.0\nsoil = "rigid"\n\n[[segment]]\nx_m = 5.0\n'
+                      'soil = "rigid"\ngrade_percent = 100.0\n')
+    res = run_cli("simulate", "--controller", "mpc", "--terrain", str(crease), "--duration",
+                  "1", "--out", str(tmp_path / "c"))
+    assert res.returncode == 0 and "changes its grade from 0% to 100% at x = 5 m, a crease " \
+        "of 45 deg" in res.stderr, res.stderr[-500:]
+    # the built-in course's creases of 5.7 deg are not reported
+    res = run_cli("simulate", "--controller", "mpc", "--terrain", "mixed-course",
+                  "--duration", "1", "--out", str(tmp_path / "d"))
+    assert res.returncode == 0 and "crease" not in res.stderr, res.stderr[-500:]
 
 
 SHUTDOWN_SIGNALS = """

@@ -165,6 +165,12 @@ def _lay(pts, s_nodes, seg_len, seg_dir, seg_heading, vcurv, prof_s, prof_v, s0,
         controls[1, k] = (states[3, k + 1] - states[3, k]) / stage_dt
 
 
+MAX_COORDINATE = 1e7
+"""[m] Bound on a path's coordinates. Its arc lengths and projections are float64 sums of
+them: at 1e16 m they resolve 2 m (a vehicle on the line read up to 1 m off it), and at 1e308
+the segment lengths overflow (every lateral error NaN); at 1e7 m they resolve 2e-9 m."""
+
+
 class ReferencePath:
     """A planar path: a polyline with arc length, heading and curvature."""
 
@@ -176,6 +182,12 @@ class ReferencePath:
             k = int(np.flatnonzero(~np.isfinite(pts).all(axis=1))[0])
             raise ParameterError(f"path {name!r} has non-finite coordinates: point {k + 1} "
                                  f"is (x_m, y_m) = ({pts[k, 0]:g}, {pts[k, 1]:g})")
+        if np.any(np.abs(pts) > MAX_COORDINATE):
+            k = int(np.flatnonzero((np.abs(pts) > MAX_COORDINATE).any(axis=1))[0])
+            raise ParameterError(f"path {name!r}: point {k + 1} is (x_m, y_m) = "
+                                 f"({pts[k, 0]:g}, {pts[k, 1]:g}), outside the allowed range "
+                                 f"[-{MAX_COORDINATE:g}, {MAX_COORDINATE:g}] m (shift the "
+                                 "path's origin to the vehicle's start)")
         seg = np.diff(pts, axis=0)
         length = np.hypot(seg[:, 0], seg[:, 1])
         keep = np.r_[True, length > 1e-9]  # drop repeated points
@@ -244,7 +256,9 @@ class SpeedProfile:
             raise ParameterError(f"speed profile {name!r} has non-finite values: point {k + 1} "
                                  f"is (s_m, v_mps) = ({s[k]:g}, {v[k]:g})")
         if np.any(np.diff(s) <= 0):
-            raise ParameterError(f"speed profile {name!r}: s_m must increase strictly")
+            k = int(np.flatnonzero(np.diff(s) <= 0)[0]) + 1
+            raise ParameterError(f"speed profile {name!r}: s_m must increase strictly; point "
+                                 f"{k + 1} has s_m = {s[k]:g} after {s[k - 1]:g}")
         if np.any(v < 0) or np.any(v > 40.0):
             bad = v[(v < 0) | (v > 40.0)][0]
             raise ParameterError(f"speed profile {name!r}: v_mps = {bad:g} is outside the "
@@ -285,6 +299,10 @@ def _read_csv(file: str | Path, columns: tuple[str, ...]) -> dict[str, np.ndarra
         raise ParameterError(f"{str(p)!r} is not a text (UTF-8) CSV file") from None
     except OSError as exc:
         raise ParameterError(f"{str(p)!r} cannot be read: {exc.strerror}") from None
+    twice = sorted({c for c in header if c and header.count(c) > 1})
+    if twice:  # DictReader would keep the last of them, silently
+        raise ParameterError(f"{str(p)!r} has the column {twice[0]} more than once in its "
+                             "header")
     missing = [c for c in columns if c not in header]
     if missing:
         found = ",".join(header) if header else "none (an empty file)"

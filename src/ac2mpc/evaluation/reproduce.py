@@ -76,6 +76,7 @@ from ac2mpc.evaluation.runs import (
     train_job,
     yardstick_job,
 )
+from ac2mpc.evaluation.simulation import check_path_start
 from ac2mpc.files import claim_output, content_key, digest, write_atomic, write_json
 from ac2mpc.scenarios import (
     COURSE_SCENARIOS,
@@ -682,6 +683,7 @@ def _evaluation_settings(terrain: str, profile: str, path: str, seconds: float) 
     is the same file), and the duration. Resolving them refuses bad ones."""
     resolve_terrain(terrain)
     prof, route = resolve_profile(profile), resolve_path(path)
+    check_path_start(route)
     return {"terrain": terrain_key(terrain),
             "profile": digest(prof.s.tobytes() + prof.v.tobytes()),
             "path": digest(route.points.tobytes()), "seconds": float(seconds)}

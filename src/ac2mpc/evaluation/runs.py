@@ -26,6 +26,7 @@ from ac2mpc.envs.rewards import RewardWeights
 from ac2mpc.errors import DivergenceError, ParameterError
 from ac2mpc.evaluation.simulation import (
     SimulationSetup,
+    ends_passed,
     make_controller,
     make_plant,
     run_tracking,
@@ -158,6 +159,7 @@ def eval_job(scenario: str, controller: str, seed: int, terrain: str, profile: s
               "mpc_fallbacks": int(metrics.get("mpc_fallbacks") or 0),
               "full_throttle_short_s":
                   shortfall_summary(result.trace)["full_throttle_short_s"],
+              **ends_passed(setup.path, setup.profile, result.trace),
               "wall_seconds": result.wall_seconds}
     record = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
               for k, v in record.items()}

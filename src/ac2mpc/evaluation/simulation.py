@@ -67,6 +67,10 @@ def start_warnings(path: ReferencePath, profile: SpeedProfile) -> list[str]:
     s0, _ = path.project(0.0, 0.0)
     _, _, heading, _ = path.point(s0)
     out = []
+    if s0 < -MAX_START_OFFSET:
+        out.append(f"warning: path {path.name!r} begins {-s0:.3g} m ahead of the vehicle: it "
+                   "drives the straight line to the path's first point, and is measured "
+                   "against that line, which nobody drew")
     turn = math.degrees(math.atan2(math.sin(heading), math.cos(heading)))
     if abs(turn) > 90.0:
         out.append(f"warning: path {path.name!r} heads {turn:.0f} deg at the vehicle's start, "
@@ -87,6 +91,15 @@ def start_warnings(path: ReferencePath, profile: SpeedProfile) -> list[str]:
                    f"m/s, above the vehicle's top speed ({TOP_SPEED:g} m/s on level rigid "
                    "ground, less on soil): no controller reaches it, and the MPC's lateral-"
                    "acceleration bound at the speed it plans for leaves it almost no steering")
+    turns = np.abs(np.diff(path.seg_heading))
+    if len(turns) and turns.max() > math.radians(MAX_CORNER_DEG):
+        k = int(np.argmax(turns))
+        x, y = path.points[k + 1]
+        out.append(f"warning: path {path.name!r} turns by {math.degrees(turns[k]):.0f} deg at "
+                   f"its point {k + 2} ({x:.6g}, {y:.6g}), s = {path.s[k + 1]:.4g} m: a corner, "
+                   "not a curve; the controllers round it over the adjacent half segments "
+                   "and the lateral error is measured to the corner itself (give the turn as "
+                   "points along an arc)")
     radius = min_turn_radius()
     curvature = np.abs(path.vertex_curvature)
     if len(curvature) and curvature.max() > 1.0 / radius:
@@ -99,24 +112,59 @@ def start_warnings(path: ReferencePath, profile: SpeedProfile) -> list[str]:
     return out
 
 
+MAX_CORNER_DEG = 45.0
+"""[deg] A path that changes heading by more than this at one of its points is reported as
+a corner (:func:`start_warnings`): its curvature, the heading change over the adjacent half
+segments, reads a 180 deg reversal between 30 m segments as a turn of radius 9.5 m, and a
+90 deg corner between 50 m segments as one of 32 m, both wide enough to pass the turning
+check."""
+MAX_CREASE_DEG = 10.0
+"""[deg] A course whose grade changes by more than this between two segments is reported
+(:func:`course_warnings`): the plant switches gravity's direction and the ground's pitch
+there at once, when the centre of mass crosses the crease (docs/plant.md, courses), where a
+vehicle pitches over it within a wheelbase; the built-in course's creases are 5.7 deg."""
+
+
+def course_warnings(terrain) -> list[str]:
+    """A course with creases steeper than MAX_CREASE_DEG (the first of them)."""
+    segments = getattr(terrain, "segments", ())
+    for before, after in zip(segments, segments[1:], strict=False):
+        crease = math.degrees(abs(after.angle - before.angle))
+        if crease > MAX_CREASE_DEG:
+            return [f"warning: course {terrain.name!r} changes its grade from "
+                    f"{before.grade_percent:g}% to {after.grade_percent:g}% at x = "
+                    f"{after.x_m:g} m, a crease of {crease:.0f} deg: the plant switches the "
+                    "ground's pitch and gravity there at once (a vehicle pitches over it "
+                    f"within a wheelbase), so it is approximate above {MAX_CREASE_DEG:g} deg"]
+    return []
+
+
 def min_turn_radius() -> float:
     """[m] The kinematic bicycle's (the MPC's model's) tightest turn at the vehicle's steering
     limit, at the rear axle: wheelbase / tan(max angle)."""
     return WHEELBASE / math.tan(STEERING.max_angle)
 
 
-def path_end_time(path: ReferencePath, trace) -> float | None:
-    """When the vehicle first passed the path's end [s] (followed along the path as the
-    metrics do), or None: beyond the end the path continues straight, so a run that outlasts
-    its path (a closed lap driven for longer than one lap, a 1 mm path) is measured against
-    that continuation, which nobody drew."""
+def ends_passed(path: ReferencePath, profile: SpeedProfile, trace) -> dict[str, float | None]:
+    """When the vehicle first passed the path's end (``path_end_s``) and the last point of a
+    profile of more than one point (``profile_end_s``) [s], followed along the path as the
+    metrics do, or None. Beyond its end the path continues straight and the profile holds
+    its last speed, so a run that outlasts them (a closed lap driven for longer than one
+    lap, a 1 mm path, a profile of the first 5 m) is measured against a continuation that
+    nobody drew."""
+    ends = {"path_end_s": None, "profile_end_s": None}
+    profile_end = profile.s[-1] if len(profile.s) > 1 else math.inf
     s = None
     for t, x, y in zip(trace.column("t_s"), trace.column("x_m"), trace.column("y_m"),
                        strict=True):
         s, _ = path.project(x, y, s)
-        if s >= path.length:
-            return float(t)
-    return None
+        if s >= path.length and ends["path_end_s"] is None:
+            ends["path_end_s"] = float(t)
+        if s > profile_end and ends["profile_end_s"] is None:
+            ends["profile_end_s"] = float(t)
+        if None not in ends.values():
+            break
+    return ends
 
 
 def end_warning(summary: dict[str, Any]) -> str | None:
@@ -128,6 +176,34 @@ def end_warning(summary: dict[str, Any]) -> str | None:
             f"{t:.1f} s of {summary.get('sim_seconds', math.nan):.1f} s; from there on it is "
             "measured against the path's straight continuation (a longer path, or a shorter "
             "--duration)")
+
+
+def profile_end_warning(summary: dict[str, Any]) -> str | None:
+    """A one-line warning if the run went on past its profile's last point."""
+    t = summary.get("profile_end_s")
+    if t is None:
+        return None
+    return (f"warning: the vehicle passed the last point of profile "
+            f"{summary.get('profile')!r} at t = {t:.1f} s of "
+            f"{summary.get('sim_seconds', math.nan):.1f} s; from there on its reference is "
+            "the profile's last speed, held (a longer profile, or a shorter --duration)")
+
+
+def beyond_ends_warning(rows: list[dict[str, Any]], path: str, profile: str) -> str | None:
+    """For an evaluation's result rows: one line if any run passed its path's end or its
+    profile's last point (:func:`ends_passed`), with the earliest time."""
+    parts = []
+    for key, what in (("path_end_s", f"the end of path {path!r}"),
+                      ("profile_end_s", f"the last point of profile {profile!r}")):
+        times = [r[key] for r in rows if r.get(key) is not None]
+        if times:
+            parts.append(f"{len(times)} of {len(rows)} runs passed {what} (the first at t = "
+                         f"{min(times):.1f} s)")
+    if not parts:
+        return None
+    return ("warning: " + "; ".join(parts) + ": from there on they are measured against the "
+            "path's straight continuation or the profile's last speed, which nobody drew (a "
+            "longer path or profile, or a shorter --duration)")
 
 
 SHORTFALL_SPEED = 0.5
@@ -386,7 +462,7 @@ def simulate(setup: SimulationSetup, out: str | Path) -> dict[str, Any]:
         **plant_summary(result.trace, result.internals, result.sim_seconds,
                         result.wall_seconds),
         **metrics,
-        "path_end_s": path_end_time(setup.path, result.trace),
+        **ends_passed(setup.path, setup.profile, result.trace),
         **shortfall_summary(result.trace),
         "reference_distance_m": reference_distance(result.trace),
     }

@@ -117,7 +117,7 @@ def resolve_profile(spec: str) -> SpeedProfile:
         return SpeedProfile.constant(v)
     if spec == "constant":
         return constant_profile()
-    if spec.endswith(".csv"):
+    if spec.lower().endswith(".csv"):
         return SpeedProfile.from_csv(spec)
     raise ParameterError(f"profile = {spec!r}: use constant:V, varying or a .csv file")
 
@@ -130,7 +130,7 @@ def resolve_path(spec: str) -> ReferencePath:
         return s_curve_path()
     if spec == "tight-s-curve":
         return tight_s_curve_path()
-    if spec.endswith(".csv"):
+    if spec.lower().endswith(".csv"):
         return ReferencePath.from_csv(spec)
     raise ParameterError(f"path = {spec!r}: use straight, s-curve, tight-s-curve or a .csv "
                          "file")

@@ -187,7 +187,7 @@ def resolve_terrain(spec: str):
 
     if spec in COURSES:
         return COURSES[spec]
-    if spec.endswith(".toml") or Path(spec).is_file():
+    if spec.lower().endswith(".toml") or Path(spec).is_file():
         data = read_toml(spec)  # read once: a course or a soil
         if "segment" in data:
             return parse_course(data, Path(spec))
