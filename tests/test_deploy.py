@@ -126,6 +126,7 @@ def test_corrupt_or_mismatched_controller_json_is_a_clear_error(exported, tmp_pa
         read_controller(tmp_path / "missing")
     cases = [
         (good[:40], "is corrupt"),
+        ("[" * 200_000, "is corrupt"),  # nested past the decoder's recursion: a traceback once
         (good.replace('"format": 1', '"format": 7'), "format 7; this version"),
         (good.replace('"obs_size": 32', '"obs_size": 33'), "observation layout"),
         (good.replace('"agent": "ac2mpc",\n  "compensate"', '"agent": "sac",\n  "compensate"'),
@@ -149,7 +150,13 @@ def test_corrupt_or_mismatched_controller_json_is_a_clear_error(exported, tmp_pa
     from ac2mpc.deploy import record_digest
 
     for mpc, message in (([1], r"controller.json: mpc = \[1\] must be a table"),
-                         ({"stages": 0}, r"controller.json: mpc: stages = 0")):
+                         ({"stages": 0}, r"controller.json: mpc: stages = 0"),
+                         # accepted once, then a TypeError in the first solve
+                         ({"warmup_iterations": "ten"}, r"mpc: warmup_iterations = 'ten' must "
+                                                        r"be an integer in \[0, 1000\]"),
+                         ({"sqp_max_iter": None}, r"mpc: sqp_max_iter = None must be"),
+                         ({"sqp_tol": "x"}, r"mpc: sqp_tol"),
+                         ({"codegen": "no"}, r"mpc: codegen = 'no' must be true or false")):
         rec = json.loads(good)
         rec["mpc"] = mpc
         rec["record_sha256"] = record_digest(rec)
@@ -196,6 +203,39 @@ def test_simulate_with_the_deployed_controller(exported, tmp_path):
                               "--out", str(tmp_path / "p")], capture_output=True, text=True,
                              timeout=300)
     assert missing.returncode == 2 and "needs --model DIR" in missing.stderr
+    # an ONNX file that does not load, its hashes made again by hand: refused before --out
+    # is made (the folder was left holding only its lock once)
+    import hashlib
+    import shutil
+
+    from ac2mpc.deploy import record_digest
+
+    forged = tmp_path / "forged"
+    shutil.copytree(d / "model", forged)
+    (forged / "policy.onnx").write_bytes(b"not a network")
+    rec = json.loads((forged / "controller.json").read_text())
+    rec["policy_sha256"] = hashlib.sha256(b"not a network").hexdigest()
+    rec["record_sha256"] = record_digest(rec)
+    (forged / "controller.json").write_text(json.dumps(rec))
+    bad = subprocess.run([sys.executable, "-m", "ac2mpc.cli", "simulate", "--controller",
+                          "deployed", "--model", str(forged), "--terrain", "terrain-1",
+                          "--duration", "3", "--out", str(tmp_path / "q")],
+                         capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 2 and "the ONNX policy could not be loaded" in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1 and not (tmp_path / "q").exists()
+
+
+def test_export_without_onnx_names_the_extra(exported, tmp_path):
+    """onnx was in the dev extra only: a user's export raised torch's OnnxExporterError (a
+    traceback) and left its folder behind."""
+    d, _ = exported["ac2mpc"]
+    code = ("import sys; sys.modules['onnx'] = None; from ac2mpc.cli import main; "
+            f"sys.exit(main(['export', '--policy', {str(d / 'train' / 'policy_final.zip')!r}, "
+            f"'--out', {str(tmp_path / 'x')!r}]))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 2 and "pip install 'ac2mpc[export]'" in res.stderr, res.stderr
+    assert not (tmp_path / "x").exists()
 
 
 def test_a_lateral_policy_exports_and_deploys_with_both_actions(tmp_path):
@@ -234,12 +274,39 @@ def test_a_model_from_another_export_is_refused_before_it_runs(exported, tmp_pat
     rec["policy_sha256"] = hashlib.sha256((forged / "policy.onnx").read_bytes()).hexdigest()
     rec["record_sha256"] = record_digest(rec)
     (forged / "controller.json").write_text(json.dumps(rec))
-    with pytest.raises(ParameterError, match=r"the ONNX policy takes \d+ observations and "
-                                             r"gives 1 actions, but the record's ac2mpc "
-                                             r"compensating throttle needs 32 and 1"):
+    with pytest.raises(ParameterError, match=r"the ONNX policy takes obs tensor\(float\) "
+                                             r"\['batch', 12\] and gives .* but the record's "
+                                             r"ac2mpc compensating throttle needs one input obs "
+                                             r"of tensor\(float\) \[batch, 32\]"):
         DeployedController(forged, ReferencePath.straight(), SpeedProfile.constant(3.0))
-    # the export itself loads
+    # a model as wide as the record's but of float64 observations (a traceback at the first
+    # step once), and one of a second input
+    import onnx
+    from onnx import TensorProto, helper
+
+    for name, inputs, node in (
+            ("float64", [helper.make_tensor_value_info("obs", TensorProto.DOUBLE, ["b", 32])],
+             helper.make_node("ReduceSum", ["obs"], ["wide"], keepdims=1)),
+            ("two inputs", [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["b", 32]),
+                            helper.make_tensor_value_info("w", TensorProto.FLOAT, ["b", 32])],
+             helper.make_node("ReduceSum", ["obs"], ["wide"], keepdims=1))):
+        graph = helper.make_graph(
+            [node, helper.make_node("Cast", ["wide"], ["action"], to=TensorProto.FLOAT)],
+            "g", inputs, [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["b", 1])],
+            [helper.make_tensor("axes", TensorProto.INT64, [1], [1])])
+        onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]),
+                  forged / "policy.onnx")
+        rec["policy_sha256"] = hashlib.sha256((forged / "policy.onnx").read_bytes()).hexdigest()
+        rec["record_sha256"] = record_digest(rec)
+        (forged / "controller.json").write_text(json.dumps(rec))
+        with pytest.raises(ParameterError, match="the model is not this export's"):
+            DeployedController(forged, ReferencePath.straight(), SpeedProfile.constant(3.0))
+    # the export itself loads, at its control period only
     DeployedController(d / "model", ReferencePath.straight(), SpeedProfile.constant(3.0))
+    with pytest.raises(ParameterError, match="exported for a control period of 0.099 s, built "
+                                             "for 0.02 s"):
+        DeployedController(d / "model", ReferencePath.straight(), SpeedProfile.constant(3.0),
+                           control_period=0.02)
 
 
 def test_an_export_folder_given_as_a_policy_points_to_the_deployed_controller(exported):
@@ -265,7 +332,9 @@ def test_an_export_records_its_base_and_a_retuned_base_is_refused(exported, tmp_
     from ac2mpc.deploy import read_controller, record_digest
 
     d, rec = exported["ac2mpc"]
-    assert rec["base"] == "mpc" and rec["base_settings"] is None and rec["mpc"]["q"]
+    # the MPC's settings, and its command when it finds no solution, which is not one of them
+    assert rec["base"] == "mpc" and rec["base_settings"] == {"brake_command": -0.5}
+    assert rec["mpc"]["q"]
     # the standalone agent steers with the proportional steering: its settings are recorded
     assert exported["ac"][1]["base_settings"] == {"steering": steering_settings()}
     model = tmp_path / "m"
@@ -283,3 +352,28 @@ def test_an_export_records_its_base_and_a_retuned_base_is_refused(exported, tmp_
                 read_controller(model)
         else:
             assert read_controller(model)["base"] == "pid"
+    # the offset-free MPC's steering-gain estimator and no-solution command (not recorded
+    # before 2026-12-18: a retuned one ran silently); records from before are read as they were
+    import copy
+
+    base = {**json.loads((d / "model" / "controller.json").read_text()),
+            "base": "offset-free-mpc", "base_input": "applied"}
+    for change, refused in ((lambda s: None, False),
+                            (lambda s: s["steering_gain"].update(memory_s=2.0), True),
+                            (lambda s: s.update(brake_command=-1.0), True),
+                            (lambda s: [s.pop("steering_gain"), s.pop("brake_command")], False)):
+        record = copy.deepcopy({**base, "base_settings": base_settings("offset-free-mpc")})
+        change(record["base_settings"])
+        record["record_sha256"] = record_digest(record)
+        (model / "controller.json").write_text(json.dumps(record))
+        if refused:
+            with pytest.raises(ParameterError, match="its offset-free-mpc base was exported "
+                                                     "with settings"):
+                read_controller(model)
+        else:
+            assert read_controller(model)["base"] == "offset-free-mpc"
+    old_mpc = {**json.loads((d / "model" / "controller.json").read_text()),
+               "base_settings": None}
+    old_mpc["record_sha256"] = record_digest(old_mpc)
+    (model / "controller.json").write_text(json.dumps(old_mpc))
+    assert read_controller(model)["base"] == "mpc"

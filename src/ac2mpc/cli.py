@@ -526,7 +526,8 @@ def build_parser() -> argparse.ArgumentParser:
 RESUMABLE = ("train", "reproduce", "evaluate")
 """The commands that pick an interrupted run up where it stopped."""
 
-EXTRA_OF = {"torch": "train", "stable_baselines3": "train", "onnxruntime": "deploy"}
+EXTRA_OF = {"torch": "train", "stable_baselines3": "train", "onnxruntime": "deploy",
+            "onnx": "export"}
 """The optional packages (pyproject.toml's extras) a command may need."""
 
 

@@ -52,7 +52,7 @@ def read_controller(folder: str | Path) -> dict[str, Any]:
                              "ac2mpc export)")
     try:
         rec = json.loads(f.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+    except (ValueError, RecursionError) as exc:  # JSONDecodeError, UnicodeDecodeError, nesting
         raise ParameterError(f"{f} is corrupt: {exc}") from None
     digest = record_digest(rec) if isinstance(rec, dict) else None  # before any default
     if not isinstance(rec, dict) or rec.get("format") != FORMAT:
@@ -95,7 +95,7 @@ def read_controller(folder: str | Path) -> dict[str, Any]:
             raise ParameterError(f"{f}: mpc: {exc}") from None
     if "base_settings" in rec:  # exports from before it: not checked
         built = json.loads(json.dumps(controller_settings(agent, rec.get("base"))))
-        if rec["base_settings"] != built:
+        if _settings_differ(rec["base_settings"], built):
             what = f"its {rec.get('base') or DEFAULT_BASE} base" if agent == "ac2mpc" else \
                 "its steering"
             raise ParameterError(
@@ -105,40 +105,77 @@ def read_controller(folder: str | Path) -> dict[str, Any]:
     return rec
 
 
+def policy_session(folder: str | Path, record: dict[str, Any]):
+    """The export's ONNX policy in an onnxruntime session (one thread), checked against its
+    record: one input ``obs`` of float32 observations as wide as the record's layout, one
+    output of float32 actions as many as its mode's, and one zero observation run through it
+    (a model from another export beside this record, or of another interface, ran into
+    onnxruntime's own errors mid-run)."""
+    try:
+        import onnxruntime as ort
+    except ImportError:
+        raise ParameterError("a deployed controller needs onnxruntime: pip install "
+                             "'ac2mpc[deploy]'") from None
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = 1
+    options.inter_op_num_threads = 1
+    try:
+        session = ort.InferenceSession(str(Path(folder) / record["policy_file"]), options,
+                                       providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime raises its own kinds on a damaged file
+        raise ParameterError(f"{folder}: the ONNX policy could not be loaded: {exc}") from None
+    agent, compensate = record["agent"], record["compensate"]
+    size, actions = ObservationBuilder(agent, compensate).size, ACTION_SIZE[compensate]
+    inputs, outputs = session.get_inputs(), session.get_outputs()
+    shown = [f"{i.name} {i.type} {i.shape}" for i in inputs]
+    if ([(i.name, i.type) for i in inputs] != [("obs", "tensor(float)")]
+            or inputs[0].shape[-1] != size or len(outputs) < 1
+            or outputs[0].type != "tensor(float)" or len(outputs[0].shape) != 2
+            or outputs[0].shape[-1] != actions):
+        out = (f"{outputs[0].type} {outputs[0].shape}" if outputs else "none")
+        raise ParameterError(
+            f"{folder}: the ONNX policy takes {', '.join(shown) or 'no input'} and gives "
+            f"{out}, but the record's {agent} compensating {compensate} needs one input obs "
+            f"of tensor(float) [batch, {size}] and an output of tensor(float) [batch, "
+            f"{actions}]: the model is not this export's")
+    try:
+        result = session.run(None, {"obs": np.zeros((1, size), np.float32)})[0]
+    except Exception as exc:  # onnxruntime's own kinds
+        raise ParameterError(f"{folder}: the ONNX policy does not run: {exc}") from None
+    if np.shape(result) != (1, actions):
+        raise ParameterError(f"{folder}: the ONNX policy gives actions of shape "
+                             f"{np.shape(result)} for one observation, not (1, {actions})")
+    return session
+
+
+def _settings_differ(recorded: Any, built: Any) -> bool:
+    """Whether an export's recorded base settings differ from those this version builds,
+    compared on what the record holds: exports before 2026-12-18 recorded neither the MPC's
+    command without a solution (the MPC base: no settings at all) nor the offset-free MPC's
+    steering-gain estimator."""
+    if recorded is None:
+        return built is not None and set(built) != {"brake_command"}
+    if isinstance(recorded, dict) and isinstance(built, dict):
+        return any(k not in built or recorded[k] != built[k] for k in recorded)
+    return recorded != built
+
+
 class DeployedController(CompensatedController):
     """An exported policy as a controller: AC2MPC (its base controller + correction) or AC."""
 
     def __init__(self, folder: str | Path, path: ReferencePath, profile: SpeedProfile,
                  control_period: float = CONTROL_PERIOD) -> None:
-        try:
-            import onnxruntime as ort
-        except ImportError:
-            raise ParameterError("a deployed controller needs onnxruntime: pip install "
-                                 "'ac2mpc[deploy]'") from None
         self.record = read_controller(folder)
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = 1
-        options.inter_op_num_threads = 1
-        try:
-            self._session = ort.InferenceSession(str(Path(folder) / self.record["policy_file"]),
-                                                 options, providers=["CPUExecutionProvider"])
-        except Exception as exc:  # onnxruntime raises its own kinds on a damaged file
-            raise ParameterError(f"{folder}: the ONNX policy could not be loaded: {exc}") \
-                from None
+        period = self.record.get("control_period_s")  # exports before it: the only one
+        if period is not None and period != control_period:
+            raise ParameterError(
+                f"{folder}: exported for a control period of {period:g} s, built for "
+                f"{control_period:g} s: its observation histories are steps of {period:g} s")
+        self._session = policy_session(folder, self.record)
         agent = self.record["agent"]
         compensate = self.record["compensate"]
         self._obs = np.zeros((1, ObservationBuilder(agent, compensate).size), np.float32)
         self._actions = ACTION_SIZE[compensate]
-        # the record and the model must agree on what goes in and out (a model from another
-        # export beside this record ran into onnxruntime's own error mid-run)
-        inputs, outputs = self._session.get_inputs(), self._session.get_outputs()
-        width = [i.shape[-1] for i in inputs if i.name == "obs"]
-        if width != [self._obs.shape[1]] or outputs[0].shape[-1] != self._actions:
-            raise ParameterError(
-                f"{folder}: the ONNX policy takes {width[0] if width else 'no obs'} "
-                f"observations and gives {outputs[0].shape[-1]} actions, but the record's "
-                f"{agent} compensating {compensate} needs {self._obs.shape[1]} and "
-                f"{self._actions}: the model is not this export's")
         super().__init__(agent, self._run, path, profile, self.record.get("mpc_config"),
                          control_period, base=self.record.get("base") or DEFAULT_BASE,
                          compensate=compensate)
@@ -149,4 +186,5 @@ class DeployedController(CompensatedController):
         return float(out[0, 0]) if self._actions == 1 else out[0].astype(float)
 
 
-__all__ = ["CONTROLLER_FILE", "FORMAT", "POLICY_FILE", "DeployedController", "read_controller"]
+__all__ = ["CONTROLLER_FILE", "FORMAT", "POLICY_FILE", "DeployedController", "policy_session",
+           "read_controller"]

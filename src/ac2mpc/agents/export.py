@@ -41,7 +41,7 @@ from ac2mpc.envs.observations import CLIP, ObservationBuilder
 from ac2mpc.errors import ParameterError
 from ac2mpc.files import PARTIAL_SUFFIX, claim_output, write_json
 from ac2mpc.soil.params import PRESETS
-from ac2mpc.vehicle.plant import Plant
+from ac2mpc.vehicle.plant import CONTROL_PERIOD, Plant
 
 TOLERANCE = 1e-5
 """Largest difference allowed between the ONNX and torch actions (of a range of 2). The two
@@ -73,6 +73,7 @@ def recorded_observations(policy: str | Path, agent: str, steps: int) -> np.ndar
 
 def export_policy(policy: str | Path, out: str | Path) -> dict[str, Any]:
     """Write ``out/policy.onnx`` and ``out/controller.json``; return the controller record."""
+    import onnx  # noqa: F401  torch's exporter needs it; missing, it raised mid-export
     import onnxruntime as ort
     import torch
 
@@ -126,6 +127,8 @@ def export_policy(policy: str | Path, out: str | Path) -> dict[str, Any]:
         "mpc": (asdict(MPCConfig()) if agent == "ac2mpc" and policy_base(meta) != "pid"
                 else None),
         "base_settings": controller_settings(agent, policy_base(meta)),
+        # the period its histories are steps of (trainings run at the plant's one)
+        "control_period_s": CONTROL_PERIOD,
         "recipe": meta.get("recipe"),
         "training": {k: meta.get(k) for k in ("seed", "steps", "terrain", "recipe",
                                               *RECIPE_FIELDS, "reward_weights", "health")},

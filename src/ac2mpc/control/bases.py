@@ -15,11 +15,16 @@ offset-free MPC's observer predicts with it).
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import asdict
 from typing import Any
 
 from ac2mpc.control.mpc import MPCConfig, MPCController
-from ac2mpc.control.offset_free import ObserverConfig, OffsetFreeMPCController
+from ac2mpc.control.offset_free import (
+    ObserverConfig,
+    OffsetFreeMPCController,
+    SteeringGainEstimator,
+)
 from ac2mpc.control.pid import PIDController, PIDSpeed, ProportionalSteering
 from ac2mpc.control.reference import ReferencePath, SpeedProfile
 from ac2mpc.errors import ParameterError
@@ -67,18 +72,31 @@ def make_base(base: str, path: ReferencePath, profile: SpeedProfile,
     return PIDController(path, profile, PIDSpeed(dt=control_period))
 
 
+def _defaults(cls, *names: str) -> dict[str, Any]:
+    """The defaults of the named arguments of ``cls``'s constructor, as this version builds
+    it."""
+    params = inspect.signature(cls.__init__).parameters
+    return {name: params[name].default for name in names}
+
+
 def base_settings(base: str) -> dict[str, Any] | None:
     """What :func:`make_base` builds base ``base`` with beyond the MPC's settings (which an
-    export records apart): the offset-free MPC's observer tuning, the PID's gains; None for
-    the MPC. An export records them, so that a deployment refuses to run a compensator
-    around a base this version would build otherwise (retuned defaults, say)."""
+    export records apart): the MPC's command when it finds no solution, and the offset-free
+    MPC's observer tuning and steering-gain estimator besides; the PID's gains. An export
+    records them, so that a deployment refuses to run a compensator around a base this
+    version would build otherwise (retuned defaults, say)."""
     if check_base(base) == "offset-free-mpc":
-        return {"observer": asdict(ObserverConfig())}
+        return {"observer": asdict(ObserverConfig()),
+                **_defaults(OffsetFreeMPCController, "brake_command"),
+                "steering_gain": _defaults(SteeringGainEstimator, "memory_s", "min_speed",
+                                           "min_steer", "gain_range")}
+    if base == "mpc":
+        return _defaults(MPCController, "brake_command")
     if base == "pid":
         speed = PIDSpeed()
         return {"speed": {k: getattr(speed, k) for k in ("kp", "ki", "kd")},
                 "steering": steering_settings()}
-    return None
+    return None  # pragma: no cover (check_base refused it)
 
 
 def steering_settings() -> dict[str, float]:

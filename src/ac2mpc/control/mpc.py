@@ -105,6 +105,13 @@ class MPCConfig:
         check_range("min_speed", self.min_speed, 0.0, None)
         if self.mode not in MODES:
             raise ParameterError(f"mode = {self.mode!r} must be 'rti' or 'sqp'")
+        for name, low in (("sqp_max_iter", 1), ("warmup_iterations", 0)):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or not low <= v <= 1000:
+                raise ParameterError(f"{name} = {v!r} must be an integer in [{low}, 1000]")
+        check_range("sqp_tol", self.sqp_tol, 0.0, 1.0, low_open=True)
+        if not isinstance(self.codegen, bool):
+            raise ParameterError(f"codegen = {self.codegen!r} must be true or false")
         if self.qp_solver not in QP_SOLVERS:
             raise ParameterError(f"qp_solver = {self.qp_solver!r}; choose one of {QP_SOLVERS}")
 

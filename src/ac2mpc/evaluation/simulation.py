@@ -19,7 +19,7 @@ from ac2mpc.control.offset_free import OffsetFreeMPCController
 from ac2mpc.control.open_loop import OpenLoop
 from ac2mpc.control.pid import PIDController, PIDSpeed
 from ac2mpc.control.reference import PathTracker, ReferencePath, SpeedProfile
-from ac2mpc.deploy import DeployedController, read_controller
+from ac2mpc.deploy import DeployedController, policy_session, read_controller
 from ac2mpc.envs.speed_tracking import DEFAULT_MAX_LATERAL_ERROR
 from ac2mpc.errors import ParameterError
 from ac2mpc.evaluation.figures import plot_simulation
@@ -387,7 +387,7 @@ def check_controller_inputs(setup: SimulationSetup) -> None:
     if setup.controller == "deployed":
         if not setup.model:
             raise ParameterError("--controller deployed needs --model DIR (from ac2mpc export)")
-        read_controller(setup.model)
+        policy_session(setup.model, read_controller(setup.model))
 
 
 def make_controller(setup: SimulationSetup, control_period: float):
