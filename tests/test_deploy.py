@@ -284,7 +284,7 @@ def test_a_model_from_another_export_is_refused_before_it_runs(exported, tmp_pat
     import onnx
     from onnx import TensorProto, helper
 
-    for name, inputs, node in (
+    for _case, inputs, node in (
             ("float64", [helper.make_tensor_value_info("obs", TensorProto.DOUBLE, ["b", 32])],
              helper.make_node("ReduceSum", ["obs"], ["wide"], keepdims=1)),
             ("two inputs", [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["b", 32]),
