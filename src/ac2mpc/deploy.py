@@ -17,7 +17,13 @@ from typing import Any
 
 import numpy as np
 
-from ac2mpc.control.bases import BASES, DEFAULT_BASE, check_base_input, controller_settings
+from ac2mpc.control.bases import (
+    BASES,
+    DEFAULT_BASE,
+    check_base_input,
+    controller_settings,
+    settings_differ,
+)
 from ac2mpc.control.mpc import MPCConfig
 from ac2mpc.control.reference import ReferencePath, SpeedProfile
 from ac2mpc.envs.compensation import CompensatedController
@@ -95,7 +101,7 @@ def read_controller(folder: str | Path) -> dict[str, Any]:
             raise ParameterError(f"{f}: mpc: {exc}") from None
     if "base_settings" in rec:  # exports from before it: not checked
         built = json.loads(json.dumps(controller_settings(agent, rec.get("base"))))
-        if _settings_differ(rec["base_settings"], built):
+        if settings_differ(rec["base_settings"], built):
             what = f"its {rec.get('base') or DEFAULT_BASE} base" if agent == "ac2mpc" else \
                 "its steering"
             raise ParameterError(
@@ -146,18 +152,6 @@ def policy_session(folder: str | Path, record: dict[str, Any]):
         raise ParameterError(f"{folder}: the ONNX policy gives actions of shape "
                              f"{np.shape(result)} for one observation, not (1, {actions})")
     return session
-
-
-def _settings_differ(recorded: Any, built: Any) -> bool:
-    """Whether an export's recorded base settings differ from those this version builds,
-    compared on what the record holds: exports before 2026-12-18 recorded neither the MPC's
-    command without a solution (the MPC base: no settings at all) nor the offset-free MPC's
-    steering-gain estimator."""
-    if recorded is None:
-        return built is not None and set(built) != {"brake_command"}
-    if isinstance(recorded, dict) and isinstance(built, dict):
-        return any(k not in built or recorded[k] != built[k] for k in recorded)
-    return recorded != built
 
 
 class DeployedController(CompensatedController):

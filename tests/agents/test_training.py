@@ -193,9 +193,10 @@ def test_interrupted_training_resumes_from_its_last_checkpoint(tmp_path, monkeyp
     assert r.resumed_from == 600 and r.steps == 900
     assert read_metadata(tmp_path / "policy_final.zip")["steps"] == 900
     # the run's time is the whole run's, the first session's up to its checkpoint included
-    # (it was the last session's alone, beside the whole run's episodes); the first term
-    # alone, 600 of the 900 steps, is more than half the second session's
-    assert kept > 0.5 * leg and kept < r.wall_seconds <= kept + leg
+    # (it was the last session's alone, beside the whole run's episodes): more than the
+    # second session took as a whole, which its own count (from after the checks of its
+    # settings) cannot be
+    assert kept < r.wall_seconds <= kept + leg and r.wall_seconds > leg
     summary = json.loads((tmp_path / "training_summary.json").read_text())
     assert summary["wall_seconds"] == r.wall_seconds
     # a finished run is not redone; other settings in the same folder are refused
@@ -1162,13 +1163,29 @@ def test_base_controller_round_trips_and_a_policy_refuses_another_base(tmp_path,
             dst.writestr(item, data)
     with pytest.raises(ParameterError, match="offset-free MPC of an earlier version"):
         AC2MPCController(old, ReferencePath.straight(), SpeedProfile.constant(3.0))
-    # the same policy said to be the plain MPC's loads: the field matters on that base only
+    # the same policy said to be the plain MPC's: its record of the controller it trained in
+    # (the offset-free MPC's settings) is refused on the MPC; with the MPC's record it loads,
+    # the base input field mattering on the offset-free MPC only; with one MPC weight other
+    # than this version's (its defaults retuned since the training, say) it is refused
+    from ac2mpc.control.bases import controller_record
+
+    def relabelled(meta: dict):
+        with zipfile.ZipFile(policy) as src, zipfile.ZipFile(tmp_path / "mpc.zip", "w") as dst:
+            for item in src.namelist():
+                dst.writestr(item, json.dumps(meta) if item == META_NAME else src.read(item))
+        return tmp_path / "mpc.zip"
+
+    assert meta["controller"] == controller_record("ac2mpc", "offset-free-mpc")
     meta["base"] = "mpc"
-    with zipfile.ZipFile(policy) as src, zipfile.ZipFile(tmp_path / "mpc.zip", "w") as dst:
-        for item in src.namelist():
-            dst.writestr(item, json.dumps(meta) if item == META_NAME else src.read(item))
-    assert isinstance(AC2MPCController(tmp_path / "mpc.zip", ReferencePath.straight(),
+    with pytest.raises(ParameterError, match="was trained around another controller than this "
+                                             r"version builds \(base settings"):
+        AC2MPCController(relabelled(meta), ReferencePath.straight(), SpeedProfile.constant(3.0))
+    meta["controller"] = controller_record("ac2mpc", "mpc")
+    assert isinstance(AC2MPCController(relabelled(meta), ReferencePath.straight(),
                                        SpeedProfile.constant(3.0)).base, MPCController)
+    meta["controller"]["mpc"]["q"][0] = 5.0
+    with pytest.raises(ParameterError, match=r"\(mpc: q = \[5\.0, .* in the policy, \[1\.0, "):
+        AC2MPCController(relabelled(meta), ReferencePath.straight(), SpeedProfile.constant(3.0))
     # a finished old run is not reported as done: re-running its command refuses it
     os.replace(policy, tmp_path / "new.zip")
     os.replace(old, policy)

@@ -246,11 +246,11 @@ def test_profile_headers_are_matched_without_case_spaces_or_bom(tmp_path, capsys
 
 def test_a_path_far_from_the_start_is_refused(tmp_path):
     path = tmp_path / "far.csv"
-    path.write_text("x_m,y_m\n1e9,1e9\n1e9,2e9\n")
+    path.write_text("x_m,y_m\n1e6,1e6\n1e6,2e6\n")
     res = run_cli("simulate", "--controller", "mpc", "--terrain", "rigid", "--path", str(path),
                   "--duration", "2", "--out", str(tmp_path / "o"))
     assert res.returncode == 2 and "Traceback" not in res.stderr
-    assert "passes 1e+09 m from the vehicle's start at (0, 0)" in res.stderr
+    assert "passes 1e+06 m from the vehicle's start at (0, 0)" in res.stderr
     assert not (tmp_path / "o").exists()
     # a path that starts ahead of the vehicle, in line with it, is fine: it drives onto it
     ahead = tmp_path / "ahead.csv"
@@ -432,6 +432,16 @@ def test_a_run_that_cannot_do_what_it_is_asked_is_warned_of(tmp_path, capsys):
     assert len(lines) == 2, lines
     assert "asks 0 m/s at s = 20 m" in lines[0] and "never driven" in lines[0]
     assert "radius of 3 m" in lines[1] and "tighter than the vehicle can turn" in lines[1]
+    assert "noise in the coordinates" not in lines[1]  # a true U-turn, to one side
+    # a smooth curve logged every 5 cm to 1 cm (a GPS log) reads as turns of 0.3 m: said so
+    x = np.arange(0.0, 300.0, 0.05)
+    log = tmp_path / "log.csv"
+    log.write_text("x_m,y_m\n" + "".join(f"{a:.2f},{2 * (1 - math.cos(2 * math.pi * a / 60)):.2f}\n"
+                                         for a in x))
+    res = run_cli("simulate", "--controller", "mpc", "--plant", "kinematic", "--path",
+                  str(log), "--duration", "1", "--out", str(tmp_path / "g"))
+    assert res.returncode == 0 and "noise in the coordinates of a densely sampled path" in \
+        res.stderr, res.stderr[-500:]
     slick = tmp_path / "slick.toml"
     slick.write_text("bekker_kphi = 1.5e6\nbekker_kc = 0\nbekker_n = 1.1\nmohr_cohesion = 0\n"
                      "mohr_friction_deg = 0.01\njanosi_shear = 0.025\n"

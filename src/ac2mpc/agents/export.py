@@ -18,7 +18,6 @@ import json
 import os
 import tempfile
 import warnings
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -33,15 +32,14 @@ from ac2mpc.agents.policy import (
     read_metadata,
 )
 from ac2mpc.agents.recipes import RECIPE_FIELDS
-from ac2mpc.control.bases import controller_settings
-from ac2mpc.control.mpc import MPCConfig
+from ac2mpc.control.bases import controller_record
 from ac2mpc.control.reference import ReferencePath, SpeedProfile
 from ac2mpc.deploy import CONTROLLER_FILE, FORMAT, POLICY_FILE, record_digest
 from ac2mpc.envs.observations import CLIP, ObservationBuilder
 from ac2mpc.errors import ParameterError
 from ac2mpc.files import PARTIAL_SUFFIX, claim_output, write_json
 from ac2mpc.soil.params import PRESETS
-from ac2mpc.vehicle.plant import CONTROL_PERIOD, Plant
+from ac2mpc.vehicle.plant import Plant
 
 TOLERANCE = 1e-5
 """Largest difference allowed between the ONNX and torch actions (of a range of 2). The two
@@ -124,11 +122,8 @@ def export_policy(policy: str | Path, out: str | Path) -> dict[str, Any]:
         "base_input": meta.get("base_input") if agent == "ac2mpc" else None,
         # the base's settings: the MPC's (which the deployment uses), and those it is built
         # with beyond them (which the deployment checks); the PID has no MPC
-        "mpc": (asdict(MPCConfig()) if agent == "ac2mpc" and policy_base(meta) != "pid"
-                else None),
-        "base_settings": controller_settings(agent, policy_base(meta)),
-        # the period its histories are steps of (trainings run at the plant's one)
-        "control_period_s": CONTROL_PERIOD,
+        # as this version builds them: load_policy refused a policy that recorded others
+        **controller_record(agent, policy_base(meta)),
         "recipe": meta.get("recipe"),
         "training": {k: meta.get(k) for k in ("seed", "steps", "terrain", "recipe",
                                               *RECIPE_FIELDS, "reward_weights", "health")},

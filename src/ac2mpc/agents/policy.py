@@ -10,7 +10,13 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
-from ac2mpc.control.bases import DEFAULT_BASE, check_base, check_base_input
+from ac2mpc.control.bases import (
+    DEFAULT_BASE,
+    check_base,
+    check_base_input,
+    controller_record,
+    settings_differ,
+)
 from ac2mpc.deploy import CONTROLLER_FILE
 from ac2mpc.envs.observations import (
     ObservationBuilder,
@@ -18,7 +24,7 @@ from ac2mpc.envs.observations import (
     check_compensate,
     obs_size,
 )
-from ac2mpc.errors import ParameterError
+from ac2mpc.errors import ParameterError, settings_differences
 from ac2mpc.files import write_atomic
 
 META_NAME = "ac2mpc.json"
@@ -99,6 +105,36 @@ def check_policy_base_input(meta: dict[str, Any], path: str | Path) -> None:
     check_base_input(policy_base(meta), meta.get("base_input"), f"policy {str(path)!r}")
 
 
+def check_policy_controller(meta: dict[str, Any], path: str | Path) -> None:
+    """Refuse a policy whose training recorded another controller around it than this
+    version builds (:func:`ac2mpc.control.bases.controller_record`: the MPC's settings, the
+    base's beyond them, the control period): retuned defaults would run it around a
+    controller it did not learn on. Policies from before 2026-12-18 recorded none: not
+    checked."""
+    recorded = meta.get("controller")
+    if not isinstance(recorded, dict):
+        return
+    built = controller_record(meta.get("agent"), policy_base(meta))
+    differs = []
+    for key in ("mpc", "control_period_s"):
+        if key in recorded and recorded[key] != built[key]:
+            if isinstance(recorded[key], dict) and isinstance(built[key], dict):
+                names, _ = settings_differences(recorded[key], built[key])
+                differs.append(f"{key}: " + ", ".join(
+                    f"{k} = {recorded[key].get(k)!r} in the policy, {built[key].get(k)!r} now"
+                    for k in names))
+            else:
+                differs.append(f"{key} = {recorded[key]!r} in the policy, {built[key]!r} now")
+    if "base_settings" in recorded and settings_differ(recorded["base_settings"],
+                                                        built["base_settings"]):
+        differs.append(f"base settings {recorded['base_settings']} in the policy, "
+                       f"{built['base_settings']} now")
+    if differs:
+        raise ParameterError(f"policy {str(path)!r} was trained around another controller "
+                             f"than this version builds ({'; '.join(differs)}): it would run "
+                             "around a controller it did not learn on (train it again)")
+
+
 def policy_compensate(meta: dict[str, Any]) -> str:
     """What a policy corrects; policies from before lateral compensation: the throttle."""
     return meta.get("compensate", "throttle")
@@ -112,6 +148,7 @@ def policy_metadata(path: str | Path, agent: str) -> dict[str, Any]:
     if meta.get("agent") != agent:
         raise ParameterError(f"policy {str(path)!r} was trained for agent {meta.get('agent')!r}, "
                              f"not {agent!r}")
+    check_policy_controller(meta, path)
     return meta
 
 

@@ -47,7 +47,7 @@ from ac2mpc.agents.policy import (
 )
 from ac2mpc.agents.recipes import LR_SCHEDULES, RECIPE_FIELDS, RECIPES
 from ac2mpc.agents.update_kernel import PPO_UPDATES
-from ac2mpc.control.bases import BASE_INPUT, DEFAULT_BASE, check_base
+from ac2mpc.control.bases import BASE_INPUT, DEFAULT_BASE, check_base, controller_record
 from ac2mpc.control.reference import SpeedProfile
 from ac2mpc.envs.observations import ObservationBuilder, check_agent, check_compensate
 from ac2mpc.envs.rewards import RewardWeights
@@ -905,7 +905,10 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
             **({"base": cfg.base, "base_input": BASE_INPUT} if cfg.agent == "ac2mpc" else {}),
             **{name: getattr(cfg, name) for name in RECIPE_FIELDS},
             "net_arch": list(cfg.net_arch), "activation": cfg.activation,
-            "ppo_update": cfg.ppo_update, "reward_weights": cfg.reward_weights.to_dict()}
+            "ppo_update": cfg.ppo_update, "reward_weights": cfg.reward_weights.to_dict(),
+            # what the policy learned to run in (load_policy refuses another build of it)
+            "controller": controller_record(cfg.agent, cfg.base if cfg.agent == "ac2mpc"
+                                            else None)}
     rows = _read_curve(curve_file)
     validation: list[list[float]] = []
     rollbacks: list[int] = []

@@ -115,5 +115,32 @@ def controller_settings(agent: str, base: str | None) -> dict[str, Any] | None:
         "steering": steering_settings()}
 
 
+def controller_record(agent: str, base: str | None) -> dict[str, Any]:
+    """The controller a policy of ``agent`` on ``base`` runs in, as this version builds it,
+    in JSON's types: the MPC's settings (None where no MPC runs: the PID base, the
+    standalone agent), the settings beyond them (:func:`controller_settings`) and the
+    control period [s]. A training records it in its policies, an export in its record."""
+    import json
+
+    uses_mpc = agent == "ac2mpc" and (base or DEFAULT_BASE) != "pid"
+    return json.loads(json.dumps({
+        "mpc": asdict(MPCConfig()) if uses_mpc else None,
+        "base_settings": controller_settings(agent, base),
+        "control_period_s": CONTROL_PERIOD}))
+
+
+def settings_differ(recorded: Any, built: Any) -> bool:
+    """Whether recorded base settings (:func:`controller_settings`, of a policy or an export)
+    differ from those this version builds, compared on what the record holds: records before
+    2026-12-18 held neither the MPC's command without a solution (the MPC base: no settings
+    at all) nor the offset-free MPC's steering-gain estimator."""
+    if recorded is None:
+        return built is not None and set(built) != {"brake_command"}
+    if isinstance(recorded, dict) and isinstance(built, dict):
+        return any(k not in built or recorded[k] != built[k] for k in recorded)
+    return recorded != built
+
+
 __all__ = ["BASES", "BASE_INPUT", "DEFAULT_BASE", "base_settings", "check_base",
-           "check_base_input", "controller_settings", "make_base", "steering_settings"]
+           "check_base_input", "controller_record", "controller_settings", "make_base",
+           "settings_differ", "steering_settings"]

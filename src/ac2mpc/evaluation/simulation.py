@@ -104,11 +104,19 @@ def start_warnings(path: ReferencePath, profile: SpeedProfile) -> list[str]:
     curvature = np.abs(path.vertex_curvature)
     if len(curvature) and curvature.max() > 1.0 / radius:
         k = int(np.argmax(curvature))
+        # a dense log with rounding noise (GPS) turns by its noise over centimetres, to
+        # either side in turn
+        near = path.vertex_curvature[max(1, k - 5):k + 6]
+        noisy = (min(path.seg_len[k - 1], path.seg_len[min(k, len(path.seg_len) - 1)]) < 0.5
+                 and near.max() > 0.0 > near.min())
+        hint = (" (its points there are under 0.5 m apart and turn to either side in turn: "
+                "noise in the coordinates of a densely sampled path, a GPS log say; smooth it "
+                "or keep points about a metre apart)" if noisy else "")
         out.append(f"warning: path {path.name!r} turns with a radius of "
                    f"{1.0 / curvature[k]:.3g} m at s = {path.s[k]:.4g} m, tighter than the "
                    f"vehicle can turn (the bicycle model's {radius:.2f} m at the "
                    f"steering limit of {STEERING.max_angle:g} rad; on soil it turns wider): no "
-                   "controller can follow it there")
+                   f"controller can follow it there{hint}")
     return out
 
 
