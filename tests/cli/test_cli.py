@@ -569,10 +569,19 @@ def test_paths_and_courses_the_model_reads_otherwise_are_warned_of(tmp_path):
                   "1", "--out", str(tmp_path / "c"))
     assert res.returncode == 0 and "changes its grade from 0% to 100% at x = 5 m, a crease " \
         "of 45 deg" in res.stderr, res.stderr[-500:]
-    # the built-in course's creases of 5.7 deg are not reported
+    # the built-in course's creases of 5.7 deg are not reported, nor soil changes
     res = run_cli("simulate", "--controller", "mpc", "--terrain", "mixed-course",
                   "--duration", "1", "--out", str(tmp_path / "d"))
-    assert res.returncode == 0 and "crease" not in res.stderr, res.stderr[-500:]
+    assert res.returncode == 0 and "warning" not in res.stderr, res.stderr[-500:]
+    # soil onto rigid ground: the wheel left a 6.8 cm rut into the slab in one step (a load
+    # of 6 kN became 26 kN, and the wheel bounced off the ground)
+    slab = tmp_path / "slab.toml"
+    slab.write_text('[[segment]]\nx_m = -10.0\nsoil = "terrain-1"\n\n[[segment]]\n'
+                    'x_m = 10.0\nsoil = "rigid"\n')
+    res = run_cli("simulate", "--controller", "mpc", "--terrain", str(slab), "--duration",
+                  "1", "--out", str(tmp_path / "e"))
+    assert res.returncode == 0 and "goes from soil onto rigid ground at x = 10 m" in \
+        res.stderr, res.stderr[-500:]
 
 
 SHUTDOWN_SIGNALS = """

@@ -271,6 +271,19 @@ def test_mixed_soil_under_a_wheel_takes_each_nodes_own_soil():
     assert min(sink.values()) < s < max(sink.values())
 
 
+def test_a_split_of_one_soil_changes_nothing_at_the_boundary_behind():
+    """A wheel whose patch reaches a boundary behind it (terrain-3 | terrain-1) took one soil
+    for all its nodes when the next segment's start, of the same soil, lay within its radius
+    ahead: a split that changes nothing moved the speed by 2e-3 m/s. Now it changes the
+    course's arithmetic only (1e-12 m/s measured: the segments' starts are sums)."""
+    t1, t3 = PRESETS["terrain-1"], PRESETS["terrain-3"]
+    speeds = []
+    for extra in ((), ((10.3, t1, 0.0),)):
+        plant = Plant(course((-20.0, t3, 0.0), (10.0, t1, 0.0), *extra))
+        speeds.append([plant.step(0.4).speed for _ in range(100)])  # 9.9 s, past x = 10.3
+    assert np.max(np.abs(np.subtract(*speeds))) < 1e-9
+
+
 def test_as_course_wraps_uniform_terrains():
     c = as_course(PRESETS["terrain-1"])
     assert c.uniform and c.segments[0].grade_percent == 0.0

@@ -27,7 +27,7 @@ from ac2mpc.evaluation.metrics import tracking_metrics
 from ac2mpc.evaluation.rollout import RolloutResult, rollout, warm_up
 from ac2mpc.evaluation.trace import plant_summary
 from ac2mpc.files import write_json
-from ac2mpc.soil.params import Terrain
+from ac2mpc.soil.params import RigidGround, Terrain
 from ac2mpc.vehicle.kinematic import KinematicPlant
 from ac2mpc.vehicle.params import STEERING
 from ac2mpc.vehicle.plant import TOP_SPEED, Plant
@@ -134,17 +134,30 @@ vehicle pitches over it within a wheelbase; the built-in course's creases are 5.
 
 
 def course_warnings(terrain) -> list[str]:
-    """A course with creases steeper than MAX_CREASE_DEG (the first of them)."""
+    """A course with creases steeper than MAX_CREASE_DEG, and one where soil gives way to a
+    rigid segment (the first of each): there the plant's wheel, in its rut, takes the rigid
+    surface at once (docs/plant.md, what courses leave out)."""
     segments = getattr(terrain, "segments", ())
-    for before, after in zip(segments, segments[1:], strict=False):
+    out = []
+    pairs = list(zip(segments, segments[1:], strict=False))
+    for before, after in pairs:
         crease = math.degrees(abs(after.angle - before.angle))
         if crease > MAX_CREASE_DEG:
-            return [f"warning: course {terrain.name!r} changes its grade from "
-                    f"{before.grade_percent:g}% to {after.grade_percent:g}% at x = "
-                    f"{after.x_m:g} m, a crease of {crease:.0f} deg: the plant switches the "
-                    "ground's pitch and gravity there at once (a vehicle pitches over it "
-                    f"within a wheelbase), so it is approximate above {MAX_CREASE_DEG:g} deg"]
-    return []
+            out.append(f"warning: course {terrain.name!r} changes its grade from "
+                       f"{before.grade_percent:g}% to {after.grade_percent:g}% at x = "
+                       f"{after.x_m:g} m, a crease of {crease:.0f} deg: the plant switches the "
+                       "ground's pitch and gravity there at once (a vehicle pitches over it "
+                       f"within a wheelbase), so it is approximate above {MAX_CREASE_DEG:g} deg")
+            break
+    for before, after in pairs:
+        if isinstance(after.soil, RigidGround) and not isinstance(before.soil, RigidGround):
+            out.append(f"warning: course {terrain.name!r} goes from soil onto rigid ground at "
+                       f"x = {after.x_m:g} m: a wheel takes the rigid surface at once when its "
+                       "centre crosses, from the depth of its rut (centimetres: a load peak "
+                       "of several times the wheel's and a bounce), where a tyre climbs the "
+                       "slab's edge; the run is approximate there")
+            break
+    return out
 
 
 def min_turn_radius() -> float:

@@ -380,7 +380,9 @@ def _wheel_forces(state, p, keys, slots, data, meta, course, soils, rows, work, 
                 if nxt >= 0 and nxt != here:
                     hi = nxt
                     boundary = course[k + 1, CS.S0]
-            elif k > 0 and course[k, CS.S0] > xw - rw:
+            # the boundary behind, unless one ahead took the patch's second soil (a boundary
+            # ahead to the same soil or a rigid segment once hid the one behind)
+            if boundary == math.inf and k > 0 and course[k, CS.S0] > xw - rw:
                 prv = int(course[k - 1, CS.SOIL])
                 if prv >= 0 and prv != here:
                     lo = prv
