@@ -99,6 +99,45 @@ def test_deployed_and_torch_controllers_agree_step_by_step(exported):
     assert shadow_difference(torch_ctl, deployed, Plant(PRESETS["terrain-3"]), 100) <= 1e-6
 
 
+@pytest.mark.parametrize(("agent", "base"), [("ac", None), ("ac2mpc", "mpc"),
+                                           ("ac2mpc", "pid"), ("ac2mpc", "offset-free-mpc")])
+def test_every_agent_and_base_deploys_as_trained(exported, tmp_path, agent, base):
+    """The shadow comparison for the standalone agent and each base, with the last policy
+    of a training (its best-validated one, ``policy_final.zip``, was the untrained one of
+    step 0 in these short runs: corrections near 0 compare little)."""
+    from ac2mpc.agents.controllers import AC2MPCController, ACController
+    from ac2mpc.agents.export import export_policy
+    from ac2mpc.deploy import DeployedController
+    from ac2mpc.scenarios import s_curve_path, varying_profile
+    from ac2mpc.soil.params import PRESETS
+    from ac2mpc.vehicle.plant import Plant
+
+    if base in (None, "mpc"):
+        policy = exported[agent][0] / "train" / "policy_last.zip"
+    else:
+        train(TrainConfig(agent, 600, seed=7, base=base, **SMALL), tmp_path / "train")
+        policy = tmp_path / "train" / "policy_last.zip"
+    export_policy(policy, tmp_path / "model")
+    path, profile = s_curve_path(), varying_profile()
+    cls = AC2MPCController if agent == "ac2mpc" else ACController
+    torch_ctl = cls(policy, path, profile)
+    deployed = DeployedController(tmp_path / "model", path, profile)
+    assert deployed.base_name == (base or "mpc") if agent == "ac2mpc" else True
+    # the policy acts: its correction (AC: its throttle) is not near 0 somewhere in the run
+    plant = Plant(PRESETS["terrain-1"])
+    m = plant.reset()
+    torch_ctl.reset()
+    largest = 0.0
+    for _ in range(60):
+        c = torch_ctl.act(m)
+        largest = max(largest, abs(torch_ctl.compensation.last_correction or 0.0))
+        m = plant.step(c.pedal, c.steer_rate)
+    assert largest > 1e-3
+    # float32 rounding of the network (the export's own check allows 1e-5)
+    torch_ctl.reset()
+    assert shadow_difference(torch_ctl, deployed, Plant(PRESETS["terrain-1"]), 60) <= 1e-6
+
+
 def shadow_difference(torch_ctl, deployed, plant, steps: int) -> float:
     """The largest command difference when both controllers see the measurements of one
     run that the torch controller drives."""
