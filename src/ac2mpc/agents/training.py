@@ -382,6 +382,8 @@ def _make_env(cfg: TrainConfig, rank: int):
                                compensate=cfg.compensate,
                                max_lateral_error=cfg.max_lateral_error,
                                path="straight" if cfg.compensate == "throttle" else "curved")
+        # replaced by SB3's own seed + rank when the model is built (set_random_seed): with
+        # several environments, neighbouring seeds share streams (docs/method.md, Statistics)
         env.reset(seed=cfg.seed * 1000 + rank)
         return env
 

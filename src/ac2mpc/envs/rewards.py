@@ -117,7 +117,7 @@ class RewardWeights:
     reward median 184.8 / 176.4 / 140.6 / 96.4: priced, the jerk does not fall and the
     tracking gets worse. Most of the launch's jerk is the plant's, not the command's: a
     constant pedal from rest on terrain-1 (the plant alone, 3 s) gives a largest jerk of
-    7.3 / 13.6 / 22.1 / 19.6 m/s^3 at 0.3 / 0.5 / 0.7 / 1.0 as the wheels climb out of their
+    7.6 / 13.6 / 22.1 / 19.6 m/s^3 at 0.3 / 0.5 / 0.7 / 1.0 as the wheels climb out of their
     settling ruts, and a squared jerk summed over the first second of 195 / 487 / 641 / 692
     (m/s^3)^2 (134 at 0.2, where the vehicle does not move: the settling itself); a launch
     as gentle as 0.5 reaches 1.65 m/s after 1 s against 2.91 at full pedal."""
