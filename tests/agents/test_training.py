@@ -186,17 +186,20 @@ def test_interrupted_training_resumes_from_its_last_checkpoint(tmp_path, monkeyp
     assert state["steps"] == 600 and not state["finished"]  # the last checkpoint
     assert not (tmp_path / "policy_final.zip").exists()
     monkeypatch.setattr(speed_tracking.SpeedTrackingEnv, "step", real_step)
-    kept = read_metadata(tmp_path / "checkpoint.zip")["wall_seconds"]  # the first 600 steps'
+    # the first session's time up to its checkpoint, recorded there; made 1000 s (as if that
+    # session had been slow) so that the sum is told apart from the second session's alone
+    checkpoint = tmp_path / "checkpoint.zip"
+    assert read_metadata(checkpoint)["wall_seconds"] > 0.0
+    _with_metadata(checkpoint, tmp_path / "edited.zip", lambda m: {**m, "wall_seconds": 1000.0})
+    os.replace(tmp_path / "edited.zip", checkpoint)
     t0 = time.perf_counter()
     r = train(cfg, tmp_path)
     leg = time.perf_counter() - t0
     assert r.resumed_from == 600 and r.steps == 900
     assert read_metadata(tmp_path / "policy_final.zip")["steps"] == 900
     # the run's time is the whole run's, the first session's up to its checkpoint included
-    # (it was the last session's alone, beside the whole run's episodes): more than the
-    # second session took as a whole, which its own count (from after the checks of its
-    # settings) cannot be
-    assert kept < r.wall_seconds <= kept + leg and r.wall_seconds > leg
+    # (it was the last session's alone, beside the whole run's episodes)
+    assert 1000.0 < r.wall_seconds <= 1000.0 + leg
     summary = json.loads((tmp_path / "training_summary.json").read_text())
     assert summary["wall_seconds"] == r.wall_seconds
     # a finished run is not redone; other settings in the same folder are refused
