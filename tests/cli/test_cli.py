@@ -429,10 +429,12 @@ def test_a_run_that_cannot_do_what_it_is_asked_is_warned_of(tmp_path, capsys):
                   str(tmp_path / "a"))
     assert res.returncode == 0, res.stderr[-500:]
     lines = res.stderr.strip().splitlines()
-    assert len(lines) == 2, lines
+    assert len(lines) == 3, lines
     assert "asks 0 m/s at s = 20 m" in lines[0] and "never driven" in lines[0]
-    assert "radius of 3 m" in lines[1] and "tighter than the vehicle can turn" in lines[1]
-    assert "noise in the coordinates" not in lines[1]  # a true U-turn, to one side
+    # into the 3 m turn from the straight at 3 m/s: faster than the steering can turn too
+    assert "asks the steering to turn at up to" in lines[1]
+    assert "radius of 3 m" in lines[2] and "tighter than the vehicle can turn" in lines[2]
+    assert "noise in the coordinates" not in lines[2]  # a true U-turn, to one side
     # a smooth curve logged every 5 cm to 1 cm (a GPS log) reads as turns of 0.3 m: said so
     x = np.arange(0.0, 300.0, 0.05)
     log = tmp_path / "log.csv"
@@ -569,6 +571,14 @@ def test_paths_and_courses_the_model_reads_otherwise_are_warned_of(tmp_path):
                   "1", "--out", str(tmp_path / "c"))
     assert res.returncode == 0 and "changes its grade from 0% to 100% at x = 5 m, a crease " \
         "of 45 deg" in res.stderr, res.stderr[-500:]
+    # the tight S-curve at 4.5 m/s (scenario 5A) asks the steering for 0.14 rad/s, nearly
+    # three times its limit; at 1.5 m/s it does not (0.048)
+    for speed, warned in (("4.5", True), ("1.5", False)):
+        res = run_cli("simulate", "--controller", "mpc", "--plant", "kinematic", "--path",
+                      "tight-s-curve", "--profile", f"constant:{speed}", "--duration", "1",
+                      "--out", str(tmp_path / f"t{speed}"))
+        assert res.returncode == 0 and ("asks the steering to turn at up to 0.143 rad/s"
+                                        in res.stderr) is warned, res.stderr[-500:]
     # the built-in course's creases of 5.7 deg are not reported, nor soil changes
     res = run_cli("simulate", "--controller", "mpc", "--terrain", "mixed-course",
                   "--duration", "1", "--out", str(tmp_path / "d"))

@@ -100,6 +100,22 @@ def start_warnings(path: ReferencePath, profile: SpeedProfile) -> list[str]:
                    "not a curve; the controllers round it over the adjacent half segments "
                    "and the lateral error is measured to the corner itself (give the turn as "
                    "points along an arc)")
+    if len(path.vertex_curvature) > 3:
+        # the steering angle the bicycle needs between two inner vertices, changed at the
+        # profile's speed there (the ends' curvature is set to 0: left out)
+        angle = np.arctan(WHEELBASE * path.vertex_curvature[1:-1])
+        middle = 0.5 * (path.s[1:-2] + path.s[2:-1])
+        rate = np.abs(np.diff(angle)) / path.seg_len[1:-1] * np.interp(middle, profile.s,
+                                                                        profile.v)
+        over = np.flatnonzero(rate > STEERING.max_rate)
+        if len(over):
+            k = int(over[0])
+            out.append(f"warning: path {path.name!r} asks the steering to turn at up to "
+                       f"{rate.max():.3g} rad/s at the profile's speed, first at s = "
+                       f"{middle[k]:.4g} m ({rate[k]:.3g} rad/s at "
+                       f"{np.interp(middle[k], profile.s, profile.v):g} m/s), above the "
+                       f"steering's rate limit of {STEERING.max_rate:g} rad/s: the vehicle runs "
+                       "wide there, whatever the controller")
     radius = min_turn_radius()
     curvature = np.abs(path.vertex_curvature)
     if len(curvature) and curvature.max() > 1.0 / radius:
