@@ -1115,6 +1115,22 @@ def test_no_rollback_is_decided_where_no_rollout_follows(tmp_path, monkeypatch):
     assert r.health["rollbacks"] == [] and loaded == []
 
 
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="SB3 reseeds environment k of a run with seed + k, "
+                   "so neighbouring seeds share streams (docs/method.md, Statistics); the "
+                   "fix changes every learned figure and waits for their measurement")
+def test_two_seeds_draw_disjoint_episode_references(tmp_path):
+    """Seeds are the unit of the statistics: two seeds' runs must not share their episodes'
+    reference draws. With four environments, seed 1's environment k draws what seed 0's
+    environment k + 1 draws (a review found 6 of 8 references in common)."""
+    from ac2mpc.agents.training import CURVE_FILE, _read_curve
+
+    refs = []
+    for seed in (0, 1):
+        train(TrainConfig("ac2mpc", 900, seed=seed, **SMALL), tmp_path / str(seed))
+        refs.append({round(r[4], 9) for r in _read_curve(tmp_path / str(seed) / CURVE_FILE)})
+    assert refs[0] and refs[1] and not refs[0] & refs[1]
+
+
 def test_the_linear_schedule_stops_at_zero():
     """SB3's progress remaining falls below 0 in the rollout it runs past ``steps``: the
     learning rate is 0 there, not negative (a negative one climbs the loss)."""
