@@ -331,9 +331,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     controllers = (None if args.controllers is None
                    else [c.strip() for c in args.controllers.split(",") if c.strip()])
-    path = resolve_path(args.path)
+    path, profile = resolve_path(args.path), resolve_profile(args.profile)
     check_path_start(path)  # before the warnings: a refusal is the only line
-    for warning in (*start_warnings(path, resolve_profile(args.profile)),
+    for warning in (*start_warnings(path, profile),
                     *course_warnings(resolve_terrain(args.terrain))):
         print(f"ac2mpc: {warning}", file=sys.stderr)
     rows = evaluate(args.policies, args.terrain, args.profile, args.path, controllers,
@@ -351,7 +351,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         print(f"ac2mpc: warning: {len(off)} of {len(rows)} runs left the path (largest lateral "
               f"error above {OFF_PATH_M:g} m: {', '.join(off[:4])}{more}): their speed errors "
               "are not those of following it", file=sys.stderr)
-    beyond = beyond_ends_warning(rows, path.name, resolve_profile(args.profile).name)
+    beyond = beyond_ends_warning(rows, path.name, profile.name)
     if beyond:
         print(f"ac2mpc: {beyond}", file=sys.stderr)
     out = Path(args.out)

@@ -80,16 +80,19 @@ def check_seed(name: str, value: object) -> int:
     return int(value)
 
 
-def settings_differences(stored: dict, asked: dict) -> tuple[list[str], str]:
+def settings_differences(stored: dict, asked: dict,
+                         labels: tuple[str, str] = ("in the folder", "asked"),
+                         ) -> tuple[list[str], str]:
     """The settings whose value in a run folder (``stored``) is not the one asked for, by
-    name, and a phrase that shows both values of each (long values shortened): for the
-    error that refuses to resume a folder with other settings."""
+    name, and a phrase that shows both values of each (long values shortened), each labelled
+    by ``labels``: for the error that refuses to resume a folder with other settings (or to
+    run a policy recorded with other settings than this version's)."""
 
     def shown(value: object) -> str:
         text = repr(value)
         return text if len(text) <= 40 else text[:37] + "..."
 
     names = sorted(k for k in set(stored) | set(asked) if stored.get(k) != asked.get(k))
-    phrase = "; ".join(f"{k} = {shown(stored.get(k))} in the folder, {shown(asked.get(k))} "
-                       "asked" for k in names)
+    phrase = "; ".join(f"{k} = {shown(stored.get(k))} {labels[0]}, {shown(asked.get(k))} "
+                       f"{labels[1]}" for k in names)
     return names, phrase

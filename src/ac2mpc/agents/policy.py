@@ -119,10 +119,9 @@ def check_policy_controller(meta: dict[str, Any], path: str | Path) -> None:
     for key in ("mpc", "control_period_s"):
         if key in recorded and recorded[key] != built[key]:
             if isinstance(recorded[key], dict) and isinstance(built[key], dict):
-                names, _ = settings_differences(recorded[key], built[key])
-                differs.append(f"{key}: " + ", ".join(
-                    f"{k} = {recorded[key].get(k)!r} in the policy, {built[key].get(k)!r} now"
-                    for k in names))
+                _, values = settings_differences(recorded[key], built[key],
+                                                 ("in the policy", "now"))
+                differs.append(f"{key}: {values}")
             else:
                 differs.append(f"{key} = {recorded[key]!r} in the policy, {built[key]!r} now")
     if "base_settings" in recorded and settings_differ(recorded["base_settings"],

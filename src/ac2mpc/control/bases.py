@@ -16,6 +16,7 @@ offset-free MPC's observer predicts with it).
 from __future__ import annotations
 
 import inspect
+import json
 from dataclasses import asdict
 from typing import Any
 
@@ -120,8 +121,6 @@ def controller_record(agent: str, base: str | None) -> dict[str, Any]:
     in JSON's types: the MPC's settings (None where no MPC runs: the PID base, the
     standalone agent), the settings beyond them (:func:`controller_settings`) and the
     control period [s]. A training records it in its policies, an export in its record."""
-    import json
-
     uses_mpc = agent == "ac2mpc" and (base or DEFAULT_BASE) != "pid"
     return json.loads(json.dumps({
         "mpc": asdict(MPCConfig()) if uses_mpc else None,

@@ -204,26 +204,29 @@ def ends_passed(path: ReferencePath, profile: SpeedProfile, trace) -> dict[str, 
     return ends
 
 
-def end_warning(summary: dict[str, Any]) -> str | None:
-    """A one-line warning if the run went on past its path's end."""
-    t = summary.get("path_end_s")
+def _passed_warning(summary: dict[str, Any], key: str, what: str, beyond: str) -> str | None:
+    """A one-line warning if the run passed ``what`` (at ``summary[key]`` [s]), and what it
+    was measured against from there on (``beyond``)."""
+    t = summary.get(key)
     if t is None:
         return None
-    return (f"warning: the vehicle passed the end of path {summary.get('path')!r} at t = "
-            f"{t:.1f} s of {summary.get('sim_seconds', math.nan):.1f} s; from there on it is "
-            "measured against the path's straight continuation (a longer path, or a shorter "
-            "--duration)")
+    return (f"warning: the vehicle passed {what} at t = {t:.1f} s of "
+            f"{summary.get('sim_seconds', math.nan):.1f} s; from there on {beyond}")
+
+
+def end_warning(summary: dict[str, Any]) -> str | None:
+    """A one-line warning if the run went on past its path's end."""
+    return _passed_warning(summary, "path_end_s", f"the end of path {summary.get('path')!r}",
+                           "it is measured against the path's straight continuation (a "
+                           "longer path, or a shorter --duration)")
 
 
 def profile_end_warning(summary: dict[str, Any]) -> str | None:
     """A one-line warning if the run went on past its profile's last point."""
-    t = summary.get("profile_end_s")
-    if t is None:
-        return None
-    return (f"warning: the vehicle passed the last point of profile "
-            f"{summary.get('profile')!r} at t = {t:.1f} s of "
-            f"{summary.get('sim_seconds', math.nan):.1f} s; from there on its reference is "
-            "the profile's last speed, held (a longer profile, or a shorter --duration)")
+    return _passed_warning(summary, "profile_end_s",
+                           f"the last point of profile {summary.get('profile')!r}",
+                           "its reference is the profile's last speed, held (a longer "
+                           "profile, or a shorter --duration)")
 
 
 def beyond_ends_warning(rows: list[dict[str, Any]], path: str, profile: str) -> str | None:
