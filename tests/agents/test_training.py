@@ -1115,14 +1115,10 @@ def test_no_rollback_is_decided_where_no_rollout_follows(tmp_path, monkeypatch):
     assert r.health["rollbacks"] == [] and loaded == []
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="SB3 reseeds environment k of a run with seed + k, so neighbouring "
-                          "seeds share streams (docs/method.md, Statistics); the fix changes "
-                          "every learned figure and waits for their measurement")
 def test_two_seeds_draw_disjoint_episode_references(tmp_path):
     """Seeds are the unit of the statistics: two seeds' runs must not share their episodes'
-    reference draws. With four environments, seed 1's environment k draws what seed 0's
-    environment k + 1 draws (a review found 6 of 8 references in common)."""
+    reference draws. With SB3's seeding alone (environment k: seed + k), seed 1's environment k
+    drew what seed 0's environment k + 1 drew (a review found 6 of 8 references in common)."""
     from ac2mpc.agents.training import CURVE_FILE, _read_curve
 
     refs = []

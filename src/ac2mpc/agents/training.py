@@ -382,9 +382,9 @@ def _make_env(cfg: TrainConfig, rank: int):
                                compensate=cfg.compensate,
                                max_lateral_error=cfg.max_lateral_error,
                                path="straight" if cfg.compensate == "throttle" else "curved")
-        # replaced by SB3's own seed + rank when the model is built (set_random_seed): with
-        # several environments, neighbouring seeds share streams (docs/method.md, Statistics)
-        env.reset(seed=cfg.seed * 1000 + rank)
+        # the stream _train_unchecked gives it again after SB3's set_random_seed (which
+        # seeds environment k with seed + k, so neighbouring seeds would share streams)
+        env.reset(seed=cfg.seed * cfg.envs + rank)
         return env
 
     return make
@@ -986,6 +986,10 @@ def _train_unchecked(cfg: TrainConfig, out: Path) -> TrainResult:
         rows = []
 
     model.update = cfg.ppo_update
+    # Environment k of seed s draws stream s * envs + k, applied at learn's first reset (on
+    # a resumption too, after LeanPPO.load has reseeded them): two seeds share no stream.
+    # SB3's own seeding, seed + k, gave seed s + 1 three of seed s's four streams.
+    vec.seed(cfg.seed * cfg.envs)
     if cfg.action_smoothness > 0.0:  # its pairs' stream starts again on a resumption
         model.smoothness = TemporalSmoothness(cfg.action_smoothness, cfg.batch_size, cfg.seed)
     if cfg.constant_noise_lr:
