@@ -33,6 +33,7 @@ from ac2mpc.agents.update_kernel import PPO_UPDATES
 from ac2mpc.control.bases import BASES, DEFAULT_BASE
 from ac2mpc.control.mpc import MODES as MPC_MODES
 from ac2mpc.control.mpc import QP_SOLVERS, MPCConfig
+from ac2mpc.control.reference import MAX_SMOOTHING
 from ac2mpc.envs.observations import AGENTS, COMPENSATE
 from ac2mpc.errors import DivergenceError, ParameterError, check_range
 from ac2mpc.evaluation.executors import EXECUTORS, MAX_WORKERS, WorkerLost
@@ -61,7 +62,7 @@ from ac2mpc.evaluation.simulation import (
     start_warnings,
 )
 from ac2mpc.files import claim_output
-from ac2mpc.scenarios import resolve_path, resolve_profile
+from ac2mpc.scenarios import resolve_path, resolve_profile, smoothed_spec
 from ac2mpc.soil.params import RigidGround, SoilParams, resolve_terrain
 from ac2mpc.soil.rig import wheel_test
 from ac2mpc.vehicle.params import STEERING
@@ -90,6 +91,12 @@ def _finite(name: str, low: float | None = None, high: float | None = None, **kw
     unit = f" {kw['unit']}" if kw.get("unit") else ""
     parse.allowed = f"{left}{lo}, {hi}{right}{unit}"  # shown by --help
     return parse
+
+
+SMOOTH_PATH = _finite("--smooth-path", 0.0, MAX_SMOOTHING, low_open=True, unit="m")
+SMOOTH_PATH_HELP = ("smooth --path along its arc length by a Gaussian of this standard "
+                    "deviation, for logged paths (GPS) whose coordinate noise reads as "
+                    "curvature; at most a quarter of the path's length [default: none]")
 
 
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -152,6 +159,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    if args.smooth_path is not None:
+        args.path = smoothed_spec(args.smooth_path, args.path)
     if args.plant == "vehicle" and args.terrain is None:
         raise ParameterError("--terrain is required with --plant vehicle")
     if args.plant == "kinematic" and args.terrain is not None:
@@ -329,6 +338,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    if args.smooth_path is not None:
+        args.path = smoothed_spec(args.smooth_path, args.path)
     controllers = (None if args.controllers is None
                    else [c.strip() for c in args.controllers.split(",") if c.strip()])
     path, profile = resolve_path(args.path), resolve_profile(args.profile)
@@ -395,6 +406,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="reference speed: constant:V | varying | FILE.csv (s_m,v_mps)")
     sim.add_argument("--path", default="straight",
                      help="straight | s-curve | tight-s-curve | FILE.csv (x_m,y_m)")
+    sim.add_argument("--smooth-path", type=SMOOTH_PATH, default=None, metavar="SIGMA_M",
+                     help=SMOOTH_PATH_HELP)
     sim.add_argument("--mpc-mode", choices=MPC_MODES, default=None,
                      help="one SQP iteration per step (rti, the default) or converged SQP")
     sim.add_argument("--qp-solver", choices=QP_SOLVERS, default=None,
@@ -495,6 +508,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="reference speed: constant:V | varying | FILE.csv (s_m,v_mps)")
     ev.add_argument("--path", default="s-curve",
                     help="straight | s-curve | tight-s-curve | FILE.csv (x_m,y_m)")
+    ev.add_argument("--smooth-path", type=SMOOTH_PATH, default=None, metavar="SIGMA_M",
+                    help=SMOOTH_PATH_HELP)
     ev.add_argument("--controllers", help="comma-separated, of " + ",".join(EVALUATED)
                     + f" [default: {', '.join(BASELINES)} and every policy found under "
                       "--policies]")

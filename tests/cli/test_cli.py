@@ -444,6 +444,30 @@ def test_a_run_that_cannot_do_what_it_is_asked_is_warned_of(tmp_path, capsys):
                   str(log), "--duration", "1", "--out", str(tmp_path / "g"))
     assert res.returncode == 0 and "noise in the coordinates of a densely sampled path" in \
         res.stderr, res.stderr[-500:]
+    # smoothed (--smooth-path), the same log is the curve again: no warning, and the PID on
+    # soil follows it as closely as the curve itself given every metre (peak lateral errors
+    # 0.0815 and 0.0824 m; 25 m unsmoothed, lost on the 0.3 m "turns"). 5 mm: the smoothed
+    # curve lies sigma^2 kappa / 2 = 1.1 cm inside the true one at its crests (kappa = 0.022
+    # 1/m), where the errors peak; sigma = 2 m, 4.4 cm inside, gives 0.123 m and fails it
+    smooth = tmp_path / "smooth.csv"
+    smooth.write_text("x_m,y_m\n" + "".join(
+        f"{a:.6f},{2 * (1 - math.cos(2 * math.pi * a / 60)):.6f}\n" for a in range(300)))
+    peaks = []
+    for extra in ([], ["--smooth-path", "1"], ["--path", str(smooth)]):
+        args = ["simulate", "--controller", "pid", "--terrain", "terrain-1", "--path",
+                str(log), *extra, "--duration", "30", "--out", str(tmp_path / f"p{len(peaks)}"),
+                "--json"]
+        assert main(args) == 0
+        captured = capsys.readouterr()
+        assert (captured.err == "") == bool(extra), captured.err[-300:]
+        peaks.append(json.loads(captured.out)["max_lateral_error_m"])
+    assert peaks[0] > 1.0 and abs(peaks[1] - peaks[2]) < 5e-3, peaks
+    with pytest.raises(SystemExit) as stop:  # argparse's exit, 2
+        main(["simulate", "--controller", "pid", "--terrain", "terrain-1", "--path", str(log),
+              "--smooth-path", "0", "--out", str(tmp_path / "z")])
+    assert stop.value.code == 2
+    assert "--smooth-path = 0 m is outside the allowed range (0, 50] m" in \
+        capsys.readouterr().err
     slick = tmp_path / "slick.toml"
     slick.write_text("bekker_kphi = 1.5e6\nbekker_kc = 0\nbekker_n = 1.1\nmohr_cohesion = 0\n"
                      "mohr_friction_deg = 0.01\njanosi_shear = 0.025\n"

@@ -154,3 +154,69 @@ def test_bad_specs():
         resolve_path("zigzag")
     with pytest.raises(ParameterError, match="at least 2 points"):
         ReferencePath(np.array([[0.0, 0.0]]))
+
+
+def _logged_circle(radius: float, length: float, spacing: float = 0.05,
+                   rounding: int | None = 2) -> np.ndarray:
+    """An arc sampled every ``spacing`` metres, its coordinates rounded to ``rounding``
+    decimals (a GPS log's 1 cm)."""
+    th = np.arange(0.0, length / radius, spacing / radius)
+    pts = np.column_stack([radius * np.sin(th), radius * (1.0 - np.cos(th))])
+    return pts if rounding is None else np.round(pts, rounding)
+
+
+def test_smoothing_a_circle_gives_the_gaussians_known_radius():
+    """Averaging a circle of radius R over arc-length offsets with a Gaussian of sigma scales
+    every point's offset from the centre by E[cos(u / R)] = exp(-sigma^2 / (2 R^2)). Away from
+    the ends (4 sigma + 1 m) the smoothed points lie on that circle: to 1e-4 m on the exact
+    arc (the resampling's chords, h = sigma / 8, are 1e-5 m off the arc), to 2e-3 m on the
+    rounded log (its uniform rounding noise, std 3 mm per coordinate, averaged over ~16
+    samples of the 5 cm log per sigma of its width)."""
+    radius = 20.0
+    for rounding, tol in ((None, 1e-4), (2, 2e-3)):
+        raw = ReferencePath(_logged_circle(radius, 40.0, rounding=rounding), "arc")
+        for sigma in (0.5, 1.0, 2.0):
+            p = raw.smoothed(sigma)
+            mid = (p.s > 4 * sigma + 1) & (p.s < p.length - 4 * sigma - 1)
+            r = np.hypot(p.points[mid, 0], p.points[mid, 1] - radius)
+            expected = radius * math.exp(-sigma ** 2 / (2 * radius ** 2))
+            assert np.abs(r - expected).max() < tol, (rounding, sigma)
+            # the shrink itself is resolved: sigma^2 / (2 R) = 6 mm at sigma = 0.5
+            assert abs(np.median(r) - radius) > 0.5 * sigma ** 2 / (2 * radius)
+
+
+def test_smoothing_removes_a_logs_noise_curvature_and_keeps_a_line_straight():
+    """Rounding a 5 cm log to 1 cm gives vertex curvatures of several 1/m (radii under the
+    vehicle's 4.3 m turning circle); smoothed by sigma = 1 m the curvature is the arc's 0.05
+    1/m to 2e-3 (the residual noise: 3 mm over sigma, differentiated twice) and a rounded
+    straight log is straight to 5 mm (the rounding's 3 mm std averaged) with curvature under
+    2e-3 1/m, ends included (the local-linear fit at the ends)."""
+    raw = ReferencePath(_logged_circle(20.0, 40.0), "arc")
+    assert np.abs(raw.vertex_curvature).max() > 1.0
+    p = raw.smoothed(1.0)
+    mid = (p.s > 5.0) & (p.s < p.length - 5.0)
+    assert np.abs(p.vertex_curvature[mid] - 0.05).max() < 2e-3
+    x = np.arange(0.0, 50.0, 0.05)
+    line = ReferencePath(np.round(np.column_stack([x, 0.3 * x]), 2), "line").smoothed(1.0)
+    off = (line.points[:, 1] - 0.3 * line.points[:, 0]) / math.hypot(1.0, 0.3)
+    assert np.abs(off).max() < 5e-3
+    assert np.abs(line.vertex_curvature).max() < 2e-3
+    assert line.length == pytest.approx(math.hypot(49.95, 0.3 * 49.95), abs=0.01)
+
+
+def test_smoothing_specs_and_bad_widths(tmp_path):
+    f = tmp_path / "log.csv"
+    np.savetxt(f, _logged_circle(20.0, 40.0), delimiter=",", header="x_m,y_m", comments="",
+               fmt="%.2f")
+    p = resolve_path(f"smoothed:1.0:{f}")
+    assert p.name == "log (smoothed, 1 m)"
+    assert np.array_equal(p.points, ReferencePath.from_csv(f).smoothed(1.0).points)
+    assert resolve_path("smoothed:2:s-curve").length < s_curve_path().length
+    for spec, match in ((f"smoothed:x:{f}", "use smoothed:SIGMA:PATH"),
+                        ("smoothed:1.0", "use smoothed:SIGMA:PATH"),
+                        ("smoothed:0:s-curve", r"sigma = 0 .* \(0, 50\] m"),
+                        ("smoothed:nan:s-curve", "sigma = nan"),
+                        ("smoothed:60:s-curve", r"\(0, 50\] m"),
+                        (f"smoothed:20:{f}", r"a quarter of the 40.09 m of path 'log': allowed \(0, 10.02\]")):
+        with pytest.raises(ParameterError, match=match):
+            resolve_path(spec)

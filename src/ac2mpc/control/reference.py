@@ -171,6 +171,11 @@ them: at 1e16 m they resolve 2 m (a vehicle on the line read up to 1 m off it), 
 the segment lengths overflow (every lateral error NaN); at 1e7 m they resolve 2e-9 m."""
 
 
+MAX_SMOOTHING = 50.0
+"""[m] The largest ``sigma`` of :meth:`ReferencePath.smoothed` (and a quarter of the path's
+length): a Gaussian wider than that flattens any curve a vehicle would drive."""
+
+
 class ReferencePath:
     """A planar path: a polyline with arc length, heading and curvature."""
 
@@ -220,6 +225,54 @@ class ReferencePath:
         """A path from a CSV file with columns ``x_m,y_m``."""
         cols = _read_csv(file, ("x_m", "y_m"))
         return cls(np.column_stack([cols["x_m"], cols["y_m"]]), name=Path(file).stem)
+
+    def smoothed(self, sigma: float) -> ReferencePath:
+        """This path smoothed along its arc length by a Gaussian of standard deviation
+        ``sigma`` [m]: for a logged path (a GPS track), whose coordinate noise,
+        differentiated twice over the few centimetres between its points, reads as
+        curvature that no vehicle can follow (1 cm of rounding every 5 cm: radii under a
+        metre, to either side in turn).
+
+        The polyline is resampled every ``sigma / 8`` of its arc length, and each coordinate
+        is fitted around every sample by a straight line with Gaussian weights (truncated at
+        4 sigma): a local-linear kernel smoother, which away from the ends is the Gaussian's
+        convolution and at the ends fits the data on one side only, so that a straight path
+        stays straight and its ends lose their noise too. Every fourth sample is kept
+        (``sigma / 2`` apart), and the last. A circle of radius R comes out with the radius
+        ``R exp(-sigma^2 / (2 R^2))`` (2.5 cm less for sigma = 1 m on a 20 m radius), and
+        features much shorter than sigma are gone: choose sigma above the noise's
+        correlation length (for a GPS log, the distance between fixes) and well below the
+        shortest curve that matters. A position-based speed profile is then measured along
+        the smoothed path, which is shorter than the noisy one (its zigzag is gone).
+        """
+        sigma = check_range("path smoothing sigma", sigma, 0.0, MAX_SMOOTHING,
+                            low_open=True, unit="m")
+        if sigma > self.length / 4.0:
+            raise ParameterError(f"path smoothing sigma = {sigma:g} m is more than a quarter "
+                                 f"of the {self.length:.4g} m of path {self.name!r}: allowed "
+                                 f"(0, {self.length / 4.0:.4g}] m for it")
+        n = max(int(math.ceil(self.length / (sigma / 8.0))), 4)
+        h = self.length / n
+        s = np.linspace(0.0, self.length, n + 1)
+        k = min(int(math.ceil(4.0 * sigma / h)), n)  # samples on either side
+        u = np.arange(-k, k + 1) * h  # offsets along the path
+        w = np.exp(-0.5 * (u / sigma) ** 2)
+        inside = np.r_[np.zeros(k), np.ones(n + 1), np.zeros(k)]
+
+        def window_sums(values: np.ndarray, kernel: np.ndarray) -> np.ndarray:
+            """sum_j kernel[j] values[i + j - k] over the window of each sample i (outside
+            the path the values are 0)."""
+            return np.correlate(np.r_[np.zeros(k), values, np.zeros(k)], kernel, "valid")
+
+        s0, s1, s2 = (window_sums(inside[k:-k], w * u ** p) for p in (0, 1, 2))
+        det = s0 * s2 - s1 * s1
+        out = np.empty((n + 1, 2))
+        for i in (0, 1):
+            c = np.interp(s, self.s, self.points[:, i])
+            t0, t1 = window_sums(c, w), window_sums(c, w * u)
+            out[:, i] = (s2 * t0 - s1 * t1) / det  # the local line's value at the sample
+        keep = np.r_[np.arange(0, n, 4), n]
+        return ReferencePath(out[keep], name=f"{self.name} (smoothed, {sigma:g} m)")
 
     def _arrays(self):
         return (self.points, self.s, self.seg_len, self.seg_dir, self.seg_heading,

@@ -127,7 +127,8 @@ def start_warnings(path: ReferencePath, profile: SpeedProfile) -> list[str]:
                  and near.max() > 0.0 > near.min())
         hint = (" (its points there are under 0.5 m apart and turn to either side in turn: "
                 "noise in the coordinates of a densely sampled path, a GPS log say; smooth it "
-                "or keep points about a metre apart)" if noisy else "")
+                "along its length, --smooth-path 1 (ReferencePath.smoothed), or keep points "
+                "about a metre apart)" if noisy else "")
         out.append(f"warning: path {path.name!r} turns with a radius of "
                    f"{1.0 / curvature[k]:.3g} m at s = {path.s[k]:.4g} m, tighter than the "
                    f"vehicle can turn (the bicycle model's {radius:.2f} m at the "

@@ -122,8 +122,29 @@ def resolve_profile(spec: str) -> SpeedProfile:
     raise ParameterError(f"profile = {spec!r}: use constant:V, varying or a .csv file")
 
 
+SMOOTHED_PREFIX = "smoothed:"
+
+
+def smoothed_spec(sigma: float, spec: str) -> str:
+    """The path spec of ``spec`` smoothed by a Gaussian of ``sigma`` metres (what the command
+    line's ``--smooth-path`` passes on)."""
+    return f"{SMOOTHED_PREFIX}{sigma!r}:{spec}"
+
+
 def resolve_path(spec: str) -> ReferencePath:
-    """``straight``, ``s-curve`` (the evaluation path) or a CSV file with columns ``x_m,y_m``."""
+    """``straight``, ``s-curve`` (the evaluation path), ``tight-s-curve``, a CSV file with
+    columns ``x_m,y_m``, or ``smoothed:SIGMA:SPEC``: any of those smoothed along its arc
+    length by a Gaussian of SIGMA metres (:meth:`ReferencePath.smoothed`; for logged paths)."""
+    if spec.startswith(SMOOTHED_PREFIX):
+        sigma, sep, rest = spec[len(SMOOTHED_PREFIX):].partition(":")
+        try:
+            value = float(sigma)
+        except ValueError:
+            value = None
+        if not sep or value is None:
+            raise ParameterError(f"path = {spec!r}: use smoothed:SIGMA:PATH, SIGMA the "
+                                 "smoothing's width in metres (e.g. smoothed:1.0:log.csv)")
+        return resolve_path(rest).smoothed(value)
     if spec == "straight":
         return ReferencePath.straight(COURSE_LENGTH * 5)
     if spec == "s-curve":
