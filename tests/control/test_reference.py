@@ -217,6 +217,7 @@ def test_smoothing_specs_and_bad_widths(tmp_path):
                         ("smoothed:0:s-curve", r"sigma = 0 .* \(0, 50\] m"),
                         ("smoothed:nan:s-curve", "sigma = nan"),
                         ("smoothed:60:s-curve", r"\(0, 50\] m"),
-                        (f"smoothed:20:{f}", r"a quarter of the 40.09 m of path 'log': allowed \(0, 10.02\]")):
+                        (f"smoothed:20:{f}",
+                         r"a quarter of the 40.09 m of path 'log': allowed \(0, 10.02\]")):
         with pytest.raises(ParameterError, match=match):
             resolve_path(spec)
