@@ -204,6 +204,26 @@ def test_smoothing_removes_a_logs_noise_curvature_and_keeps_a_line_straight():
     assert line.length == pytest.approx(math.hypot(49.95, 0.3 * 49.95), abs=0.01)
 
 
+def test_a_logged_lap_is_smoothed_round_the_loop_and_stays_closed():
+    """A lap of a 20 m circle, logged every 5 cm to 1 cm and ending 0.5 m short of its start
+    (the logger stopped early), smoothed by 1 m: one closed loop, on the known radius R
+    exp(-sigma^2 / 2R^2) to 2e-3 m everywhere, its ends and the gap included (the tolerance
+    of the arc's test; smoothed as an open path, its ends would bend straight: curvature
+    0.027 there against 0.05), and curvature within 4e-3 of 0.05 1/m (residual noise). An
+    out-and-back path that ends at its start heading back is not a lap."""
+    radius = 20.0
+    lap = _logged_circle(radius, 2 * math.pi * radius - 0.5)
+    p = ReferencePath(lap, "lap").smoothed(1.0)
+    assert np.array_equal(p.points[0], p.points[-1])
+    r = np.hypot(p.points[:, 0], p.points[:, 1] - radius)
+    assert np.abs(r - radius * math.exp(-1.0 / (2 * radius ** 2))).max() < 2e-3
+    assert np.abs(p.vertex_curvature[1:-1] - 0.05).max() < 4e-3
+    x = np.arange(0.0, 50.0, 0.05)
+    there_and_back = np.r_[np.column_stack([x, 0 * x]), np.column_stack([x[::-1], 0 * x + 0.5])]
+    q = ReferencePath(there_and_back, "back").smoothed(1.0)
+    assert math.dist(q.points[0], q.points[-1]) > 0.4  # its ends kept apart
+
+
 def test_smoothing_specs_and_bad_widths(tmp_path):
     f = tmp_path / "log.csv"
     np.savetxt(f, _logged_circle(20.0, 40.0), delimiter=",", header="x_m,y_m", comments="",

@@ -237,7 +237,9 @@ class ReferencePath:
         is fitted around every sample by a straight line with Gaussian weights (truncated at
         4 sigma): a local-linear kernel smoother, which away from the ends is the Gaussian's
         convolution and at the ends fits the data on one side only, so that a straight path
-        stays straight and its ends lose their noise too. Every fourth sample is kept
+        stays straight and its ends lose their noise too. A path that ends where it started
+        (within ``sigma``, heading the same way: a logged lap) is convolved round the loop
+        instead, its closing gap included, and comes out closed. Every fourth sample is kept
         (``sigma / 2`` apart), and the last. A circle of radius R comes out with the radius
         ``R exp(-sigma^2 / (2 R^2))`` (2.5 cm less for sigma = 1 m on a 20 m radius), and
         features much shorter than sigma are gone: choose sigma above the noise's
@@ -251,28 +253,53 @@ class ReferencePath:
             raise ParameterError(f"path smoothing sigma = {sigma:g} m is more than a quarter "
                                  f"of the {self.length:.4g} m of path {self.name!r}: allowed "
                                  f"(0, {self.length / 4.0:.4g}] m for it")
-        n = max(int(math.ceil(self.length / (sigma / 8.0))), 4)
-        h = self.length / n
-        s = np.linspace(0.0, self.length, n + 1)
+        pts, arc = self.points, self.s
+        if self._is_loop(sigma):  # smoothed round the loop, its closing gap included
+            pts = np.vstack([pts, pts[:1]])
+            arc = np.r_[arc, arc[-1] + math.dist(pts[-2], pts[-1])]
+        length = float(arc[-1])
+        n = max(int(math.ceil(length / (sigma / 8.0))), 4)
+        h = length / n
+        s = np.linspace(0.0, length, n + 1)
         k = min(int(math.ceil(4.0 * sigma / h)), n)  # samples on either side
         u = np.arange(-k, k + 1) * h  # offsets along the path
         w = np.exp(-0.5 * (u / sigma) ** 2)
-        inside = np.r_[np.zeros(k), np.ones(n + 1), np.zeros(k)]
-
-        def window_sums(values: np.ndarray, kernel: np.ndarray) -> np.ndarray:
-            """sum_j kernel[j] values[i + j - k] over the window of each sample i (outside
-            the path the values are 0)."""
-            return np.correlate(np.r_[np.zeros(k), values, np.zeros(k)], kernel, "valid")
-
-        s0, s1, s2 = (window_sums(inside[k:-k], w * u ** p) for p in (0, 1, 2))
-        det = s0 * s2 - s1 * s1
         out = np.empty((n + 1, 2))
-        for i in (0, 1):
-            c = np.interp(s, self.s, self.points[:, i])
-            t0, t1 = window_sums(c, w), window_sums(c, w * u)
-            out[:, i] = (s2 * t0 - s1 * t1) / det  # the local line's value at the sample
+        if len(pts) > len(self.points):
+            # a loop: the Gaussian's convolution, wrapped; sample n is sample 0 again
+            for i in (0, 1):
+                c = np.interp(s[:n], arc, pts[:, i])
+                out[:n, i] = np.correlate(np.r_[c[n - k:], c, c[:k]], w / w.sum(), "valid")
+            out[n] = out[0]
+        else:
+            def window_sums(values: np.ndarray, kernel: np.ndarray) -> np.ndarray:
+                """sum_j kernel[j] values[i + j - k] over each sample i's window (beyond
+                the ends the values are 0)."""
+                return np.correlate(np.r_[np.zeros(k), values, np.zeros(k)], kernel, "valid")
+
+            s0, s1, s2 = (window_sums(np.ones(n + 1), w * u ** p) for p in (0, 1, 2))
+            det = s0 * s2 - s1 * s1
+            for i in (0, 1):
+                c = np.interp(s, arc, pts[:, i])
+                t0, t1 = window_sums(c, w), window_sums(c, w * u)
+                out[:, i] = (s2 * t0 - s1 * t1) / det  # the local line's value at the sample
         keep = np.r_[np.arange(0, n, 4), n]
         return ReferencePath(out[keep], name=f"{self.name} (smoothed, {sigma:g} m)")
+
+    def _is_loop(self, sigma: float) -> bool:
+        """Whether the path ends where it starts (within ``sigma``), heading the same way
+        (within 45 degrees, each end's heading taken over its first ``sigma`` of path): a
+        logged lap, which :meth:`smoothed` smooths round the loop. An out-and-back path
+        that ends at its start, heading back, is not one."""
+        if math.dist(self.points[0], self.points[-1]) > sigma:
+            return False
+        x0, y0, _, _ = self.point(0.0)
+        x1, y1, _, _ = self.point(sigma)
+        xa, ya, _, _ = self.point(self.length - sigma)
+        xb, yb, _, _ = self.point(self.length)
+        turn = math.remainder(math.atan2(yb - ya, xb - xa) - math.atan2(y1 - y0, x1 - x0),
+                              2.0 * math.pi)
+        return abs(turn) < math.pi / 4.0
 
     def _arrays(self):
         return (self.points, self.s, self.seg_len, self.seg_dir, self.seg_heading,
