@@ -160,6 +160,8 @@ class _Parser(argparse.ArgumentParser):
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     if args.smooth_path is not None:
+        # its limits, which depend on the path, named as the option
+        resolve_path(args.path).smoothed(args.smooth_path, name="--smooth-path")
         args.path = smoothed_spec(args.smooth_path, args.path)
     if args.plant == "vehicle" and args.terrain is None:
         raise ParameterError("--terrain is required with --plant vehicle")
@@ -339,6 +341,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.smooth_path is not None:
+        # its limits, which depend on the path, named as the option
+        resolve_path(args.path).smoothed(args.smooth_path, name="--smooth-path")
         args.path = smoothed_spec(args.smooth_path, args.path)
     controllers = (None if args.controllers is None
                    else [c.strip() for c in args.controllers.split(",") if c.strip()])
@@ -405,7 +409,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--profile", default="constant:3.0",
                      help="reference speed: constant:V | varying | FILE.csv (s_m,v_mps)")
     sim.add_argument("--path", default="straight",
-                     help="straight | s-curve | tight-s-curve | FILE.csv (x_m,y_m)")
+                     help="straight | s-curve | tight-s-curve | FILE.csv (x_m,y_m) | "
+                          "smoothed:SIGMA_M:PATH")
     sim.add_argument("--smooth-path", type=SMOOTH_PATH, default=None, metavar="SIGMA_M",
                      help=SMOOTH_PATH_HELP)
     sim.add_argument("--mpc-mode", choices=MPC_MODES, default=None,
@@ -507,7 +512,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--profile", default="constant:3.0",
                     help="reference speed: constant:V | varying | FILE.csv (s_m,v_mps)")
     ev.add_argument("--path", default="s-curve",
-                    help="straight | s-curve | tight-s-curve | FILE.csv (x_m,y_m)")
+                    help="straight | s-curve | tight-s-curve | FILE.csv (x_m,y_m) | "
+                         "smoothed:SIGMA_M:PATH")
     ev.add_argument("--smooth-path", type=SMOOTH_PATH, default=None, metavar="SIGMA_M",
                     help=SMOOTH_PATH_HELP)
     ev.add_argument("--controllers", help="comma-separated, of " + ",".join(EVALUATED)

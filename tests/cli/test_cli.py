@@ -446,9 +446,9 @@ def test_a_run_that_cannot_do_what_it_is_asked_is_warned_of(tmp_path, capsys):
         res.stderr, res.stderr[-500:]
     # smoothed (--smooth-path), the same log is the curve again: no warning, and the PID on
     # soil follows it as closely as the curve itself given every metre (peak lateral errors
-    # 0.0815 and 0.0824 m; 25 m unsmoothed, lost on the 0.3 m "turns"). 5 mm: the smoothed
+    # 0.0819 and 0.0824 m; 25 m unsmoothed, lost on the 0.3 m "turns"). 5 mm: the smoothed
     # curve lies sigma^2 kappa / 2 = 1.1 cm inside the true one at its crests (kappa = 0.022
-    # 1/m), where the errors peak; sigma = 2 m, 4.4 cm inside, gives 0.123 m and fails it
+    # 1/m), where the errors peak; sigma = 2 m, 4.4 cm inside, gives 0.127 m and fails it
     smooth = tmp_path / "smooth.csv"
     smooth.write_text("x_m,y_m\n" + "".join(
         f"{a:.6f},{2 * (1 - math.cos(2 * math.pi * a / 60)):.6f}\n" for a in range(300)))

@@ -166,12 +166,16 @@ def _logged_circle(radius: float, length: float, spacing: float = 0.05,
 
 
 def test_smoothing_a_circle_gives_the_gaussians_known_radius():
-    """Averaging a circle of radius R over arc-length offsets with a Gaussian of sigma scales
-    every point's offset from the centre by E[cos(u / R)] = exp(-sigma^2 / (2 R^2)). Away from
-    the ends (4 sigma + 1 m) the smoothed points lie on that circle: to 1e-4 m on the exact
-    arc (the resampling's chords, h = sigma / 8, are 1e-5 m off the arc), to 2e-3 m on the
-    rounded log (its uniform rounding noise, std 3 mm per coordinate, averaged over ~16
-    samples of the 5 cm log per sigma of its width)."""
+    """Averaging a circle of radius R over arc-length offsets u with a kernel of variance
+    s^2 scales every point's offset from the centre by E[cos(u / R)] = exp(-s^2 / (2 R^2));
+    here s^2 = (sigma^2 + h^2 / 12) / f^2: the Gaussian's and the bins' (h = sigma / 8)
+    variances, in the chords' length, which f = sin(a / 2R) / (a / 2R) makes shorter than
+    the arcs a (the points are placed along chords 2 sigma long). Away from the ends (4 sigma
+    + 1 m) the smoothed points lie on that circle: to 1e-4 m on the exact arc (its 5 cm
+    chords lie up to 1.6e-5 m inside it, and the kernel's truncation at 4 sigma and its
+    sampling at the bins leave 5e-5 m at sigma = 2), to 2e-3 m on the rounded log (its
+    uniform rounding noise, std 3 mm per coordinate, averaged over ~16 points of the 5 cm
+    log per sigma of its width). The points come sigma / 2 apart."""
     radius = 20.0
     for rounding, tol in ((None, 1e-4), (2, 2e-3)):
         raw = ReferencePath(_logged_circle(radius, 40.0, rounding=rounding), "arc")
@@ -179,10 +183,14 @@ def test_smoothing_a_circle_gives_the_gaussians_known_radius():
             p = raw.smoothed(sigma)
             mid = (p.s > 4 * sigma + 1) & (p.s < p.length - 4 * sigma - 1)
             r = np.hypot(p.points[mid, 0], p.points[mid, 1] - radius)
-            expected = radius * math.exp(-sigma ** 2 / (2 * radius ** 2))
+            half = math.asin(sigma / radius)  # half the angle of a chord 2 sigma long
+            f = math.sin(half) / half
+            expected = radius * math.exp(-(sigma ** 2 + (sigma / 8) ** 2 / 12)
+                                         / (2 * (f * radius) ** 2))
             assert np.abs(r - expected).max() < tol, (rounding, sigma)
             # the shrink itself is resolved: sigma^2 / (2 R) = 6 mm at sigma = 0.5
             assert abs(np.median(r) - radius) > 0.5 * sigma ** 2 / (2 * radius)
+            assert np.median(np.diff(p.s)) == pytest.approx(sigma / 2, rel=0.01)
 
 
 def test_smoothing_removes_a_logs_noise_curvature_and_keeps_a_line_straight():
@@ -218,10 +226,36 @@ def test_a_logged_lap_is_smoothed_round_the_loop_and_stays_closed():
     r = np.hypot(p.points[:, 0], p.points[:, 1] - radius)
     assert np.abs(r - radius * math.exp(-1.0 / (2 * radius ** 2))).max() < 2e-3
     assert np.abs(p.vertex_curvature[1:-1] - 0.05).max() < 4e-3
+    # a lap that ran 0.95 m past its start is cut back to it (a wrapped spur bent it to
+    # curvature 0.18), and a closed square whose first point is a corner is a loop too
+    over = ReferencePath(_logged_circle(radius, 2 * math.pi * radius + 0.95), "over")
+    p = over.smoothed(1.0)
+    assert np.array_equal(p.points[0], p.points[-1])
+    assert np.abs(p.vertex_curvature[1:-1] - 0.05).max() < 4e-3
+    square = ReferencePath(np.array([[0, 0], [50, 0], [50, 50], [0, 50], [0, 0]]), "sq")
+    p = square.smoothed(1.0)
+    assert np.array_equal(p.points[0], p.points[-1]) and p.points[0, 0] > 0.3  # rounded
     x = np.arange(0.0, 50.0, 0.05)
     there_and_back = np.r_[np.column_stack([x, 0 * x]), np.column_stack([x[::-1], 0 * x + 0.5])]
     q = ReferencePath(there_and_back, "back").smoothed(1.0)
     assert math.dist(q.points[0], q.points[-1]) > 0.4  # its ends kept apart
+
+
+def test_a_log_noisier_than_its_spacing_is_smoothed_by_its_length_not_its_zigzag():
+    """A 1 km straight line logged every centimetre with 0.5 m of noise across it: the
+    polyline's own length is 56 km, so a Gaussian along it would average millimetres of the
+    line. Placed along a thinned copy (points 2 sigma apart) and smoothed by 20 m, it is the
+    line again: 1,000 m long to 1 m, within 0.1 m of it (0.5 m of noise averaged over the
+    ~5,000 points a sigma holds: 7 mm; the ends, fitted on one side, 0.03 m), its tightest
+    radius over 1 km."""
+    x = np.arange(0.0, 1000.0, 0.01)
+    noisy = np.column_stack([x, np.random.default_rng(0).normal(0.0, 0.5, len(x))])
+    raw = ReferencePath(noisy, "noisy")
+    assert raw.length > 50_000
+    p = raw.smoothed(20.0)
+    assert p.length == pytest.approx(1000.0, abs=1.0)
+    assert np.abs(p.points[:, 1]).max() < 0.1
+    assert 1.0 / np.abs(p.vertex_curvature).max() > 1000.0
 
 
 def test_smoothing_specs_and_bad_widths(tmp_path):
@@ -238,6 +272,7 @@ def test_smoothing_specs_and_bad_widths(tmp_path):
                         ("smoothed:nan:s-curve", "sigma = nan"),
                         ("smoothed:60:s-curve", r"\(0, 50\] m"),
                         (f"smoothed:20:{f}",
-                         r"a quarter of the 40.09 m of path 'log': allowed \(0, 10.02\]")):
+                         r"quarter of the length of path 'log' \(\d+.\d+ m, .*2 sigma apart\)"),
+                        ("smoothed:0.0001:s-curve", r"too small .* allowed \[0.00\d+, ")):
         with pytest.raises(ParameterError, match=match):
             resolve_path(spec)

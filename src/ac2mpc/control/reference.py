@@ -174,6 +174,53 @@ the segment lengths overflow (every lateral error NaN); at 1e7 m they resolve 2e
 MAX_SMOOTHING = 50.0
 """[m] The largest ``sigma`` of :meth:`ReferencePath.smoothed` (and a quarter of the path's
 length): a Gaussian wider than that flattens any curve a vehicle would drive."""
+MAX_SMOOTHING_SAMPLES = 2_000_000
+"""The most bins (``sigma / 8`` long) :meth:`ReferencePath.smoothed` averages a path over:
+sigma of 4 mm on a 1 km path, 4 cm on 10 km (a smaller sigma smooths nothing a vehicle
+notices, and the arrays would take gigabytes)."""
+
+
+def _thinned_arc(pts: np.ndarray, spacing: float) -> np.ndarray:
+    """Each point's distance along the path measured on a thinned copy: the points kept
+    (the first, each next one at least ``spacing`` from the last kept, the last) are placed
+    by the chords between them, the points between two kept ones by their share of the
+    polyline's length between those. Noise much smaller than ``spacing`` adds nearly
+    nothing to it (a zigzag would add to the polyline's own length)."""
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    raw = np.r_[0.0, np.cumsum(seg)]
+    kept = [0]
+    last = pts[0]
+    for j in range(1, len(pts)):
+        if math.dist(pts[j], last) >= spacing:
+            kept.append(j)
+            last = pts[j]
+    if kept[-1] != len(pts) - 1:
+        kept.append(len(pts) - 1)
+    kept_arr = np.asarray(kept)
+    chords = np.r_[0.0, np.cumsum(np.hypot(*np.diff(pts[kept_arr], axis=0).T))]
+    return np.interp(raw, raw[kept_arr], chords)
+
+
+def _polyline_integral(t: np.ndarray, x: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """The integral from t[0] of the piecewise-linear x(t) through (t, x), at ``at``."""
+    area = np.r_[0.0, np.cumsum(0.5 * (x[1:] + x[:-1]) * np.diff(t))]
+    seg = np.clip(np.searchsorted(t, at, side="right") - 1, 0, len(t) - 2)
+    dt = at - t[seg]
+    slope = (x[seg + 1] - x[seg]) / (t[seg + 1] - t[seg])
+    return area[seg] + x[seg] * dt + 0.5 * slope * dt * dt
+
+
+def _local_linear(mean: np.ndarray, w: np.ndarray, u: np.ndarray, k: int) -> np.ndarray:
+    """At each of the ``len(mean) + 1`` bin edges, the value of the straight line fitted by
+    weights ``w`` (at offsets ``u`` of the bins' centres) to the bins' means; beyond the
+    ends there are no bins."""
+    def window(values: np.ndarray, kernel: np.ndarray) -> np.ndarray:
+        return np.correlate(np.r_[np.zeros(k), values, np.zeros(k)], kernel, "valid")
+
+    ones = np.ones_like(mean)
+    s0, s1, s2 = window(ones, w), window(ones, w * u), window(ones, w * u * u)
+    t0, t1 = window(mean, w), window(mean, w * u)
+    return (s2 * t0 - s1 * t1) / (s0 * s2 - s1 * s1)
 
 
 class ReferencePath:
@@ -226,80 +273,96 @@ class ReferencePath:
         cols = _read_csv(file, ("x_m", "y_m"))
         return cls(np.column_stack([cols["x_m"], cols["y_m"]]), name=Path(file).stem)
 
-    def smoothed(self, sigma: float) -> ReferencePath:
-        """This path smoothed along its arc length by a Gaussian of standard deviation
-        ``sigma`` [m]: for a logged path (a GPS track), whose coordinate noise,
-        differentiated twice over the few centimetres between its points, reads as
-        curvature that no vehicle can follow (1 cm of rounding every 5 cm: radii under a
-        metre, to either side in turn).
+    def smoothed(self, sigma: float, name: str = "path smoothing sigma") -> ReferencePath:
+        """This path smoothed along its length by a Gaussian of standard deviation ``sigma``
+        [m]: for a logged path (a GPS track), whose coordinate noise, differentiated twice
+        over the few centimetres between its points, reads as curvature that no vehicle can
+        follow (1 cm of rounding every 5 cm: radii under a metre, to either side in turn).
+        ``name`` names ``sigma`` in errors.
 
-        The polyline is resampled every ``sigma / 8`` of its arc length, and each coordinate
-        is fitted around every sample by a straight line with Gaussian weights (truncated at
-        4 sigma): a local-linear kernel smoother, which away from the ends is the Gaussian's
-        convolution and at the ends fits the data on one side only, so that a straight path
-        stays straight and its ends lose their noise too. A path that ends where it started
-        (within ``sigma``, heading the same way: a logged lap) is convolved round the loop
-        instead, its closing gap included, and comes out closed. Every fourth sample is kept
-        (``sigma / 2`` apart), and the last. A circle of radius R comes out with the radius
-        ``R exp(-sigma^2 / (2 R^2))`` (2.5 cm less for sigma = 1 m on a 20 m radius), and
-        features much shorter than sigma are gone: choose sigma above the noise's
-        correlation length (for a GPS log, the distance between fixes) and well below the
-        shortest curve that matters. A position-based speed profile is then measured along
-        the smoothed path, which is shorter than the noisy one (its zigzag is gone).
+        The points are placed along the path by the length of a thinned copy of it (points
+        at least ``2 sigma`` apart), not by the polyline's own length, which a noisy log's
+        zigzag inflates (0.5 m of noise every centimetre: 56 km for a 1 km line; thinned,
+        1,000 m). The path
+        is averaged over bins ``sigma / 8`` long (the polyline's mean over each, so that
+        neither a dense log aliases nor a sparse one leaves bins empty), and each coordinate
+        is fitted around every bin edge by a straight line with Gaussian weights (truncated
+        at 4 sigma): a local-linear kernel smoother, which away from the ends is the
+        Gaussian's convolution and at the ends fits the data on one side only, so that a
+        straight path stays straight and its ends lose their noise too. A path that ends
+        where it started (within ``sigma``, its last point the one nearest the start there,
+        so a lap that ran past its start is cut back to it; the closure turning by less than
+        135 degrees) is convolved round the loop instead and comes out closed; an
+        out-and-back path is not a loop. Every fourth edge is kept (``sigma / 2`` apart),
+        and the last.
+
+        A circle of radius R comes out with the radius ``R exp(-s^2 / (2 R^2))``, ``s^2 =
+        sigma^2 + h^2 / 12`` with the bins' length h (the Gaussian's variance and the bins';
+        its chords make s larger by ``sigma^2 / (6 R^2)`` of itself; 2.5 cm less for sigma =
+        1 m on a 20 m radius); curves much gentler than sigma are kept and
+        bends much shorter are rounded, but a reversal (a cusp) stays one. Choose sigma
+        above the noise's amplitude and its correlation length along the path (a GPS error
+        wanders over metres) and well below the shortest curve that matters. A position-
+        based speed profile is then measured along the smoothed path, which is shorter than
+        the noisy one.
         """
-        sigma = check_range("path smoothing sigma", sigma, 0.0, MAX_SMOOTHING,
-                            low_open=True, unit="m")
-        if sigma > self.length / 4.0:
-            raise ParameterError(f"path smoothing sigma = {sigma:g} m is more than a quarter "
-                                 f"of the {self.length:.4g} m of path {self.name!r}: allowed "
-                                 f"(0, {self.length / 4.0:.4g}] m for it")
-        pts, arc = self.points, self.s
-        if self._is_loop(sigma):  # smoothed round the loop, its closing gap included
+        sigma = check_range(name, sigma, 0.0, MAX_SMOOTHING, low_open=True, unit="m")
+        pts, loop = self._loop_points(sigma)
+        t = _thinned_arc(pts, 2.0 * sigma)
+        if loop:  # the closing segment back to the start
             pts = np.vstack([pts, pts[:1]])
-            arc = np.r_[arc, arc[-1] + math.dist(pts[-2], pts[-1])]
-        length = float(arc[-1])
+            t = np.r_[t, t[-1] + math.dist(pts[-2], pts[-1])]
+        length = float(t[-1])
+        if sigma > length / 4.0:
+            raise ParameterError(f"{name} = {sigma:g} m is more than a quarter of the length "
+                                 f"of path {self.name!r} ({length:.4g} m, measured on points "
+                                 f"2 sigma apart): allowed (0, {length / 4.0:.4g}] m for it")
         n = max(int(math.ceil(length / (sigma / 8.0))), 4)
+        if n > MAX_SMOOTHING_SAMPLES:
+            raise ParameterError(f"{name} = {sigma:g} m is too small for the {length:.4g} m "
+                                 f"of path {self.name!r} (it is averaged over bins sigma / 8 "
+                                 f"long, at most {MAX_SMOOTHING_SAMPLES:,}): allowed "
+                                 f"[{8.0 * length / MAX_SMOOTHING_SAMPLES:.3g}, "
+                                 f"{min(MAX_SMOOTHING, length / 4.0):.4g}] m for it")
         h = length / n
-        s = np.linspace(0.0, length, n + 1)
-        k = min(int(math.ceil(4.0 * sigma / h)), n)  # samples on either side
-        u = np.arange(-k, k + 1) * h  # offsets along the path
+        k = min(int(math.ceil(4.0 * sigma / h)), n)  # bins on either side of an edge
+        u = (np.arange(-k, k) + 0.5) * h  # bin centres' offsets from an edge
         w = np.exp(-0.5 * (u / sigma) ** 2)
+        edges = np.arange(n + 1) * h
         out = np.empty((n + 1, 2))
-        if len(pts) > len(self.points):
-            # a loop: the Gaussian's convolution, wrapped; sample n is sample 0 again
-            for i in (0, 1):
-                c = np.interp(s[:n], arc, pts[:, i])
-                out[:n, i] = np.correlate(np.r_[c[n - k:], c, c[:k]], w / w.sum(), "valid")
-            out[n] = out[0]
-        else:
-            def window_sums(values: np.ndarray, kernel: np.ndarray) -> np.ndarray:
-                """sum_j kernel[j] values[i + j - k] over each sample i's window (beyond
-                the ends the values are 0)."""
-                return np.correlate(np.r_[np.zeros(k), values, np.zeros(k)], kernel, "valid")
-
-            s0, s1, s2 = (window_sums(np.ones(n + 1), w * u ** p) for p in (0, 1, 2))
-            det = s0 * s2 - s1 * s1
-            for i in (0, 1):
-                c = np.interp(s, arc, pts[:, i])
-                t0, t1 = window_sums(c, w), window_sums(c, w * u)
-                out[:, i] = (s2 * t0 - s1 * t1) / det  # the local line's value at the sample
+        for i in (0, 1):
+            mean = np.diff(_polyline_integral(t, pts[:, i], edges)) / h  # per bin
+            if loop:  # the Gaussian's convolution, wrapped: edge n is edge 0 again
+                wrapped = np.r_[mean[n - k:], mean, mean[:k]]
+                out[:n, i] = np.correlate(wrapped, w / w.sum(), "valid")[:n]
+                out[n, i] = out[0, i]
+            else:
+                out[:, i] = _local_linear(mean, w, u, k)
         keep = np.r_[np.arange(0, n, 4), n]
         return ReferencePath(out[keep], name=f"{self.name} (smoothed, {sigma:g} m)")
 
-    def _is_loop(self, sigma: float) -> bool:
-        """Whether the path ends where it starts (within ``sigma``), heading the same way
-        (within 45 degrees, each end's heading taken over its first ``sigma`` of path): a
-        logged lap, which :meth:`smoothed` smooths round the loop. An out-and-back path
-        that ends at its start, heading back, is not one."""
-        if math.dist(self.points[0], self.points[-1]) > sigma:
-            return False
-        x0, y0, _, _ = self.point(0.0)
-        x1, y1, _, _ = self.point(sigma)
-        xa, ya, _, _ = self.point(self.length - sigma)
-        xb, yb, _, _ = self.point(self.length)
-        turn = math.remainder(math.atan2(yb - ya, xb - xa) - math.atan2(y1 - y0, x1 - x0),
-                              2.0 * math.pi)
-        return abs(turn) < math.pi / 4.0
+    def _loop_points(self, sigma: float) -> tuple[np.ndarray, bool]:
+        """(points, whether they close a loop) for :meth:`smoothed`: a path whose last
+        stretch (its last 2 sigma) comes within ``sigma`` of its start is cut at the point
+        of that stretch nearest the start, and is a loop if the closure from the heading at
+        its end to the heading at its start turns by less than 135 degrees (each taken over
+        ``sigma`` of path); otherwise the points unchanged. The stretch is at most the
+        path's second half."""
+        pts = self.points
+        tail = np.flatnonzero(self.s >= max(self.length - 2.0 * sigma, 0.5 * self.length))
+        d = np.hypot(*(pts[tail] - pts[0]).T)
+        if not len(tail) or d.min() > sigma:
+            return pts, False
+        cut = int(tail[np.argmin(d)])
+        ends = self.point(0.0), self.point(sigma), self.point(max(self.s[cut] - sigma, 0.0))
+        start = math.atan2(ends[1][1] - ends[0][1], ends[1][0] - ends[0][0])
+        end = math.atan2(pts[cut, 1] - ends[2][1], pts[cut, 0] - ends[2][0])
+        if abs(math.remainder(start - end, 2.0 * math.pi)) >= 0.75 * math.pi:
+            return pts, False
+        closed = pts[:cut + 1]
+        if math.dist(closed[0], closed[-1]) < 1e-9:  # closed in the data already
+            closed = closed[:-1]
+        return (closed, True) if len(closed) >= 3 else (pts, False)
 
     def _arrays(self):
         return (self.points, self.s, self.seg_len, self.seg_dir, self.seg_heading,
