@@ -1128,6 +1128,42 @@ def test_two_seeds_draw_disjoint_episode_references(tmp_path):
     assert refs[0] and refs[1] and not refs[0] & refs[1]
 
 
+def test_a_resumed_run_draws_its_own_streams_again(tmp_path, monkeypatch):
+    """A resumption restarts the environments' streams, and they are the seed's own: SB3's
+    load reseeds them with seed + k (for seed 1, three of seed 0's four streams) before
+    training seeds them with seed * envs + k again. So the episodes a resumed run of seed 1
+    draws after its checkpoint (each environment's stream from its start again) are among
+    those an uninterrupted run of seed 1 draws, and none of seed 0's."""
+    from ac2mpc.agents.training import CURVE_FILE, _read_curve
+    from ac2mpc.envs import speed_tracking
+
+    def references(out, after=-1):
+        return {round(r[4], 9) for r in _read_curve(out / CURVE_FILE) if r[1] > after}
+
+    cfg = TrainConfig("ac2mpc", 900, seed=1, **SMALL)
+    train(TrainConfig("ac2mpc", 900, seed=0, **SMALL), tmp_path / "0")
+    train(cfg, tmp_path / "whole")
+    real_step = speed_tracking.SpeedTrackingEnv.step
+    calls = {"n": 0}
+
+    def interrupted(self, action):
+        calls["n"] += 1
+        if calls["n"] == 800:  # after the first checkpoint
+            raise KeyboardInterrupt
+        return real_step(self, action)
+
+    monkeypatch.setattr(speed_tracking.SpeedTrackingEnv, "step", interrupted)
+    _without_terrain_check(monkeypatch)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, tmp_path / "1")
+    monkeypatch.setattr(speed_tracking.SpeedTrackingEnv, "step", real_step)
+    resumed = train(cfg, tmp_path / "1").resumed_from
+    assert resumed > 0
+    after = references(tmp_path / "1", resumed)
+    assert after and after <= references(tmp_path / "whole")
+    assert not after & references(tmp_path / "0")
+
+
 def test_the_linear_schedule_stops_at_zero():
     """SB3's progress remaining falls below 0 in the rollout it runs past ``steps``: the
     learning rate is 0 there, not negative (a negative one climbs the loss)."""
