@@ -33,7 +33,7 @@ from ac2mpc.agents.update_kernel import PPO_UPDATES
 from ac2mpc.control.bases import BASES, DEFAULT_BASE
 from ac2mpc.control.mpc import MODES as MPC_MODES
 from ac2mpc.control.mpc import QP_SOLVERS, MPCConfig
-from ac2mpc.control.reference import MAX_SMOOTHING
+from ac2mpc.control.reference import MAX_SMOOTHING, ReferencePath
 from ac2mpc.envs.observations import AGENTS, COMPENSATE
 from ac2mpc.errors import DivergenceError, ParameterError, check_range
 from ac2mpc.evaluation.executors import EXECUTORS, MAX_WORKERS, WorkerLost
@@ -158,20 +158,29 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
+def _path(args: argparse.Namespace) -> ReferencePath:
+    """``--path``, smoothed by ``--smooth-path`` if given (its limits, which depend on the
+    path, named as the option); ``args.path`` becomes the smoothed path's spec, for what
+    resolves it again elsewhere (an evaluation's jobs)."""
+    path = resolve_path(args.path)
+    if args.smooth_path is None:
+        return path
+    smoothed = path.smoothed(args.smooth_path, name="--smooth-path")
+    args.path = smoothed_spec(args.smooth_path, args.path)
+    return smoothed
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
-    if args.smooth_path is not None:
-        # its limits, which depend on the path, named as the option
-        resolve_path(args.path).smoothed(args.smooth_path, name="--smooth-path")
-        args.path = smoothed_spec(args.smooth_path, args.path)
     if args.plant == "vehicle" and args.terrain is None:
         raise ParameterError("--terrain is required with --plant vehicle")
     if args.plant == "kinematic" and args.terrain is not None:
         raise ParameterError("--terrain applies to --plant vehicle only: the kinematic plant "
                              "(the MPC's own model) has no ground")
     terrain = RigidGround() if args.terrain is None else _terrain(args.terrain)
+    path = _path(args)
     setup = SimulationSetup(
         controller=args.controller, plant=args.plant, terrain=terrain,
-        profile=resolve_profile(args.profile), path=resolve_path(args.path),
+        profile=resolve_profile(args.profile), path=path,
         duration=args.duration, seed=args.seed,
         open_loop={"throttle": args.throttle, "brake": args.brake, "steer": args.steer,
                    "start_s": args.start},
@@ -340,13 +349,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    if args.smooth_path is not None:
-        # its limits, which depend on the path, named as the option
-        resolve_path(args.path).smoothed(args.smooth_path, name="--smooth-path")
-        args.path = smoothed_spec(args.smooth_path, args.path)
+    path, profile = _path(args), resolve_profile(args.profile)
     controllers = (None if args.controllers is None
                    else [c.strip() for c in args.controllers.split(",") if c.strip()])
-    path, profile = resolve_path(args.path), resolve_profile(args.profile)
     check_path_start(path)  # before the warnings: a refusal is the only line
     for warning in (*start_warnings(path, profile),
                     *course_warnings(resolve_terrain(args.terrain))):
